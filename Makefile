@@ -1,0 +1,38 @@
+# Every target that needs the project creates .venv on first use; the stamp
+# makes a second run fast (it is redone only when pyproject.toml changes).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup test test-slow lint demo bench eval clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+test-slow: setup
+	$(BIN)/python -m pytest -q -m slow
+
+lint: setup
+	$(BIN)/ruff check shared services tests
+	$(BIN)/mypy
+
+demo: setup
+	$(BIN)/stereonav demo
+
+bench: setup
+	$(BIN)/stereonav bench --json bench.json
+
+eval: setup
+	$(BIN)/stereonav eval --world-seed 0 --experiments 4 --profile paper --json eval.json
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build *.egg-info
