@@ -1,0 +1,168 @@
+"""The simulated holonomic robot base (DESIGN §3).
+
+Velocity commands (vx, vy, omega) in the robot frame are saturated, disturbed by actuation
+noise and integrated exactly over the control period (constant robot-frame twist, so a constant
+command traces an exact circle or straight line). Beside the ground truth the base keeps an
+odometry estimate, the robot's belief, which integrates the saturated commands without noise
+and so drifts from the truth; the compass reads the true heading plus Gaussian noise.
+
+Decisions:
+- Saturation clips the planar speed norm |(vx, vy)| to `max_speed_mps`, scaling vx and vy
+  together so the direction of travel is kept; |omega| is clipped to `max_omega_radps`.
+- Actuation noise, drawn once per command and held for its duration: the planar velocity gets
+  isotropic Gaussian noise with per-axis sigma `speed_noise_frac` * |v| (2 % of the commanded
+  speed, sideways as well as along — wheels slip both ways), omega gets sigma
+  `speed_noise_frac` * |omega| plus the heading drift, a zero-mean Gaussian of sigma
+  `heading_drift_radps`. A zero command leaves the base at rest: no noise, no drift.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.geometry import Pose2D, wrap_angle
+
+
+@dataclass(frozen=True)
+class BaseParams:
+    """Limits and noise of the base. Defaults are DESIGN §3's."""
+
+    max_speed_mps: float = 0.4  #: planar speed limit [m/s]
+    max_omega_radps: float = 0.5  #: turn rate limit [rad/s]
+    speed_noise_frac: float = 0.02  #: actuation noise, fraction of the commanded speed
+    heading_drift_radps: float = 0.002  #: sigma of the turn-rate drift [rad/s]
+    compass_sigma_rad: float = math.radians(0.5)  #: compass noise [rad]
+    control_period_s: float = 0.1  #: default duration of one command [s]
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed_mps", "max_omega_radps", "control_period_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("speed_noise_frac", "heading_drift_radps", "compass_sigma_rad"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @staticmethod
+    def noise_free(**changes: float) -> BaseParams:
+        """The default limits with every noise term zero."""
+        values: dict[str, float] = {
+            "speed_noise_frac": 0.0, "heading_drift_radps": 0.0, "compass_sigma_rad": 0.0,
+        }
+        values.update(changes)
+        return BaseParams(**values)
+
+
+@dataclass(frozen=True)
+class Twist:
+    """A robot-frame velocity: forward, left [m/s] and turn rate [rad/s]."""
+
+    vx_mps: float
+    vy_mps: float
+    omega_radps: float
+
+
+def integrate_twist(pose: Pose2D, twist: Twist, dt_s: float) -> Pose2D:
+    """The pose after holding a constant robot-frame `twist` for `dt_s` seconds (exact)."""
+    w = twist.omega_radps
+    phi = w * dt_s
+    # integral over [0, dt] of R(w t) dt, as dt * [[s, -c], [c, s]]
+    if abs(phi) > 1e-6:
+        s = math.sin(phi) / phi
+        c = (1.0 - math.cos(phi)) / phi
+    else:  # series, exact to rounding for tiny angles
+        s = 1.0 - phi * phi / 6.0
+        c = phi / 2.0 - phi**3 / 24.0
+    dx_r = dt_s * (s * twist.vx_mps - c * twist.vy_mps)
+    dy_r = dt_s * (c * twist.vx_mps + s * twist.vy_mps)
+    ct, st = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    return Pose2D(
+        pose.x_m + ct * dx_r - st * dy_r,
+        pose.y_m + st * dx_r + ct * dy_r,
+        float(wrap_angle(pose.theta_rad + phi)),
+    )
+
+
+class HolonomicBase:
+    """State of the simulated base: ground truth, odometry and the clock."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        params: BaseParams | None = None,
+        pose: Pose2D | None = None,
+    ) -> None:
+        self.params = params or BaseParams()
+        self._rng = rng
+        self.reset(pose or Pose2D(0.0, 0.0, 0.0))
+
+    def reset(self, pose: Pose2D) -> None:
+        """Place the robot at `pose`; odometry starts there too, the clock at 0."""
+        self._true = pose
+        self._odometry = pose
+        self._time_s = 0.0
+
+    @property
+    def true_pose(self) -> Pose2D:
+        """Ground truth (for simulation and evaluation only)."""
+        return self._true
+
+    @property
+    def odometry(self) -> Pose2D:
+        """The robot's belief: the integral of its saturated, noise-free commands."""
+        return self._odometry
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time integrated since the last reset [s]."""
+        return self._time_s
+
+    def saturate(self, vx_mps: float, vy_mps: float, omega_radps: float) -> Twist:
+        """The command clipped to the limits (planar speed norm, |omega|)."""
+        p = self.params
+        speed = math.hypot(vx_mps, vy_mps)
+        scale = p.max_speed_mps / speed if speed > p.max_speed_mps else 1.0
+        omega = max(-p.max_omega_radps, min(p.max_omega_radps, omega_radps))
+        return Twist(vx_mps * scale, vy_mps * scale, omega)
+
+    def command(
+        self, vx_mps: float, vy_mps: float, omega_radps: float, dt_s: float | None = None
+    ) -> Twist:
+        """Hold a robot-frame velocity command for `dt_s` (default: one control period).
+
+        Returns the saturated command that was applied (what odometry integrates).
+        """
+        if not all(math.isfinite(v) for v in (vx_mps, vy_mps, omega_radps)):
+            raise ValueError(f"non-finite command {(vx_mps, vy_mps, omega_radps)}")
+        dt = self.params.control_period_s if dt_s is None else float(dt_s)
+        if not dt >= 0.0:
+            raise ValueError(f"dt_s must be >= 0, got {dt_s}")
+        cmd = self.saturate(vx_mps, vy_mps, omega_radps)
+        self._true = integrate_twist(self._true, self._actuate(cmd), dt)
+        self._odometry = integrate_twist(self._odometry, cmd, dt)
+        self._time_s += dt
+        return cmd
+
+    def _actuate(self, cmd: Twist) -> Twist:
+        """The velocity the wheels really produce for a command."""
+        p = self.params
+        moving = cmd.vx_mps != 0.0 or cmd.vy_mps != 0.0 or cmd.omega_radps != 0.0
+        if not moving or (p.speed_noise_frac == 0.0 and p.heading_drift_radps == 0.0):
+            return cmd
+        speed = math.hypot(cmd.vx_mps, cmd.vy_mps)
+        ex, ey, ew, drift = self._rng.standard_normal(4)
+        k = p.speed_noise_frac
+        return Twist(
+            cmd.vx_mps + k * speed * ex,
+            cmd.vy_mps + k * speed * ey,
+            cmd.omega_radps + k * abs(cmd.omega_radps) * ew + p.heading_drift_radps * drift,
+        )
+
+    def compass_rad(self) -> float:
+        """A compass reading: the true heading plus N(0, compass_sigma), wrapped to [-pi, pi)."""
+        noise = 0.0
+        if self.params.compass_sigma_rad > 0.0:
+            noise = float(self._rng.normal(0.0, self.params.compass_sigma_rad))
+        return float(wrap_angle(self._true.theta_rad + noise))
