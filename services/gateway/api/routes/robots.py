@@ -1,0 +1,24 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+
+from services.gateway.deps import BackendDep, IdPath
+from services.gateway.models import Message, RobotPublic, RobotsPublic
+
+router = APIRouter(prefix="/robots", tags=["robots"])
+
+
+@router.get("")
+def read_robots(backend: BackendDep) -> RobotsPublic:
+    """Every known robot with its state, node and pose."""
+    robots = [RobotPublic.model_validate(r) for r in backend.robots()]
+    return RobotsPublic(data=robots, count=len(robots))
+
+
+@router.get("/{robot_id}", responses={404: {"model": Message}})
+def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
+    """One robot by id."""
+    robot = backend.robot(robot_id)
+    if robot is None:
+        raise HTTPException(status_code=404, detail=f"unknown robot {robot_id!r}")
+    return RobotPublic.model_validate(robot)

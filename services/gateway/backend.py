@@ -1,0 +1,182 @@
+"""What the gateway needs from the rest of the system, and an in-process implementation of it.
+
+The routes only see `GatewayBackend`. `InProcessBackend` serves it from a MissionStore, a map
+and a robot registry living in the same process (tests, single-process demos); a bus-backed
+implementation (Zenoh queries to the planner and controller) plugs in beside it.
+
+Errors a backend raises: `NotFound` (unknown robot, node or goal → 404), `Conflict` (goal already
+final → 409), `BackendUnavailable` (a service did not answer in time → 503). Lookups that simply
+find nothing (`robot`, `goal`) return None instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+from shared.geometry import Pose2D
+from shared.missions import Goal, GoalFinalError, GoalNotFound, GoalState, MissionStore
+
+#: services `/ready` waits for; "recognition" means at least one live recognition worker.
+REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base", "recognition")
+
+
+class BackendError(Exception):
+    """Base of the errors a backend may raise."""
+
+
+class BackendUnavailable(BackendError):
+    """A service behind the gateway is unreachable or timed out."""
+
+
+class NotFound(BackendError):
+    """An unknown robot, node or goal was named."""
+
+
+class Conflict(BackendError):
+    """The request is valid but the resource's state forbids it (e.g. cancel a final goal)."""
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    robot_id: str
+    state: str  #: "idle" | "navigating" | "offline"
+    current_node: int | None
+    pose: Pose2D | None  #: None when the robot's pose is not known (offline)
+
+
+@dataclass(frozen=True)
+class MapNode:
+    id: int
+    x_m: float
+    y_m: float
+
+
+@dataclass(frozen=True)
+class MapInfo:
+    """The topological map as the gateway shows it: node positions and undirected edges."""
+
+    nodes: tuple[MapNode, ...]
+    edges: tuple[tuple[int, int], ...]
+
+    def __post_init__(self) -> None:
+        ids = [n.id for n in self.nodes]
+        if len(set(ids)) != len(ids):
+            raise ValueError("duplicate node ids in map")
+        known = set(ids)
+        bad = [e for e in self.edges if e[0] not in known or e[1] not in known]
+        if bad:
+            raise ValueError(f"edges name unknown nodes: {bad[:5]}")
+
+    @staticmethod
+    def build(
+        nodes: Iterable[tuple[int, float, float] | MapNode], edges: Iterable[tuple[int, int]]
+    ) -> MapInfo:
+        """From `(id, x_m, y_m)` triples (or MapNodes) and `(a, b)` pairs."""
+        ns = tuple(
+            n if isinstance(n, MapNode) else MapNode(int(n[0]), float(n[1]), float(n[2]))
+            for n in nodes
+        )
+        return MapInfo(ns, tuple((int(a), int(b)) for a, b in edges))
+
+
+class GatewayBackend(Protocol):
+    def robots(self) -> list[RobotInfo]: ...
+
+    def robot(self, robot_id: str) -> RobotInfo | None: ...
+
+    def map(self) -> MapInfo: ...
+
+    def submit_goal(self, robot_id: str, target_node: int) -> Goal:
+        """Queue a goal; raises NotFound for an unknown robot or node."""
+        ...
+
+    def goals(self, state: GoalState | None = None, robot_id: str | None = None) -> list[Goal]: ...
+
+    def goal(self, goal_id: str) -> Goal | None: ...
+
+    def cancel_goal(self, goal_id: str) -> Goal:
+        """Cancel a queued or active goal; NotFound if unknown, Conflict if already final."""
+        ...
+
+    def readiness(self) -> dict[str, bool]:
+        """Presence of each service in REQUIRED_SERVICES (extra keys are shown, not required)."""
+        ...
+
+
+@dataclass(frozen=True)
+class RobotSnapshot:
+    """What a robot provider reports: where the robot is now."""
+
+    pose: Pose2D
+    current_node: int | None = None
+
+
+#: returns the robot's latest snapshot; may raise BackendUnavailable.
+RobotProvider = Callable[[], RobotSnapshot]
+
+
+class InProcessBackend:
+    """GatewayBackend over components in this process.
+
+    robots: robot_id → provider of its pose and node. readiness: a mapping, or a callable
+    returning one, of service → present (default: every required service present, as they all
+    live in this process).
+    """
+
+    def __init__(
+        self,
+        store: MissionStore,
+        map_info: MapInfo,
+        robots: Mapping[str, RobotProvider],
+        readiness: Mapping[str, bool] | Callable[[], Mapping[str, bool]] | None = None,
+    ) -> None:
+        self._store = store
+        self._map = map_info
+        self._node_ids = frozenset(n.id for n in map_info.nodes)
+        self._robots = dict(robots)
+        self._readiness = readiness
+
+    def _info(self, robot_id: str, provider: RobotProvider) -> RobotInfo:
+        snap = provider()
+        active = self._store.active(robot_id)
+        state = "navigating" if active is not None else "idle"
+        return RobotInfo(robot_id, state, snap.current_node, snap.pose)
+
+    def robots(self) -> list[RobotInfo]:
+        return [self._info(rid, p) for rid, p in self._robots.items()]
+
+    def robot(self, robot_id: str) -> RobotInfo | None:
+        provider = self._robots.get(robot_id)
+        return None if provider is None else self._info(robot_id, provider)
+
+    def map(self) -> MapInfo:
+        return self._map
+
+    def submit_goal(self, robot_id: str, target_node: int) -> Goal:
+        if robot_id not in self._robots:
+            raise NotFound(f"unknown robot {robot_id!r}")
+        if target_node not in self._node_ids:
+            raise NotFound(f"unknown node {target_node}")
+        return self._store.submit(robot_id, target_node)
+
+    def goals(self, state: GoalState | None = None, robot_id: str | None = None) -> list[Goal]:
+        return self._store.goals(state=state, robot_id=robot_id)
+
+    def goal(self, goal_id: str) -> Goal | None:
+        return self._store.find(goal_id)
+
+    def cancel_goal(self, goal_id: str) -> Goal:
+        try:
+            return self._store.cancel(goal_id)
+        except GoalNotFound as e:
+            raise NotFound(str(e)) from e
+        except GoalFinalError as e:
+            raise Conflict(str(e)) from e
+
+    def readiness(self) -> dict[str, bool]:
+        r = self._readiness
+        if r is None:
+            return dict.fromkeys(REQUIRED_SERVICES, True)
+        return {k: bool(v) for k, v in (r() if callable(r) else r).items()}

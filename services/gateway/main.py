@@ -1,0 +1,31 @@
+"""The gateway app: goals in, status out (DESIGN §5). Build it with `create_app(backend)`."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from services.gateway.api.main import api_router
+from services.gateway.api.routes import health
+from services.gateway.backend import BackendUnavailable, Conflict, GatewayBackend, NotFound
+
+API_V1 = "/api/v1"
+
+
+def _handler(status_code: int, prefix: str = ""):
+    async def handle(request: Request, exc: Exception) -> JSONResponse:
+        return JSONResponse(status_code=status_code, content={"detail": f"{prefix}{exc}"})
+
+    return handle
+
+
+def create_app(backend: GatewayBackend) -> FastAPI:
+    app = FastAPI(title="stereonav gateway", version="1", openapi_url="/openapi.json")
+    app.state.backend = backend
+    app.add_exception_handler(NotFound, _handler(404))
+    app.add_exception_handler(Conflict, _handler(409))
+    app.add_exception_handler(BackendUnavailable, _handler(503, "backend unavailable: "))
+    app.add_exception_handler(TimeoutError, _handler(503, "backend timed out: "))
+    app.include_router(health.router)
+    app.include_router(api_router, prefix=API_V1)
+    return app

@@ -1,0 +1,134 @@
+"""Request and response schemas of the REST API, one family per resource."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+
+from shared.missions import GoalErrorCode, GoalState
+
+#: robot and goal ids: letters, digits, '_', '-', '.'; 1-64 characters.
+ID_PATTERN = r"^[A-Za-z0-9_.\-]{1,64}$"
+ID_MAX_LEN = 64
+#: node ids are non-negative 32-bit ints.
+NODE_ID_MAX = 2**31 - 1
+
+SafeId = Annotated[
+    str, StringConstraints(strict=True, min_length=1, max_length=ID_MAX_LEN, pattern=ID_PATTERN)
+]
+NodeId = Annotated[int, Field(strict=True, ge=0, le=NODE_ID_MAX)]
+
+
+class _Public(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+# -- goals ---------------------------------------------------------------------------------------
+
+
+class GoalCreate(BaseModel):
+    """Send `robot_id` to map node `target_node`."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    robot_id: SafeId
+    target_node: NodeId
+
+
+class ResidualPublic(_Public):
+    node: int
+    dx_cm: float
+    dy_cm: float
+    dtheta_deg: float
+
+
+class GoalErrorPublic(_Public):
+    code: GoalErrorCode
+    message: str
+
+
+class GoalPublic(_Public):
+    goal_id: str
+    robot_id: str
+    target_node: int
+    state: GoalState
+    path: list[int] = Field(description="planned node ids, start to target")
+    current_node: int | None = Field(description="last node reached")
+    next_node: int | None = Field(description="node being approached")
+    nodes_remaining: int | None
+    distance_remaining_m: float | None
+    eta_s: float | None
+    residuals: list[ResidualPublic] = Field(description="pose residual at each approached node")
+    error: GoalErrorPublic | None
+    created_at: float = Field(description="unix time [s]")
+    updated_at: float = Field(description="unix time [s]")
+    revision: int = Field(description="bumped on every change")
+
+
+class GoalsPublic(BaseModel):
+    data: list[GoalPublic]
+    count: int
+
+
+# -- robots --------------------------------------------------------------------------------------
+
+
+class PosePublic(_Public):
+    x_m: float
+    y_m: float
+    theta_rad: float
+
+
+class RobotPublic(_Public):
+    robot_id: str
+    state: Literal["idle", "navigating", "offline"]
+    current_node: int | None
+    pose: PosePublic | None
+
+
+class RobotsPublic(BaseModel):
+    data: list[RobotPublic]
+    count: int
+
+
+# -- map -----------------------------------------------------------------------------------------
+
+
+class NodePublic(_Public):
+    id: int
+    x_m: float
+    y_m: float
+
+
+class EdgePublic(BaseModel):
+    a: int
+    b: int
+
+
+class MapPublic(BaseModel):
+    nodes: list[NodePublic]
+    edges: list[EdgePublic]
+
+
+# -- health --------------------------------------------------------------------------------------
+
+
+class HealthPublic(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class ReadinessPublic(BaseModel):
+    ready: bool
+    services: dict[str, bool]
+    missing: list[str]
+
+
+class NotReadyPublic(ReadinessPublic):
+    detail: str
+
+
+class Message(BaseModel):
+    """Error body: `{"detail": ...}`."""
+
+    detail: str
