@@ -1,0 +1,332 @@
+"""Gateway REST API against InProcessBackend + a real MissionStore (TestClient, no network)."""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import pytest
+
+from services.gateway.backend import (
+    REQUIRED_SERVICES,
+    BackendUnavailable,
+    InProcessBackend,
+    MapInfo,
+    RobotSnapshot,
+)
+from services.gateway.main import create_app
+from shared.geometry import Pose2D
+from shared.missions import GoalErrorCode, MissionStore, Residual
+
+with warnings.catch_warnings():  # starlette's note that it prefers httpx2 over httpx
+    warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
+    from fastapi.testclient import TestClient
+
+GOALS = "/api/v1/goals"
+MAP = MapInfo.build(nodes=[(0, 0.0, 0.0), (1, 2.0, 0.0), (2, 2.0, 3.5)], edges=[(0, 1), (1, 2)])
+
+
+class World:
+    """The components a gateway test drives: store, robot poses, service presence."""
+
+    def __init__(self) -> None:
+        ids = (f"goal{i}" for i in itertools.count())
+        self.store = MissionStore(clock=itertools.count(100.0).__next__, id_factory=ids.__next__)
+        self.poses = {
+            "r1": RobotSnapshot(Pose2D(0.5, -1.0, 0.25), 0),
+            "r2": RobotSnapshot(Pose2D(2.0, 0.0, 0.0)),
+        }
+        self.services = dict.fromkeys(REQUIRED_SERVICES, True)
+        robots = {rid: (lambda rid=rid: self.poses[rid]) for rid in self.poses}
+        self.backend = InProcessBackend(self.store, MAP, robots, readiness=lambda: self.services)
+        self.client = TestClient(create_app(self.backend))
+
+    def submit(self, robot_id: str = "r1", target_node: int = 2) -> dict:
+        r = self.client.post(GOALS, json={"robot_id": robot_id, "target_node": target_node})
+        assert r.status_code == 202, r.text
+        return r.json()
+
+
+@pytest.fixture
+def world() -> World:
+    return World()
+
+
+# -- health --------------------------------------------------------------------------------------
+
+
+def test_health(world: World) -> None:
+    world.services.clear()  # liveness does not depend on the backend
+    r = world.client.get("/health")
+    assert r.status_code == 200 and r.json() == {"status": "ok"}
+
+
+def test_ready_when_all_present(world: World) -> None:
+    r = world.client.get("/ready")
+    assert r.status_code == 200
+    assert r.json() == {"ready": True, "services": world.services, "missing": []}
+
+
+def test_ready_503_names_what_is_missing(world: World) -> None:
+    world.services["controller"] = False
+    del world.services["recognition"]  # no worker reported at all
+    r = world.client.get("/ready")
+    assert r.status_code == 503
+    body = r.json()
+    assert body["ready"] is False
+    assert body["missing"] == ["controller", "recognition"]
+    assert "controller" in body["detail"] and "recognition" in body["detail"]
+
+
+# -- robots and map ------------------------------------------------------------------------------
+
+
+def test_robots_list_and_one(world: World) -> None:
+    r = world.client.get("/api/v1/robots")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["count"] == 2 and [x["robot_id"] for x in body["data"]] == ["r1", "r2"]
+    r1 = world.client.get("/api/v1/robots/r1").json()
+    assert r1 == {
+        "robot_id": "r1",
+        "state": "idle",
+        "current_node": 0,
+        "pose": {"x_m": 0.5, "y_m": -1.0, "theta_rad": 0.25},
+    }
+    world.submit("r1")
+    world.store.activate("r1")
+    assert world.client.get("/api/v1/robots/r1").json()["state"] == "navigating"
+    assert world.client.get("/api/v1/robots/r2").json()["current_node"] is None
+
+
+@pytest.mark.parametrize("robot_id, status", [("nobody", 404), ("r 1", 422), ("x" * 65, 422)])
+def test_robot_bad_ids(world: World, robot_id: str, status: int) -> None:
+    r = world.client.get(f"/api/v1/robots/{robot_id}")
+    assert r.status_code == status
+    assert "detail" in r.json()
+
+
+def test_map(world: World) -> None:
+    r = world.client.get("/api/v1/map")
+    assert r.status_code == 200
+    assert r.json() == {
+        "nodes": [
+            {"id": 0, "x_m": 0.0, "y_m": 0.0},
+            {"id": 1, "x_m": 2.0, "y_m": 0.0},
+            {"id": 2, "x_m": 2.0, "y_m": 3.5},
+        ],
+        "edges": [{"a": 0, "b": 1}, {"a": 1, "b": 2}],
+    }
+
+
+def test_map_rejects_edges_to_unknown_nodes() -> None:
+    with pytest.raises(ValueError):
+        MapInfo.build([(0, 0.0, 0.0)], [(0, 5)])
+    with pytest.raises(ValueError):
+        MapInfo.build([(0, 0.0, 0.0), (0, 1.0, 1.0)], [])
+
+
+# -- goals ---------------------------------------------------------------------------------------
+
+
+def test_submit_goal_202_and_read_back(world: World) -> None:
+    g = world.submit("r1", 2)
+    assert g["goal_id"] == "goal0" and g["state"] == "queued"
+    assert (g["robot_id"], g["target_node"], g["path"], g["error"]) == ("r1", 2, [], None)
+    assert g["created_at"] == g["updated_at"] == 100.0
+    r = world.client.get(f"{GOALS}/goal0")
+    assert r.status_code == 200 and r.json() == g
+
+
+def test_goal_feedback_is_visible(world: World) -> None:
+    g = world.submit("r1", 2)
+    world.store.activate("r1")
+    world.store.update_feedback(
+        g["goal_id"], path=[0, 1, 2], current_node=1, next_node=2, nodes_remaining=1,
+        distance_remaining_m=3.5, eta_s=9.0, residual=Residual(1, 6.5, -3.0, 0.4),
+    )  # fmt: skip
+    body = world.client.get(f"{GOALS}/{g['goal_id']}").json()
+    assert body["state"] == "active" and body["path"] == [0, 1, 2]
+    assert (body["current_node"], body["next_node"], body["nodes_remaining"]) == (1, 2, 1)
+    assert body["distance_remaining_m"] == 3.5 and body["eta_s"] == 9.0
+    assert body["residuals"] == [{"node": 1, "dx_cm": 6.5, "dy_cm": -3.0, "dtheta_deg": 0.4}]
+    world.store.fail(g["goal_id"], GoalErrorCode.NODE_NOT_REACHED, "lost at node 2")
+    body = world.client.get(f"{GOALS}/{g['goal_id']}").json()
+    assert body["state"] == "failed"
+    assert body["error"] == {"code": "node_not_reached", "message": "lost at node 2"}
+
+
+def test_queued_and_active_ordering_per_robot(world: World) -> None:
+    a, b = world.submit("r1", 1), world.submit("r1", 2)
+    c = world.submit("r2", 0)
+    assert world.store.activate("r1").goal_id == a["goal_id"]
+    assert world.store.activate("r2").goal_id == c["goal_id"]
+    states = {g["goal_id"]: g["state"] for g in world.client.get(GOALS).json()["data"]}
+    assert states == {a["goal_id"]: "active", b["goal_id"]: "queued", c["goal_id"]: "active"}
+    world.store.succeed(a["goal_id"])
+    assert world.store.activate("r1").goal_id == b["goal_id"]
+
+
+def test_goal_filters(world: World) -> None:
+    a, b = world.submit("r1", 1), world.submit("r1", 2)
+    c = world.submit("r2", 0)
+    world.store.activate("r1")
+    world.client.post(f"{GOALS}/{c['goal_id']}/cancel")
+
+    def ids(query: str) -> list[str]:
+        r = world.client.get(f"{GOALS}{query}")
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["count"] == len(body["data"])
+        return [g["goal_id"] for g in body["data"]]
+
+    assert ids("") == [a["goal_id"], b["goal_id"], c["goal_id"]]
+    assert ids("?robot_id=r1") == [a["goal_id"], b["goal_id"]]
+    assert ids("?state=queued") == [b["goal_id"]]
+    assert ids("?state=canceled&robot_id=r2") == [c["goal_id"]]
+    assert ids("?state=active&robot_id=r2") == []
+    assert ids("?robot_id=nobody") == []
+    for bad in ("?state=bogus", "?state=", "?robot_id=a%20b"):
+        assert world.client.get(f"{GOALS}{bad}").status_code == 422
+
+
+def test_cancel_queued_then_twice_409(world: World) -> None:
+    g = world.submit("r1", 1)
+    r = world.client.post(f"{GOALS}/{g['goal_id']}/cancel")
+    assert r.status_code == 200
+    assert r.json()["state"] == "canceled" and r.json()["error"]["code"] == "canceled"
+    r = world.client.post(f"{GOALS}/{g['goal_id']}/cancel")
+    assert r.status_code == 409 and "canceled" in r.json()["detail"]
+
+
+def test_cancel_active_frees_robot_and_final_goal_409(world: World) -> None:
+    a, b = world.submit("r1", 1), world.submit("r1", 2)
+    world.store.activate("r1")
+    assert world.client.post(f"{GOALS}/{a['goal_id']}/cancel").json()["state"] == "canceled"
+    assert world.store.active("r1") is None
+    assert world.store.activate("r1").goal_id == b["goal_id"]
+    world.store.succeed(b["goal_id"])
+    r = world.client.post(f"{GOALS}/{b['goal_id']}/cancel")
+    assert r.status_code == 409 and "succeeded" in r.json()["detail"]
+
+
+def test_unknown_goal_404(world: World) -> None:
+    assert world.client.get(f"{GOALS}/deadbeef").status_code == 404
+    r = world.client.post(f"{GOALS}/deadbeef/cancel")
+    assert r.status_code == 404 and "deadbeef" in r.json()["detail"]
+
+
+# -- bad input: never a 500 ----------------------------------------------------------------------
+
+JSON = {"content-type": "application/json"}
+
+
+@pytest.mark.parametrize(
+    "kwargs, status",
+    [
+        (dict(content=b"{not json", headers=JSON), 422),
+        (
+            dict(
+                content=b'{"robot_id": "r1", "target_node": 1}',
+                headers={"content-type": "text/plain"},
+            ),
+            422,
+        ),
+        (dict(content=b"", headers=JSON), 422),
+        (dict(json=[1, 2]), 422),
+        (dict(json={"robot_id": "r1"}), 422),
+        (dict(json={"target_node": 1}), 422),
+        (dict(json={"robot_id": "r1", "target_node": "1"}), 422),
+        (dict(json={"robot_id": "r1", "target_node": "one"}), 422),
+        (dict(json={"robot_id": "r1", "target_node": 1.5}), 422),
+        (dict(json={"robot_id": "r1", "target_node": True}), 422),
+        (dict(json={"robot_id": "r1", "target_node": None}), 422),
+        (dict(json={"robot_id": "r1", "target_node": -1}), 422),
+        (dict(json={"robot_id": "r1", "target_node": 2**70}), 422),
+        (dict(json={"robot_id": 7, "target_node": 1}), 422),
+        (dict(json={"robot_id": "", "target_node": 1}), 422),
+        (dict(json={"robot_id": "r/1", "target_node": 1}), 422),
+        (dict(json={"robot_id": "r1\n", "target_node": 1}), 422),
+        (dict(json={"robot_id": "r" * 65, "target_node": 1}), 422),
+        (dict(json={"robot_id": "r1", "target_node": 1, "priority": 3}), 422),
+        (dict(json={"robot_id": "nobody", "target_node": 1}), 404),
+        (dict(json={"robot_id": "r1", "target_node": 99}), 404),
+    ],
+)
+def test_submit_bad_input(world: World, kwargs: dict, status: int) -> None:
+    r = world.client.post(GOALS, **kwargs)
+    assert r.status_code == status, r.text
+    assert "detail" in r.json()
+    assert world.store.goals() == []
+
+
+def test_unknown_robot_and_node_messages(world: World) -> None:
+    r = world.client.post(GOALS, json={"robot_id": "nobody", "target_node": 1})
+    assert "robot" in r.json()["detail"] and "nobody" in r.json()["detail"]
+    r = world.client.post(GOALS, json={"robot_id": "r1", "target_node": 99})
+    assert "node" in r.json()["detail"] and "99" in r.json()["detail"]
+
+
+# -- backend unavailable -------------------------------------------------------------------------
+
+
+class DeadBackend:
+    """Every call times out, as a bus backend does when the services are gone."""
+
+    def __getattr__(self, name: str):
+        def call(*args, **kwargs):
+            raise BackendUnavailable(f"{name}: planner did not answer within 2.0 s")
+
+        return call
+
+
+@pytest.mark.parametrize(
+    "method, url, body",
+    [
+        ("GET", "/ready", None),
+        ("GET", "/api/v1/robots", None),
+        ("GET", "/api/v1/robots/r1", None),
+        ("GET", "/api/v1/map", None),
+        ("GET", GOALS, None),
+        ("GET", f"{GOALS}/g1", None),
+        ("POST", GOALS, {"robot_id": "r1", "target_node": 1}),
+        ("POST", f"{GOALS}/g1/cancel", None),
+    ],
+)
+def test_backend_unavailable_503(method: str, url: str, body: dict | None) -> None:
+    client = TestClient(create_app(DeadBackend()))  # type: ignore[arg-type]
+    r = client.request(method, url, json=body)
+    assert r.status_code == 503
+    assert r.json()["detail"].startswith("backend unavailable:")
+    assert "did not answer" in r.json()["detail"]
+    assert client.get("/health").status_code == 200
+
+
+def test_robot_provider_timeout_is_503(world: World) -> None:
+    def gone() -> RobotSnapshot:
+        raise TimeoutError("base pose query")
+
+    backend = InProcessBackend(world.store, MAP, {"r1": gone})
+    r = TestClient(create_app(backend)).get("/api/v1/robots/r1")
+    assert r.status_code == 503 and "base pose query" in r.json()["detail"]
+
+
+# -- docs ----------------------------------------------------------------------------------------
+
+
+def test_openapi_and_docs(world: World) -> None:
+    assert world.client.get("/docs").status_code == 200
+    spec = world.client.get("/openapi.json").json()
+    for path in (
+        "/health",
+        "/ready",
+        "/api/v1/robots",
+        "/api/v1/robots/{robot_id}",
+        "/api/v1/map",
+        GOALS,
+        f"{GOALS}/{{goal_id}}",
+        f"{GOALS}/{{goal_id}}/cancel",
+    ):
+        assert path in spec["paths"], path
+    assert "202" in spec["paths"][GOALS]["post"]["responses"]
+    assert "409" in spec["paths"][f"{GOALS}/{{goal_id}}/cancel"]["post"]["responses"]
