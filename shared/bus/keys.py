@@ -1,0 +1,163 @@
+"""Every Zenoh key expression of stereonav, in one place (DESIGN §5).
+
+Services never build keys with f-strings of their own: they call these functions, which
+validate the ids they splice in. An id is 1-64 characters of ``[A-Za-z0-9_.-]``, not starting
+with ``.``: no ``/`` (a chunk separator), no ``*``/``$``/``#``/``?``/``@`` (wildcards, DSL and
+selector syntax, verbatim chunks), so an id can never widen a key into a wildcard.
+
+Kinds of key (what is declared on it):
+  queryable   request/reply (``session.get``)
+  publisher   a stream (``put``/subscribe)
+  liveliness  a token whose presence says "I am alive"
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "stereonav"
+
+_ID_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
+
+
+class InvalidIdError(ValueError):
+    """An id that may not be spliced into a key expression."""
+
+
+def validate_id(value: str, what: str = "id") -> str:
+    """Return ``value`` if it is a safe key chunk, else raise :class:`InvalidIdError`."""
+    if not isinstance(value, str) or _ID_RE.fullmatch(value) is None:
+        raise InvalidIdError(
+            f"invalid {what} {value!r}: use 1-64 characters of A-Z a-z 0-9 _ . - "
+            "(not starting with '.')"
+        )
+    return value
+
+
+def _index(value: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InvalidIdError(f"invalid {what} {value!r}: expected a non-negative int")
+    return value
+
+
+# --- robot: simulated sensor and base (one set per robot) ---------------------------------
+
+
+def robot_capture(robot_id: str) -> str:
+    """Queryable (sensor): CaptureRequest -> CaptureReply."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/sensor/capture"
+
+
+def robot_cmd(robot_id: str) -> str:
+    """Publisher (controller -> base): VelocityCommand."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/base/cmd"
+
+
+def robot_odom(robot_id: str) -> str:
+    """Publisher (base): Odometry."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/base/odom"
+
+
+def robot_compass(robot_id: str) -> str:
+    """Publisher (base): Compass."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/base/compass"
+
+
+def sim_truth(robot_id: str) -> str:
+    """Publisher (base): TruthPose. Simulation and evaluation only; no controller reads it."""
+    return f"{ROOT}/sim/{validate_id(robot_id, 'robot id')}/truth"
+
+
+# --- recognition worker pool ----------------------------------------------------------------
+
+
+def recognition_job(worker_id: str) -> str:
+    """Queryable (one per worker): RecognitionJob -> RecognitionReply | ErrorReply."""
+    return f"{ROOT}/recognition/worker/{validate_id(worker_id, 'worker id')}/job"
+
+
+def recognition_alive(worker_id: str) -> str:
+    """Liveliness token of one worker."""
+    return f"{ROOT}/recognition/alive/{validate_id(worker_id, 'worker id')}"
+
+
+RECOGNITION_ALIVE_ALL = f"{ROOT}/recognition/alive/*"
+"""Liveliness key expression matching every worker's token."""
+
+
+def worker_id_from_alive_key(key: str) -> str:
+    """Inverse of :func:`recognition_alive`; raises :class:`InvalidIdError` on other keys."""
+    prefix = f"{ROOT}/recognition/alive/"
+    if not key.startswith(prefix):
+        raise InvalidIdError(f"not a worker liveliness key: {key!r}")
+    return validate_id(key[len(prefix) :], "worker id")
+
+
+# --- planner / topological map --------------------------------------------------------------
+
+PLANNER_MAP = f"{ROOT}/planner/map"
+"""Queryable: the map summary (nodes, edges)."""
+
+PLANNER_NODES = f"{ROOT}/planner/nodes"
+"""Queryable: node poses and neighbours."""
+
+PLANNER_PLAN = f"{ROOT}/planner/plan"
+"""Queryable: PlanRequest -> Plan | ErrorReply (A*, fewest nodes)."""
+
+PLANNER_MODEL_ALL = f"{ROOT}/planner/model/*/*"
+"""The planner's queryable for every stored stereo model."""
+
+
+def planner_model(node_id: int, view: int) -> str:
+    """Queryable key of one stored model (no payload) -> StereoModel | ErrorReply."""
+    return f"{ROOT}/planner/model/{_index(node_id, 'node id')}/{_index(view, 'view')}"
+
+
+def parse_planner_model(key: str) -> tuple[int, int]:
+    """Inverse of :func:`planner_model`: ``(node_id, view)``."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[:3] != [ROOT, "planner", "model"]:
+        raise InvalidIdError(f"not a planner model key: {key!r}")
+    node, view = parts[3], parts[4]
+    if not (node.isascii() and node.isdigit() and view.isascii() and view.isdigit()):
+        raise InvalidIdError(f"not a planner model key: {key!r}")
+    return int(node), int(view)
+
+
+# --- controller (missions) ------------------------------------------------------------------
+
+CONTROLLER_GOAL_SUBMIT = f"{ROOT}/controller/goals/submit"
+"""Queryable: GoalRequest -> Goal | ErrorReply."""
+
+CONTROLLER_GOAL_CANCEL = f"{ROOT}/controller/goals/cancel"
+"""Queryable: CancelRequest -> Goal | ErrorReply."""
+
+CONTROLLER_GOAL_LIST = f"{ROOT}/controller/goals/list"
+"""Queryable: no payload -> GoalList."""
+
+
+def controller_status(goal_id: str) -> str:
+    """Publisher (controller): Goal, on every state or feedback change."""
+    return f"{ROOT}/controller/status/{validate_id(goal_id, 'goal id')}"
+
+
+CONTROLLER_STATUS_ALL = f"{ROOT}/controller/status/*"
+"""Subscriber key expression for every goal's status stream."""
+
+
+# --- service readiness ----------------------------------------------------------------------
+
+
+def service_alive(name: str, instance: str) -> str:
+    """Liveliness token a service declares once it is ready to serve."""
+    return (
+        f"{ROOT}/service/{validate_id(name, 'service name')}/"
+        f"{validate_id(instance, 'service instance')}"
+    )
+
+
+def service_alive_all(name: str | None = None) -> str:
+    """Liveliness key expression for every instance of ``name`` (or of every service)."""
+    if name is None:
+        return f"{ROOT}/service/*/*"
+    return f"{ROOT}/service/{validate_id(name, 'service name')}/*"

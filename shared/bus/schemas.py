@@ -1,0 +1,243 @@
+"""The messages the services exchange (DESIGN §5), one frozen dataclass per type tag.
+
+Field names carry units (``_m``, ``_rad``, ``_s``, ``_mps``, ``_radps``, ``_px``); annotations
+say what the codec accepts. Arrays travel as float32 to keep scenes compact; consumers cast to
+float64 where they compute. Poses are REP-103 (DESIGN §2). Times ``stamp_s`` are seconds on the
+clock of the publishing service (simulated time in lockstep mode); ``created_at_s`` /
+``updated_at_s`` are wall-clock Unix seconds.
+
+To extend a message, add a field with a default at the end (see codec's compatibility rule).
+"""
+
+from __future__ import annotations
+
+from dataclasses import field
+from typing import Annotated
+
+import numpy as np
+
+from shared.bus.codec import (
+    AllowNonFinite,
+    ArraySpec,
+    FieldError,
+    IdCheck,
+    MaxLen,
+    Message,
+    OneOf,
+    Range,
+)
+
+# --- annotated field types ------------------------------------------------------------------
+
+Id = Annotated[str, IdCheck()]
+"""robot / worker / job / goal id: a safe key chunk (keys.validate_id)."""
+NodeId = Annotated[int, Range(0, None)]
+ViewIndex = Annotated[int, Range(0, None)]
+Count = Annotated[int, Range(0, None)]
+Text = Annotated[str, MaxLen(2000)]
+Lines2D = Annotated[np.ndarray, ArraySpec("float32", (None, 4))]
+"""(K, 4) float32 image lines x1, y1, x2, y2 in pixels (origin top-left)."""
+Segments3D = Annotated[np.ndarray, ArraySpec("float32", (None, 2, 3))]
+"""(N, 2, 3) float32 3D segments in metres."""
+ResultValue = bool | int | float | np.ndarray
+"""A value of a recognition result: a scalar or an array of any allowed dtype/shape."""
+
+GOAL_STATES = ("pending", "planning", "running", "succeeded", "failed", "cancelled")
+TERMINAL_GOAL_STATES = frozenset({"succeeded", "failed", "cancelled"})
+
+
+class ErrorCode:
+    """Values of ErrorReply.code."""
+
+    BAD_REQUEST = "bad_request"  # the request did not decode or failed validation
+    NOT_FOUND = "not_found"
+    CONFLICT = "conflict"  # e.g. cancelling a finished goal
+    UNAVAILABLE = "unavailable"  # a dependency is missing (no map, no workers)
+    TIMEOUT = "timeout"
+    HANDLER_ERROR = "handler_error"  # the service's own code raised
+    INTERNAL = "internal"
+
+
+class ErrorReply(Message, tag="error_reply"):
+    """What any queryable answers instead of its normal reply when it cannot serve."""
+
+    code: Annotated[str, MaxLen(64)]
+    message: Text
+
+
+# --- sensor ---------------------------------------------------------------------------------
+
+
+class CaptureRequest(Message, tag="capture_request"):
+    """Ask the sensor for a view of ``robot_id`` at its current true pose."""
+
+    robot_id: Id
+    pan_rad: float
+    """Stereo-head pan relative to the robot x axis (CCW)."""
+    want_model: bool = False
+    """Also reconstruct the stereo 3D model (exploration)."""
+
+
+class Scene(Message, tag="scene"):
+    """The perturbed 2D edge lines of the left camera (DESIGN §3 sources 1-5)."""
+
+    robot_id: Id
+    stamp_s: float
+    pan_rad: float
+    lines_px: Lines2D
+
+
+class StereoModel(Message, tag="stereo_model"):
+    """A 3D stereo edge model in the capture camera frame (OpenCV axes), with its pose."""
+
+    robot_id: Id
+    stamp_s: float
+    pan_rad: float
+    capture_x_m: float
+    """True robot pose at capture (simulation knows it; the planner keeps its believed pose)."""
+    capture_y_m: float
+    capture_theta_rad: float
+    segments_cam_m: Segments3D
+    node_id: NodeId | None = None
+    """Set once the model is stored in the map."""
+    view: ViewIndex | None = None
+
+
+class CaptureReply(Message, tag="capture_reply"):
+    """The sensor's answer to CaptureRequest; ``model`` only when it was asked for."""
+
+    scene: Scene
+    model: StereoModel | None = None
+
+
+# --- base -----------------------------------------------------------------------------------
+
+
+class VelocityCommand(Message, tag="velocity_command"):
+    """Robot-frame velocity (holonomic); the base saturates it (DESIGN §3)."""
+
+    vx_mps: float
+    vy_mps: float
+    omega_radps: float
+    stamp_s: float
+    seq: Count
+
+
+class Odometry(Message, tag="odometry"):
+    """The base's believed pose (integrated commands, with actuation noise)."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    stamp_s: float
+    cmd_seq: Count | None = None
+    """seq of the last VelocityCommand applied (lockstep: the step this pose follows)."""
+
+
+class Compass(Message, tag="compass"):
+    """Absolute heading with compass noise."""
+
+    theta_rad: float
+    stamp_s: float
+
+
+class TruthPose(Message, tag="truth_pose"):
+    """Ground truth of the simulation; for the sensor and evaluation, never the controller."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    stamp_s: float
+
+
+# --- recognition ----------------------------------------------------------------------------
+
+
+class RecognitionJob(Message, tag="recognition_job"):
+    """Match one scene against the model (node_id, view) rotated to ``angle_rad``."""
+
+    job_id: Id
+    scene_lines_px: Lines2D
+    node_id: NodeId
+    view: ViewIndex
+    angle_rad: float
+    """Out-of-plane view angle of the model about the vertical axis (a-, a0, a+)."""
+    params: dict[str, float] = field(default_factory=dict)
+
+
+class RecognitionReply(Message, tag="recognition_reply"):
+    """What the recognition library returned for a job (scores, labels, position, scale)."""
+
+    job_id: Id
+    worker_id: Id
+    result: dict[str, ResultValue]
+    elapsed_s: Annotated[float, Range(0, None)] = 0.0
+
+
+# --- planner --------------------------------------------------------------------------------
+
+
+class PlanRequest(Message, tag="plan_request"):
+    start_node: NodeId
+    target_node: NodeId
+
+
+class Plan(Message, tag="plan"):
+    """The path with the fewest nodes, both ends included."""
+
+    start_node: NodeId
+    target_node: NodeId
+    path_nodes: tuple[NodeId, ...]
+
+    def _check(self) -> None:
+        if self.path_nodes and (
+            self.path_nodes[0] != self.start_node or self.path_nodes[-1] != self.target_node
+        ):
+            raise FieldError("plan.path_nodes must run from start_node to target_node")
+
+
+# --- controller / goals ---------------------------------------------------------------------
+
+
+class GoalRequest(Message, tag="goal_request"):
+    robot_id: Id
+    target_node: NodeId
+
+
+class CancelRequest(Message, tag="cancel_request"):
+    goal_id: Id
+
+
+class Goal(Message, tag="goal"):
+    """A navigation goal and its progress, as the controller publishes it."""
+
+    goal_id: Id
+    robot_id: Id
+    target_node: NodeId
+    state: Annotated[str, OneOf(GOAL_STATES)]
+    created_at_s: float
+    updated_at_s: float
+    path_nodes: tuple[NodeId, ...] = ()
+    current_node: NodeId | None = None
+    """Last node reached."""
+    next_node: NodeId | None = None
+    """Node being approached."""
+    nodes_reached: Count = 0
+    steps: Count = 0
+    """Control steps run so far."""
+    error: ErrorReply | None = None
+    """Why the goal failed (or was cancelled)."""
+    scale_error: Annotated[float, AllowNonFinite()] | None = None
+    """Feedback of the last recognition: 1 - a_p of the scale Hough peak (-> U_X),"""
+    view_angle_rad: Annotated[float, AllowNonFinite()] | None = None
+    """the out-of-plane angle a_p (-> U_Y),"""
+    position_error_px: Annotated[float, AllowNonFinite()] | None = None
+    """and the image offset x_m - x_s of the model reference point (-> U_theta)."""
+
+    @property
+    def terminal(self) -> bool:
+        return self.state in TERMINAL_GOAL_STATES
+
+
+class GoalList(Message, tag="goal_list"):
+    goals: tuple[Goal, ...]
