@@ -38,6 +38,31 @@ length density of the interior bins as +ρ at ``ka + 1`` and -ρ at ``kb`` into 
 array that a cumulative sum along the distance axis turns into runs. All magnitudes stay
 bounded by the line's length (a span inside one bin goes in whole), so the cumulative sum
 cancels to rounding noise only.
+
+Parameter choices
+-----------------
+Defaults 16 angle bins x 32 distance bins, d_max = 150 px (DESIGN §4's start), kept after a
+small study (``tests/pgh_study.py``; 220-line indoor-like 640 x 480 views, 8 draws; score = mean
+over model lines of the best Bhattacharyya over the scene lines)::
+
+    setting            self, 0.5 px noise   self, 1.0 px     unrelated view   separation
+    16x32 d150         0.982 ± 0.004        0.965 ± 0.004    0.814 ± 0.011    20σ
+    16x33 d150         0.982 ± 0.004        0.964 ± 0.004    0.812 ± 0.011    20σ
+    8x16  d150         0.995 ± 0.001        0.991 ± 0.002    0.903 ± 0.009    14σ
+    32x64 d150         0.940 ± 0.007        0.891 ± 0.009    0.707 ± 0.012    24σ
+    16x32 d100         0.971 ± 0.005        0.947 ± 0.004    0.798 ± 0.010    22σ
+    16x32 d250         0.990 ± 0.003        0.977 ± 0.004    0.834 ± 0.013    16σ
+    16x32 blur (.5,.5) 0.994 ± 0.001        0.989 ± 0.001    0.902 ± 0.008    17σ
+    16x32 blur (1,1)   0.999 ± 0.000        0.998 ± 0.000    0.962 ± 0.005    11σ
+
+(separation = gap over the pooled std). Finer bins or a smaller d_max separate a little more but
+make the self-score fall faster with noise (32x64 loses 0.05 between 0.5 and 1 px); coarser bins
+or blur lift the unrelated floor towards 1 and shrink the separation, so blur is off by default
+(it remains useful for noise-matched databases). Labelling accuracy (best scene line is the
+true one) is 0.75-0.80 for every setting at 0.5 px. An even D puts a bin edge at d = 0, where
+collinear pieces of one edge land; with 1e-9 px jitter on views with 30 % collinear pairs the
+self-score was 0.9998 (D = 32) against 1.0000 (D = 33): a small trap, unlike the angle-bin edge
+at 0°, which moves whole families of parallel lines and is avoided by centring.
 """
 
 from __future__ import annotations
@@ -226,11 +251,12 @@ def _block_differences(
     ik[...] = k
     ik += row[sel]
     np.add(ik, 1, out=idx[1])
-    idx, wts = idx.ravel(), wts.ravel()
+    flat_idx, flat_wts = idx.ravel(), wts.ravel()
     if whole is not None and whole.size:
-        idx = np.concatenate((idx, iw, iw + 1))
-        wts = np.concatenate((wts, lw, -lw))
-    return np.bincount(idx, weights=wts, minlength=c * na * stride).astype(np.float64, copy=False)
+        flat_idx = np.concatenate((flat_idx, iw, iw + 1))
+        flat_wts = np.concatenate((flat_wts, lw, -lw))
+    acc = np.bincount(flat_idx, weights=flat_wts, minlength=c * na * stride)
+    return acc.astype(np.float64, copy=False)
 
 
 def _blur(hist: np.ndarray, blur: tuple[float, float]) -> np.ndarray:

@@ -18,6 +18,7 @@ from shared.pgh import (
     sqrt_histograms,
 )
 from tests.pgh_reference import bhattacharyya_reference, pairwise_histograms_reference
+from tests.pgh_study import Setting, run_study
 
 
 def random_lines(rng: np.random.Generator, n: int, extent: float = 800.0) -> np.ndarray:
@@ -322,3 +323,15 @@ def test_blur_is_circular_in_angle_and_keeps_a_distribution():
     assert np.count_nonzero(h.sum(axis=0)) == 1  # no distance blur asked for
     sharp = pairwise_histograms(lines, blur=(0.0, 0.0))
     np.testing.assert_array_equal(sharp, pairwise_histograms(lines))
+
+
+# ---------------------------------------------------------------- parameter study
+
+
+def test_default_parameters_separate_a_noisy_view_from_unrelated_views():
+    (row,) = run_study((Setting(),), n_lines=150, draws=3, seed=1)
+    assert row["n05"] > row["n10"] > row["unrel"]
+    assert row["n05"] > 0.97
+    assert row["n05"] - 3 * row["n05_std"] > row["unrel"] + 3 * row["unrel_std"]
+    assert row["acc05"] > 0.6
+    assert row["jit"] > 0.999
