@@ -37,7 +37,8 @@ the exact fractional amounts of the first and last bins into a direct array, and
 length density of the interior bins as +ρ at ``ka + 1`` and -ρ at ``kb`` into a difference
 array that a cumulative sum along the distance axis turns into runs. All magnitudes stay
 bounded by the line's length (a span inside one bin goes in whole), so the cumulative sum
-cancels to rounding noise only.
+cancels to rounding noise only. Reference lines go in blocks of ~8k pairs so that every
+temporary stays in cache; the angle bin's "mod A" is deferred to a fold of 2A + 1 slots.
 
 Parameter choices
 -----------------
@@ -127,6 +128,8 @@ def pairwise_histograms(
     seg = np.asarray(lines, dtype=np.float64)
     if seg.ndim != 2 or seg.shape[1] != 4:
         raise ValueError(f"lines must be (N, 4), got {seg.shape}")
+    if not np.isfinite(seg).all():
+        raise ValueError("lines must be finite")
     if angle_bins < 1 or dist_bins < 1 or not d_max_px > 0:
         raise ValueError("angle_bins, dist_bins and d_max_px must be positive")
     n, na, nd = seg.shape[0], angle_bins, dist_bins
@@ -145,24 +148,34 @@ def pairwise_histograms(
     pts[0, :n], pts[0, n:] = seg[:, 0], seg[:, 2]
     pts[1, :n], pts[1, n:] = seg[:, 1], seg[:, 3]
     pts[2] = 1.0
-    # Relative angle bin = floor(q_j - q_i + 1/2) mod A with q = angle * A / pi; the +A keeps the
-    # operand positive so that truncation is floor.
+    # Relative angle bin = floor(q_j - q_i + 1/2) mod A with q = angle * A / pi. The floor is
+    # taken of q_j - q_i + A + 1/2, in [0, 2A], so it stays positive (truncation is floor) and
+    # the "mod A" is left to the end: each reference line gets 2A + 1 angle slots, folded then.
+    # Offsetting q_i by the slot block of line i, (i - i0)(2A + 1), makes the floor the row
+    # index (the offset costs ~1e-13 bin of rounding, far below anything physical).
+    slots = 2 * na + 1
+    rows = max(1, _BLOCK_PAIRS // n)  # small blocks keep the temporaries in cache (and off mmap)
     q = np.arctan2(uy, ux) * (na / math.pi)
     q_shift = q + (na + 0.5)
+    q_ref = q - slots * (np.arange(n) % rows)
 
-    # Difference arrays of all histograms, distance-major: acc[k, i * A + angle bin]. Blocks of
-    # reference lines fill their columns; one running sum down k then resolves every histogram.
+    # Difference arrays of all histograms, distance-major: acc[k, i * (2A + 1) + angle slot].
+    # Blocks of reference lines fill their columns; one running sum down k resolves them all.
     stride = nd + 2  # D bins plus two spill cells, as indices k + 1 reach D + 1
-    acc = np.empty((stride, n * na))
-    rows = max(1, _BLOCK_PAIRS // n)  # small blocks keep the temporaries in cache (and off mmap)
+    acc = np.empty((stride, n * slots))
     length_tile = np.tile(length, min(rows, n))
     for i0 in range(0, n, rows):
         i1 = min(n, i0 + rows)
-        block = _block_differences(coef[i0:i1], pts, q[i0:i1], q_shift, length_tile, i0, na, nd)
-        acc[:, i0 * na : i1 * na] = block.reshape(-1, stride).T
+        block = _block_differences(
+            coef[i0:i1], pts, q_ref[i0:i1], q_shift, length_tile, i0, slots, nd
+        )
+        acc[:, i0 * slots : i1 * slots] = block.reshape(-1, stride).T
     for k in range(1, nd):
         acc[k] += acc[k - 1]
-    hist = np.ascontiguousarray(acc[:nd].reshape(nd, n, na).transpose(1, 2, 0))
+    by_slot = acc[:nd].reshape(nd, n, slots)
+    folded = by_slot[:, :, :na] + by_slot[:, :, na : 2 * na]  # slot s is angle bin s mod A
+    folded[:, :, 0] += by_slot[:, :, 2 * na]
+    hist = np.ascontiguousarray(folded.transpose(1, 2, 0))
     np.maximum(hist, 0.0, out=hist)  # rounding noise of the running sum
 
     # step 4: optional blur by the expected angle and distance errors, then normalise.
@@ -182,13 +195,13 @@ def _block_differences(
     q_shift: np.ndarray,
     length_tile: np.ndarray,
     i0: int,
-    na: int,
+    slots: int,
     nd: int,
 ) -> np.ndarray:
-    """Difference arrays ``(c * A * (D + 2),)`` of reference lines i0 .. i0 + c - 1.
+    """Difference arrays ``(c * (2A + 1) * (D + 2),)`` of reference lines i0 .. i0 + c - 1.
 
-    Layout ``[(i - i0) * A + angle bin, k]``; a running sum over k of each row gives the
-    un-normalised histogram row (its first D cells).
+    Layout ``[(i - i0) * (2A + 1) + angle slot, k]``; a running sum over k of each row gives
+    the un-normalised histogram row of that slot (its first D cells).
     """
     c, n = coef.shape[0], pts.shape[1] // 2
     stride = nd + 2
@@ -199,15 +212,8 @@ def _block_differences(
     span = lh[1] - lh[0]
     span.ravel()[i0 :: n + 1] = np.inf  # a line does not describe itself: density 0
 
-    # step 1: the scatter row of each pair, ((i - i0) * A + relative angle bin) * stride.
-    row = (q_shift[None, :] - q_ref[:, None]).astype(np.intp)
-    if na & (na - 1) == 0:
-        row &= na - 1
-    else:
-        row %= na
-    row += (na * np.arange(c))[:, None]
-    row *= stride
-    row = row.ravel()
+    # step 1: the scatter row of each pair, (i - i0) * (2A + 1) + angle slot, before its floor.
+    row = (q_shift[None, :] - q_ref[:, None]).ravel()
 
     # step 2: (near-)parallel pairs put their whole length at the bin of their mid-point.
     parallel = span <= PARALLEL_SPAN_BINS
@@ -217,13 +223,14 @@ def _block_differences(
         span.ravel()[whole] = np.inf  # and nothing through the spread path below
         keep = (mid >= 0) & (mid < nd)
         whole, mid = whole[keep], mid[keep]
-        iw = mid.astype(np.intp) + row[whole]
+        iw = mid.astype(np.intp) + row[whole].astype(np.intp) * stride
         lw = length_tile[whole]
 
     # step 3: spans clipped to [0, D) as [a, b); per pair the exact amounts of its first bin ka
     # and last bin kb and the constant density of the interior bins, written as differences:
     # +first at ka, inner - first at ka + 1, last - inner at kb, -last at kb + 1.
-    np.clip(lh, 0.0, float(nd), out=lh)
+    np.maximum(lh[0], 0.0, out=lh[0])
+    np.minimum(lh[1], float(nd), out=lh[1])
     sel = np.flatnonzero(lh[1] > lh[0])
     m = sel.size
     ab = np.empty((2, m))
@@ -249,13 +256,13 @@ def _block_differences(
     idx = np.empty((2, 2, m), dtype=np.intp)
     ik = idx[0]
     ik[...] = k
-    ik += row[sel]
+    ik += row[sel].astype(np.intp) * stride
     np.add(ik, 1, out=idx[1])
     flat_idx, flat_wts = idx.ravel(), wts.ravel()
     if whole is not None and whole.size:
         flat_idx = np.concatenate((flat_idx, iw, iw + 1))
         flat_wts = np.concatenate((flat_wts, lw, -lw))
-    acc = np.bincount(flat_idx, weights=flat_wts, minlength=c * na * stride)
+    acc = np.bincount(flat_idx, weights=flat_wts, minlength=c * slots * stride)
     return acc.astype(np.float64, copy=False)
 
 

@@ -180,6 +180,8 @@ def test_empty_set_and_bad_shapes():
         pairwise_histograms(np.zeros((3, 3)))
     with pytest.raises(ValueError):
         pairwise_histograms(np.zeros((3, 4)), blur=(-1.0, 0.0))
+    with pytest.raises(ValueError):
+        pairwise_histograms(np.array([[0.0, 0.0, np.nan, 1.0]]))
 
 
 # ---------------------------------------------------------------- invariances
