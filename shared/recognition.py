@@ -492,8 +492,11 @@ def build_database(
     k_hi = math.floor(math.log(params.scale_max) / math.log(ratio) + 1e-9)
     scales = ratio ** np.arange(k_lo, k_hi + 1, dtype=np.float64)
 
-    sq, entry_of, line_of, entry_lines = [], [], [], []
-    kept_scales = []
+    sq: list[np.ndarray] = []
+    entry_of: list[np.ndarray] = []
+    line_of: list[np.ndarray] = []
+    entry_lines: list[np.ndarray] = []
+    kept_scales: list[float] = []
     for s in scales:
         scaled, idx = clip_lines(scale_lines(lines, ref, s), image_size_px, params.min_length_px)
         if len(idx) < 2:
@@ -771,8 +774,8 @@ def hough_position(
     sig = np.sqrt(np.maximum(cov_g[:, 0, 0], cov_g[:, 1, 1]))
     r = int(np.clip(math.ceil(3.0 * float(np.median(sig)) / cell), 1, params.hough_radius_cells))
     off = np.arange(-r, r + 1)
-    ox, oy = np.meshgrid(off, off, indexing="xy")
-    ox, oy = ox.ravel(), oy.ravel()
+    grid_x, grid_y = np.meshgrid(off, off, indexing="xy")
+    ox, oy = grid_x.ravel(), grid_y.ravel()
     cx = np.floor((mu[:, 0] - x0) / cell).astype(np.intp)
     cy = np.floor((mu[:, 1] - y0) / cell).astype(np.intp)
     gx = cx[:, None] + ox[None, :]

@@ -1,0 +1,440 @@
+"""Local navigation (paper §3.2): three recognition jobs → three control signals → node reached.
+
+One control step:
+
+1. :func:`job_angles` — the out-of-plane view angles of this step, (−a, 0, +a) with a from the
+   coarse-to-fine state.
+2. Three :func:`shared.recognition.run_job` calls, one per angle, each on the model database
+   of that angle (separable: a worker pool runs them on other processes).
+3. :func:`combine` — out-of-plane orientation from the three scores b−, b0, b+ (Eq. 3/4 with
+   the parabola b = f(a) through the three samples), then position and scale from the best-
+   scoring job, giving the signals
+
+       U_X = λ · (a_p − 1)        a_p = 1 / scale, the paper's d/p scale (forward when behind)
+       U_Y = −μ · a_est           a_est > 0 when the robot is LEFT of the node (move right)
+       U_θ = ν · (x_m − x_s)      scene right of the model → the robot turned left → turn right
+
+   in robot-frame velocity units (vx, vy in m/s, ω in rad/s; robot x forward, y left).
+4. :func:`node_reached` — all three below their thresholds, at the finest view angle.
+
+Signs, checked against renders: a model rotated by +a about the vertical (counter-clockwise
+from above, :func:`shared.recognition.rotate_model`) is what a camera displaced to the left,
+facing the model's centroid, sees; the scene is then best matched at +a. A robot behind the
+node sees the scene smaller (scale < 1, a_p > 1).
+
+Gains. λ = k_x·Z and μ = k_y·Z turn normalised errors into metres per second with Z the depth
+of the model's 3D centroid (the stereo model knows it; the control law itself never measures
+the distance to the scene): 1/scale − 1 ≈ ΔX / Z and the out-of-plane angle ≈ ΔY / Z, so the
+rates k are in 1/s. ν = k_θ / f.
+
+Coupling (DESIGN §4 study). Heading leaks into the out-of-plane scores and a pure sideways
+offset reads 20–45 % small. The loops are arranged so that they agree: the heading loop turns
+the robot to face the model (x_s → x_m), which is exactly the "orbit" pose the rotated models
+depict, so the out-of-plane reading is cleanest once the heading loop has settled. The lateral
+loop is therefore gated — U_Y is held at zero and the coarse-to-fine level frozen while
+|x_m − x_s| exceeds `heading_gate_px` (heading first) — and a reading that is small only slows
+the lateral loop, it does not move its fixed point. At the node all three errors vanish
+together.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from shared.camera import StereoRig
+from shared.perturbation import PerturbationProfile
+from shared.recognition import (
+    DatabaseParams,
+    RecognitionParams,
+    RecognitionResult,
+    ScaledModelDatabase,
+    build_model_database,
+    prepare_scene,
+    run_job,
+)
+
+# ------------------------------------------------------------------------------------------
+# Parameters, state, outputs
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControlGains:
+    """Proportional gains of the three loops and the command limits (DESIGN §3 base)."""
+
+    #: U_X = lambda_mps · (a_p − 1) [m/s per unit of relative scale error]
+    lambda_mps: float = 4.0
+    #: U_Y = −mu_mps_per_rad · a_est [m/s per rad of out-of-plane angle]
+    mu_mps_per_rad: float = 4.0
+    #: U_θ = nu_radps_per_px · (x_m − x_s) [rad/s per px]
+    nu_radps_per_px: float = 0.005
+    max_speed_mps: float = 0.4
+    max_omega_radps: float = 0.5
+
+    @staticmethod
+    def for_depth(
+        depth_m: float, *, rate_x: float = 1.0, rate_y: float = 1.0, rate_theta: float = 2.5,
+        focal_px: float = 500.0, max_speed_mps: float = 0.4, max_omega_radps: float = 0.5,
+    ) -> ControlGains:
+        """Gains giving the loops the rates (1/s) for a model whose centroid is `depth_m` deep."""
+        return ControlGains(rate_x * depth_m, rate_y * depth_m, rate_theta / focal_px,
+                            max_speed_mps, max_omega_radps)
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Node reached when every estimate is within these (paper: all constraints below)."""
+
+    #: |a_p − 1| (≈ |ΔX| / Z: 0.006 is 2.4 cm at 4 m)
+    scale: float = 0.006
+    #: |out-of-plane angle| at the finest level [deg] (0.2° is 1.5 cm at 4 m, read small)
+    out_of_plane_deg: float = 0.2
+    #: |x_m − x_s| [px] (2 px is 0.23° at f = 500 px)
+    position_px: float = 2.0
+
+
+@dataclass(frozen=True)
+class NavigatorParams:
+    """Coarse-to-fine out-of-plane schedule, the heading gate and the loops."""
+
+    #: coarse-to-fine view angles: start at a_max, halve while b0 is the largest, down to a_min.
+    #: a_min = 1° measured: a parabola through ±0.5° was biased and unstable under the paper
+    #: noise, ±1° gave σ ≈ 0.15–0.2° with the right sign, ±1.5–2° flatter (reads smaller).
+    a_max_deg: float = 3.0
+    a_min_deg: float = 1.0
+    #: at a level finer than a_max, go back up (×2) after this many steps without b0 on top
+    regrow_after: int = 3
+    #: U_Y waits (and the level stays) while |x_m − x_s| exceeds this [px]
+    heading_gate_px: float = 15.0
+    #: gains from the model's centroid depth (rates below) instead of `gains`
+    schedule_gains: bool = True
+    rate_x: float = 1.0
+    #: twice rate_x: under noise the out-of-plane angle reads about half the orbit angle
+    rate_y: float = 2.0
+    rate_theta: float = 2.5
+    gains: ControlGains = field(default_factory=ControlGains)
+    thresholds: Thresholds = field(default_factory=Thresholds)
+
+
+@dataclass(frozen=True)
+class NavigatorState:
+    """Coarse-to-fine state carried from step to step."""
+
+    a_deg: float = 3.0
+    #: consecutive steps at this level without b0 the largest
+    off_peak_steps: int = 0
+    steps: int = 0
+
+    @staticmethod
+    def initial(params: NavigatorParams) -> NavigatorState:
+        return NavigatorState(a_deg=params.a_max_deg)
+
+
+@dataclass(frozen=True)
+class OutOfPlaneEstimate:
+    """The out-of-plane step: scores (b−, b0, b+) at (−a, 0, +a) and the signed estimate."""
+
+    a_deg: float
+    scores: tuple[float, float, float]
+    #: signed angle of the best-matching model view [deg]; > 0: robot left of the node
+    angle_deg: float
+    #: True at the finest level with b0 the largest (the parabola vertex was used)
+    fine: bool
+    #: curvature of the parabola, −b'' [1/deg²] (≤ 0: not a peak; small: a flat top)
+    curvature_per_deg2: float
+    #: the odd signal b+ − b− (robust under noise)
+    odd: float
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """What one step measured (the three constraints)."""
+
+    out_of_plane: OutOfPlaneEstimate
+    #: scene size / model size of the best job (the paper's a_p is its inverse)
+    scale: float
+    #: x_m − x_s [px]
+    dx_px: float
+    best_angle_deg: float
+    trusted: bool
+    confidence: float
+
+    @property
+    def scale_error(self) -> float:
+        """a_p − 1 = 1/scale − 1 (≈ ΔX / Z; > 0 when the robot is behind the node)."""
+        return 1.0 / self.scale - 1.0
+
+
+@dataclass(frozen=True)
+class ControlSignals:
+    """Robot-frame velocity command: vx forward [m/s], vy left [m/s], ω counter-clockwise
+    [rad/s] (U_X, U_Y, U_θ), saturated to the gains' limits."""
+
+    u_x_mps: float
+    u_y_mps: float
+    u_theta_radps: float
+
+    @staticmethod
+    def zero() -> ControlSignals:
+        return ControlSignals(0.0, 0.0, 0.0)
+
+
+# ------------------------------------------------------------------------------------------
+# The pure step functions
+# ------------------------------------------------------------------------------------------
+
+
+def job_angles(state: NavigatorState) -> tuple[float, float, float]:
+    """The out-of-plane view angles (deg) of this step's three jobs: (−a, 0, +a)."""
+    return (-state.a_deg, 0.0, state.a_deg)
+
+
+def parabola_vertex(a_deg: float, b_minus: float, b0: float, b_plus: float) -> tuple[float, float]:
+    """Vertex and curvature of b = f(a) through (−a, b−), (0, b0), (a, b+) (DESIGN §4).
+
+    Returns (vertex a_p [deg], curvature −f'' [1/deg²]); the vertex is NaN when the three
+    points do not make a peak (curvature ≤ 0). With b0 the largest, |a_p| ≤ a/2.
+    """
+    curv = (2.0 * b0 - b_plus - b_minus) / (a_deg * a_deg)
+    if curv <= 0.0:
+        return math.nan, curv
+    return a_deg * (b_plus - b_minus) / (2.0 * (2.0 * b0 - b_plus - b_minus)), curv
+
+
+def out_of_plane(
+    results: Sequence[RecognitionResult], state: NavigatorState, params: NavigatorParams
+) -> tuple[OutOfPlaneEstimate, NavigatorState]:
+    """Eq. 3/4: the signed out-of-plane estimate and the next coarse-to-fine level.
+
+    Coarse levels (a > a_min): b0 on top → estimate 0 and halve a (not below a_min); b− or
+    b+ on top → ∓a. Finest level: b0 on top → the parabola vertex; otherwise ∓a_min.
+    A level that keeps missing b0 `regrow_after` steps in a row doubles (up to a_max).
+    """
+    bm, b0, bp = (float(r.score) for r in results)
+    a = state.a_deg
+    vertex, curv = parabola_vertex(a, bm, b0, bp)
+    at_min = a <= params.a_min_deg + 1e-9
+    top = int(np.argmax([bm, b0, bp]))
+    if top == 1:
+        fine = at_min
+        angle = vertex if at_min else 0.0
+        next_a = a if at_min else max(0.5 * a, params.a_min_deg)
+        off = 0
+    else:
+        fine = False
+        angle = -a if top == 0 else a
+        off = state.off_peak_steps + 1
+        next_a = a
+        if off >= params.regrow_after and a < params.a_max_deg - 1e-9:
+            next_a, off = min(2.0 * a, params.a_max_deg), 0
+    est = OutOfPlaneEstimate(a, (bm, b0, bp), float(angle), fine, float(curv), bp - bm)
+    return est, replace(state, a_deg=next_a, off_peak_steps=off)
+
+
+def combine(
+    results: Sequence[RecognitionResult],
+    state: NavigatorState,
+    params: NavigatorParams,
+    gains: ControlGains | None = None,
+) -> tuple[ControlSignals, Estimates, NavigatorState]:
+    """The three jobs at (−a, 0, +a) → control signals, estimates and the next state.
+
+    Position and scale come from the job with the best score (the rotated model that best
+    matches). An untrusted best job stops the robot and leaves the state as it was.
+    """
+    if len(results) != 3:
+        raise ValueError(f"need the results at (-a, 0, +a), got {len(results)}")
+    gains = gains or params.gains
+    oop, next_state = out_of_plane(results, state, params)
+    best = max(results, key=lambda r: r.score)
+    est = Estimates(oop, float(best.scale), float(best.dx_px), float(best.angle_deg),
+                    bool(best.trusted), float(best.confidence))
+    stepped = replace(next_state, steps=state.steps + 1)
+    if not best.trusted or not math.isfinite(est.dx_px):
+        return ControlSignals.zero(), est, replace(state, steps=state.steps + 1)
+    # step: the heading loop always runs; the lateral loop waits for the heading (gate)
+    u_theta = gains.nu_radps_per_px * est.dx_px
+    u_x = gains.lambda_mps * est.scale_error
+    gated = abs(est.dx_px) > params.heading_gate_px
+    if gated:
+        u_y = 0.0
+        stepped = replace(state, steps=state.steps + 1)  # freeze the level
+    else:
+        u_y = -gains.mu_mps_per_rad * math.radians(oop.angle_deg)
+    sig = ControlSignals(
+        _clip(u_x, gains.max_speed_mps), _clip(u_y, gains.max_speed_mps),
+        _clip(u_theta, gains.max_omega_radps),
+    )
+    return sig, est, stepped
+
+
+def node_reached(estimates: Estimates, thresholds: Thresholds) -> bool:
+    """All three constraints below their thresholds, at the finest out-of-plane level."""
+    oop = estimates.out_of_plane
+    return bool(
+        estimates.trusted
+        and oop.fine
+        and abs(oop.angle_deg) <= thresholds.out_of_plane_deg
+        and abs(estimates.scale_error) <= thresholds.scale
+        and abs(estimates.dx_px) <= thresholds.position_px
+    )
+
+
+def _clip(v: float, limit: float) -> float:
+    return float(min(max(v, -limit), limit))
+
+
+# ------------------------------------------------------------------------------------------
+# The navigator: model databases per angle (cached) + the step functions
+# ------------------------------------------------------------------------------------------
+
+
+class DatabaseCache:
+    """Scaled model databases keyed by (model key, angle in millidegrees); LRU-bounded."""
+
+    def __init__(self, max_entries: int = 64) -> None:
+        self._max = max_entries
+        self._items: OrderedDict[tuple[Hashable, int], ScaledModelDatabase] = OrderedDict()
+
+    def get(self, key: Hashable, angle_deg: float, build: Any) -> ScaledModelDatabase:
+        k = (key, int(round(angle_deg * 1000)))
+        db = self._items.get(k)
+        if db is None:
+            db = build()
+            self._items[k] = db
+            while len(self._items) > self._max:
+                self._items.popitem(last=False)
+        else:
+            self._items.move_to_end(k)
+        return db
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+@dataclass(frozen=True)
+class NavigationStep:
+    """One control step. The first five fields match `shared.navigation.LocalStep`."""
+
+    vx_mps: float
+    vy_mps: float
+    omega_radps: float
+    reached: bool
+    info: dict[str, Any]
+    signals: ControlSignals
+    estimates: Estimates
+    results: tuple[RecognitionResult, RecognitionResult, RecognitionResult]
+    state: NavigatorState
+
+
+class LocalNavigator:
+    """Drives towards one reference model: `begin` (or `set_model`), then `step` per scene.
+
+    For a worker pool, use the pieces: `job_angles()` and `database(angle)` to dispatch three
+    `recognition.run_job` calls, then `finish(results)`.
+    """
+
+    def __init__(
+        self,
+        params: NavigatorParams | None = None,
+        *,
+        rig: StereoRig | None = None,
+        database_params: DatabaseParams | None = None,
+        recognition_params: RecognitionParams | None = None,
+        cache: DatabaseCache | None = None,
+        rng: np.random.Generator | None = None,
+        profile: PerturbationProfile | None = None,
+    ) -> None:
+        self.params = params or NavigatorParams()
+        self.rig = rig or StereoRig()
+        self.database_params = database_params or DatabaseParams()
+        self.recognition_params = recognition_params or RecognitionParams()
+        self.cache = cache if cache is not None else DatabaseCache()
+        self._rng = rng
+        self._profile = profile
+        self._segments: np.ndarray | None = None
+        self._key: Hashable = None
+        self.state = NavigatorState.initial(self.params)
+        self.gains = self.params.gains
+
+    # -- the reference model ---------------------------------------------------------------
+
+    def begin(self, node: Any, view: int) -> None:
+        """Take model `view` of a `shared.topomap.Node` as the reference."""
+        self.set_model(node.models[view].segments_cam_m, key=(node.id, view))
+
+    def set_model(self, segments_cam_m: np.ndarray, key: Hashable = None) -> None:
+        """Take a 3D stereo edge model (N, 2, 3) m as the reference; reset the state."""
+        seg = np.asarray(segments_cam_m, dtype=np.float64)
+        self._segments = seg
+        self._key = key if key is not None else id(seg)
+        self.state = NavigatorState.initial(self.params)
+        if self.params.schedule_gains and len(seg):
+            depth = float(seg.reshape(-1, 3).mean(axis=0)[2])
+            p = self.params
+            self.gains = ControlGains.for_depth(
+                depth, rate_x=p.rate_x, rate_y=p.rate_y, rate_theta=p.rate_theta,
+                focal_px=self.rig.fx_px, max_speed_mps=p.gains.max_speed_mps,
+                max_omega_radps=p.gains.max_omega_radps,
+            )
+        else:
+            self.gains = self.params.gains
+
+    def database(self, angle_deg: float) -> ScaledModelDatabase:
+        """The scaled model database of the reference model at `angle_deg` (cached)."""
+        if self._segments is None:
+            raise RuntimeError("no reference model: call begin() or set_model() first")
+        seg = self._segments
+        return self.cache.get(self._key, angle_deg, lambda: build_model_database(
+            seg, angle_deg, self.database_params, rig=self.rig, rng=self._rng,
+            profile=self._profile))
+
+    def precompute(self) -> None:
+        """Build every database the coarse-to-fine schedule can ask for."""
+        a = self.params.a_max_deg
+        angles = {0.0}
+        while True:
+            angles |= {a, -a}
+            if a <= self.params.a_min_deg + 1e-9:
+                break
+            a = max(0.5 * a, self.params.a_min_deg)
+        for ang in sorted(angles):
+            self.database(ang)
+
+    # -- one step ----------------------------------------------------------------------------
+
+    def job_angles(self) -> tuple[float, float, float]:
+        return job_angles(self.state)
+
+    def finish(self, results: Sequence[RecognitionResult]) -> NavigationStep:
+        """Combine the three jobs of this step into a command; advance the state."""
+        sig, est, new_state = combine(results, self.state, self.params, self.gains)
+        reached = node_reached(est, self.params.thresholds)
+        self.state = new_state
+        info = {
+            "a_deg": est.out_of_plane.a_deg,
+            "scores": est.out_of_plane.scores,
+            "out_of_plane_deg": est.out_of_plane.angle_deg,
+            "scale": est.scale,
+            "dx_px": est.dx_px,
+            "trusted": est.trusted,
+            "confidence": est.confidence,
+        }
+        if reached:
+            sig = ControlSignals.zero()
+        r0, r1, r2 = results
+        return NavigationStep(sig.u_x_mps, sig.u_y_mps, sig.u_theta_radps, reached, info,
+                              sig, est, (r0, r1, r2), new_state)
+
+    def step(self, scene_lines_px: np.ndarray) -> NavigationStep:
+        """Recognise the scene at the three angles (in process) and combine."""
+        angles = self.job_angles()
+        dbs = [self.database(a) for a in angles]
+        scene = prepare_scene(scene_lines_px, dbs[0].pgh, self.recognition_params.max_scene_lines)
+        return self.finish([run_job(scene, db, self.recognition_params) for db in dbs])

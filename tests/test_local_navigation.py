@@ -1,0 +1,236 @@
+"""Local navigation: out-of-plane coarse-to-fine, the three control signals, node reached."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shared import local_navigation as LN
+from shared import recognition as R
+from shared.geometry import Pose2D, compose, relative_pose
+from shared.perturbation import profile
+from tests.synthetic_scene import (
+    model_segments,
+    noisy_model,
+    noisy_view,
+    synthetic_world,
+    view_lines,
+)
+
+NODE = Pose2D(0.0, 0.0, 0.0)
+PARAMS = LN.NavigatorParams()
+
+
+@pytest.fixture(scope="module")
+def world() -> np.ndarray:
+    return synthetic_world(0)
+
+
+@pytest.fixture(scope="module")
+def navigator(world: np.ndarray) -> LN.LocalNavigator:
+    nav = LN.LocalNavigator()
+    nav.set_model(model_segments(world, NODE), key="node0")
+    nav.precompute()
+    return nav
+
+
+def results_at(nav: LN.LocalNavigator, scene: np.ndarray,
+               state: LN.NavigatorState) -> list[R.RecognitionResult]:
+    prepared = R.prepare_scene(scene, nav.database(0.0).pgh)
+    return [R.run_job(prepared, nav.database(a)) for a in LN.job_angles(state)]
+
+
+def signals_at(nav: LN.LocalNavigator, world: np.ndarray, pose: Pose2D, a_deg: float
+               ) -> tuple[LN.ControlSignals, LN.Estimates, LN.NavigatorState]:
+    state = LN.NavigatorState(a_deg=a_deg)
+    return LN.combine(results_at(nav, view_lines(world, pose), state), state, PARAMS, nav.gains)
+
+
+def fake(score: float) -> R.RecognitionResult:
+    """A trusted result with a given score, at the model reference point, scale 1."""
+    z = np.zeros(0)
+    return R.RecognitionResult(
+        angle_deg=0.0, entry_scales=np.ones(1), entry_scores=np.array([score]), best_entry=0,
+        score=score, floor=0.8, margin=0.5, model_lines=z.astype(int), scene_lines=z.astype(int),
+        label_scores=z, initial_scale=1.0, scale=1.0, position_px=np.array([320.0, 240.0]),
+        model_reference_px=np.array([320.0, 240.0]), n_position_votes=100,
+        position_support=0.9, n_scale_votes=50, scale_support=0.9, n_lines=50,
+        confidence=1.0, trusted=True)
+
+
+# -- the out-of-plane step, pure -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("a0", [-0.4, 0.0, 0.13, 0.45])
+def test_parabola_vertex_of_a_quadratic(a0: float) -> None:
+    def f(a: float) -> float:
+        return 0.97 - 0.02 * (a - a0) ** 2
+
+    vertex, curv = LN.parabola_vertex(1.0, f(-1.0), f(0.0), f(1.0))
+    assert vertex == pytest.approx(a0, abs=1e-12)
+    assert curv == pytest.approx(0.04)
+
+
+def test_parabola_without_a_peak_has_no_vertex() -> None:
+    vertex, curv = LN.parabola_vertex(1.0, 0.9, 0.9, 0.95)
+    assert math.isnan(vertex) and curv < 0
+
+
+def test_coarse_to_fine_schedule() -> None:
+    s = LN.NavigatorState.initial(PARAMS)
+    assert LN.job_angles(s) == (-3.0, 0.0, 3.0)
+    # b0 on top at a coarse level: no lateral command, halve
+    est, s = LN.out_of_plane([fake(0.90), fake(0.95), fake(0.91)], s, PARAMS)
+    assert est.angle_deg == 0.0 and not est.fine and s.a_deg == 1.5
+    est, s = LN.out_of_plane([fake(0.90), fake(0.95), fake(0.91)], s, PARAMS)
+    assert s.a_deg == 1.0  # not below a_min
+    # at a_min with b0 on top: the parabola vertex
+    est, s = LN.out_of_plane([fake(0.95), fake(0.97), fake(0.96)], s, PARAMS)
+    assert est.fine and s.a_deg == 1.0
+    assert est.angle_deg == pytest.approx(LN.parabola_vertex(1.0, 0.95, 0.97, 0.96)[0])
+    # b+ on top: +a_min (Eq. 4); after `regrow_after` such steps the level doubles
+    for _ in range(PARAMS.regrow_after):
+        est, s = LN.out_of_plane([fake(0.93), fake(0.95), fake(0.96)], s, PARAMS)
+        assert est.angle_deg == 1.0 and not est.fine
+    assert s.a_deg == 2.0 and s.off_peak_steps == 0
+    est, _ = LN.out_of_plane([fake(0.97), fake(0.95), fake(0.93)], s, PARAMS)
+    assert est.angle_deg == -2.0
+
+
+def test_untrusted_best_result_stops_and_keeps_the_state() -> None:
+    bad = [R.RecognitionResult(**{**fake(0.9).as_dict(), "trusted": False}) for _ in range(3)]
+    s = LN.NavigatorState(a_deg=1.5)
+    sig, est, s2 = LN.combine(bad, s, PARAMS)
+    assert sig == LN.ControlSignals.zero() and not est.trusted
+    assert s2.a_deg == 1.5 and s2.steps == 1
+
+
+def test_combine_needs_three_results() -> None:
+    with pytest.raises(ValueError):
+        LN.combine([fake(0.9)], LN.NavigatorState(), PARAMS)
+
+
+# -- the three control signals from renders ---------------------------------------------------
+
+
+def test_behind_the_node_moves_forward(navigator: LN.LocalNavigator, world: np.ndarray) -> None:
+    sig, est, _ = signals_at(navigator, world, Pose2D(-0.3, 0.0, 0.0), 1.0)
+    assert est.scale < 0.97 and sig.u_x_mps > 0.05
+    sig, est, _ = signals_at(navigator, world, Pose2D(0.3, 0.0, 0.0), 1.0)
+    assert est.scale > 1.03 and sig.u_x_mps < -0.05
+
+
+@pytest.mark.parametrize("a_deg", [1.5, 1.0])
+def test_left_of_the_node_moves_right(navigator: LN.LocalNavigator, world: np.ndarray,
+                                      a_deg: float) -> None:
+    sig, est, _ = signals_at(navigator, world, Pose2D(0.0, 0.1, 0.0), a_deg)
+    assert est.out_of_plane.angle_deg > 0 and sig.u_y_mps < -0.02
+    sig, est, _ = signals_at(navigator, world, Pose2D(0.0, -0.1, 0.0), a_deg)
+    assert est.out_of_plane.angle_deg < 0 and sig.u_y_mps > 0.02
+
+
+def test_heading_off_turns_back(navigator: LN.LocalNavigator, world: np.ndarray) -> None:
+    sig, est, _ = signals_at(navigator, world, Pose2D(0.0, 0.0, math.radians(2.0)), 1.0)
+    assert est.dx_px == pytest.approx(-500 * math.tan(math.radians(2.0)), abs=2.0)
+    assert sig.u_theta_radps < -0.05
+    sig, _, _ = signals_at(navigator, world, Pose2D(0.0, 0.0, math.radians(-2.0)), 1.0)
+    assert sig.u_theta_radps > 0.05
+
+
+def test_heading_gate_holds_the_lateral_loop(navigator: LN.LocalNavigator,
+                                             world: np.ndarray) -> None:
+    sig, est, state = signals_at(navigator, world, Pose2D(0.0, 0.1, math.radians(4.0)), 1.5)
+    assert abs(est.dx_px) > PARAMS.heading_gate_px
+    assert sig.u_y_mps == 0.0 and state.a_deg == 1.5 and sig.u_theta_radps < 0
+
+
+def test_at_the_node_every_signal_vanishes_and_it_is_reached(
+    navigator: LN.LocalNavigator, world: np.ndarray
+) -> None:
+    sig, est, _ = signals_at(navigator, world, NODE, 1.0)
+    assert abs(sig.u_x_mps) < 1e-3 and abs(sig.u_y_mps) < 1e-3 and abs(sig.u_theta_radps) < 1e-3
+    assert LN.node_reached(est, PARAMS.thresholds)
+    # but not at a coarse level, nor when one constraint is off
+    _, est, _ = signals_at(navigator, world, NODE, 3.0)
+    assert not LN.node_reached(est, PARAMS.thresholds)
+    _, est, _ = signals_at(navigator, world, Pose2D(-0.3, 0.0, 0.0), 1.0)
+    assert not LN.node_reached(est, PARAMS.thresholds)
+
+
+def test_gains_scale_with_the_model_depth(navigator: LN.LocalNavigator) -> None:
+    g = navigator.gains
+    assert g.lambda_mps == pytest.approx(PARAMS.rate_x * 4.18, rel=0.05)
+    assert g.mu_mps_per_rad == pytest.approx(PARAMS.rate_y * 4.18, rel=0.05)
+    assert g.nu_radps_per_px == pytest.approx(PARAMS.rate_theta / 500.0)
+
+
+# -- the navigator --------------------------------------------------------------------------
+
+
+def test_database_cache_reuses_and_evicts() -> None:
+    cache = LN.DatabaseCache(max_entries=2)
+    built: list[float] = []
+
+    def make(a: float):  # type: ignore[no-untyped-def]
+        def build():  # type: ignore[no-untyped-def]
+            built.append(a)
+            return a
+        return build
+
+    assert cache.get("m", 1.0, make(1.0)) == 1.0
+    assert cache.get("m", 1.0, make(9.0)) == 1.0  # cached
+    cache.get("m", 2.0, make(2.0))
+    cache.get("m", 3.0, make(3.0))  # evicts 1.0
+    cache.get("m", 1.0, make(1.0))
+    assert built == [1.0, 2.0, 3.0, 1.0] and len(cache) == 2
+
+
+def test_precompute_builds_every_scheduled_angle(navigator: LN.LocalNavigator) -> None:
+    angles = sorted(k[1] / 1000 for k in navigator.cache._items)
+    assert angles == [-3.0, -1.5, -1.0, 0.0, 1.0, 1.5, 3.0]
+
+
+def test_step_has_the_local_step_fields(navigator: LN.LocalNavigator, world: np.ndarray) -> None:
+    navigator.set_model(navigator._segments, key="node0")  # reset the state, keep the cache
+    out = navigator.step(view_lines(world, NODE))
+    assert {"vx_mps", "vy_mps", "omega_radps", "reached", "info"} <= set(vars(out))
+    assert out.state.steps == 1 and len(out.results) == 3
+
+
+def simulate(nav: LN.LocalNavigator, scene_at, start: Pose2D, steps: int, dt: float = 0.1):  # type: ignore[no-untyped-def]
+    """Integrate robot-frame velocity commands from `start` until the node is reached."""
+    pose = start
+    for k in range(steps):
+        out = nav.step(scene_at(pose))
+        if out.reached:
+            return pose, k
+        pose = compose(pose, Pose2D(out.vx_mps * dt, out.vy_mps * dt, out.omega_radps * dt))
+    return pose, None
+
+
+def test_closed_loop_converges_to_the_node_noise_free(world: np.ndarray) -> None:
+    nav = LN.LocalNavigator()
+    nav.set_model(model_segments(world, NODE))
+    start = compose(NODE, Pose2D(-0.3, 0.1, math.radians(2.0)))
+    pose, k = simulate(nav, lambda p: view_lines(world, p), start, 80)
+    assert k is not None
+    rel = relative_pose(NODE, pose)
+    assert abs(rel.x_m) < 0.05 and abs(rel.y_m) < 0.05
+    assert abs(math.degrees(rel.theta_rad)) < 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_closed_loop_converges_under_paper_noise(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    w = synthetic_world(seed)
+    nav = LN.LocalNavigator()
+    nav.set_model(noisy_model(w, NODE, profile("paper"), rng))
+    start = compose(NODE, Pose2D(-0.3, 0.1, math.radians(2.0)))
+    pose, k = simulate(nav, lambda p: noisy_view(w, p, profile("paper"), rng), start, 150)
+    assert k is not None
+    rel = relative_pose(NODE, pose)
+    assert abs(rel.x_m) < 0.06 and abs(rel.y_m) < 0.05
+    assert abs(math.degrees(rel.theta_rad)) < 0.6
