@@ -1,0 +1,214 @@
+"""Opening Zenoh sessions: the one function every service and test uses (STYLE §2).
+
+``BusSettings.from_env`` reads
+
+  STEREONAV_ZENOH_MODE               ``peer`` (default) or ``client``
+  STEREONAV_ZENOH_CONNECT            comma-separated endpoints, e.g. ``tcp/zenoh:7447``
+  STEREONAV_ZENOH_LISTEN             comma-separated endpoints to listen on
+  STEREONAV_ZENOH_MULTICAST          ``on`` / ``off`` (default ``off``): multicast scouting
+  STEREONAV_ZENOH_CONNECT_TIMEOUT_S  how long a client waits for its router (default 10)
+
+and ``open_session(settings)`` returns a ``zenoh.Session`` to use in a ``with`` block (a process
+that exits with an open session holding callbacks can hang). ``start_router`` runs an embedded
+Zenoh router in this process for the launcher and the tests; tests use loopback endpoints only
+and keep multicast scouting off.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import socket
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+MODES = ("peer", "client")
+_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+_HOST_PORT_RE = re.compile(
+    r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):(\d{1,5})"
+)
+_ENV_PREFIX = "STEREONAV_ZENOH_"
+
+
+class ConfigError(ValueError):
+    """Bus settings that cannot work; the message names the setting and what is wrong."""
+
+
+class BusUnavailableError(RuntimeError):
+    """A session could not be opened (e.g. no router answered in time)."""
+
+
+def validate_endpoint(endpoint: str, *, listen: bool = False) -> str:
+    """Return ``endpoint`` (``proto/host:port``) if well formed, else raise ConfigError."""
+    proto, sep, address = endpoint.partition("/")
+    if not sep or proto not in _PROTOCOLS or not address:
+        raise ConfigError(
+            f"endpoint {endpoint!r}: expected <protocol>/<address> with protocol one of "
+            f"{', '.join(_PROTOCOLS)} (e.g. tcp/127.0.0.1:7447)"
+        )
+    if proto == "unixsock-stream":
+        return endpoint
+    m = _HOST_PORT_RE.fullmatch(address)
+    if m is None:
+        raise ConfigError(f"endpoint {endpoint!r}: expected host:port after {proto}/")
+    port = int(m.group(2))
+    if not (0 if listen else 1) <= port <= 65535:
+        raise ConfigError(f"endpoint {endpoint!r}: port {port} out of range")
+    return endpoint
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """How a service joins the Zenoh network."""
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    connect_timeout_s: float = 10.0
+    """Client mode: how long opening waits for a router before failing (0: fail at once)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"zenoh mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        object.__setattr__(self, "connect", tuple(self.connect))
+        object.__setattr__(self, "listen", tuple(self.listen))
+        for e in self.connect:
+            validate_endpoint(e)
+        for e in self.listen:
+            validate_endpoint(e, listen=True)
+        if self.mode == "client" and not self.connect:
+            raise ConfigError(
+                "zenoh client mode needs at least one router endpoint: set "
+                f"{_ENV_PREFIX}CONNECT (e.g. tcp/127.0.0.1:7447)"
+            )
+        if self.mode == "client" and self.listen:
+            raise ConfigError("zenoh client mode cannot listen: unset the listen endpoints")
+        if not 0 <= self.connect_timeout_s <= 3600:
+            raise ConfigError(f"connect timeout {self.connect_timeout_s} s: expected 0..3600")
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str]) -> BusSettings:
+        """Settings from ``STEREONAV_ZENOH_*`` variables (see the module docstring)."""
+
+        def get(name: str) -> str:
+            return environ.get(_ENV_PREFIX + name, "").strip()
+
+        def endpoints(name: str) -> tuple[str, ...]:
+            return tuple(e.strip() for e in get(name).split(",") if e.strip())
+
+        multicast = get("MULTICAST").lower() or "off"
+        if multicast not in ("on", "off", "true", "false", "1", "0", "yes", "no"):
+            raise ConfigError(f"{_ENV_PREFIX}MULTICAST={multicast!r}: expected on or off")
+        timeout = get("CONNECT_TIMEOUT_S") or "10"
+        try:
+            timeout_s = float(timeout)
+        except ValueError:
+            raise ConfigError(
+                f"{_ENV_PREFIX}CONNECT_TIMEOUT_S={timeout!r}: expected seconds"
+            ) from None
+        try:
+            return cls(
+                mode=get("MODE").lower() or "peer",
+                connect=endpoints("CONNECT"),
+                listen=endpoints("LISTEN"),
+                multicast_scouting=multicast in ("on", "true", "1", "yes"),
+                connect_timeout_s=timeout_s,
+            )
+        except ConfigError as e:
+            raise ConfigError(f"{e} (from {_ENV_PREFIX}* environment variables)") from None
+
+    def to_config(self) -> zenoh.Config:
+        return _config(
+            {
+                "mode": self.mode,
+                "connect/endpoints": list(self.connect),
+                "listen/endpoints": list(self.listen),
+                "scouting/multicast/enabled": self.multicast_scouting,
+                "connect/timeout_ms": round(self.connect_timeout_s * 1000),
+            }
+        )
+
+
+def _config(entries: dict[str, Any]) -> zenoh.Config:
+    conf = zenoh.Config()
+    for key, value in entries.items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def open_session(settings: BusSettings) -> zenoh.Session:
+    """Open a Zenoh session; use it as ``with open_session(settings) as session:``."""
+    try:
+        return zenoh.open(settings.to_config())
+    except zenoh.ZError as e:
+        raise BusUnavailableError(
+            f"cannot open a zenoh {settings.mode} session "
+            f"(connect={list(settings.connect)}, listen={list(settings.listen)}): {e}"
+        ) from None
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free on ``host`` a moment ago (another process may take it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+class Router:
+    """An embedded Zenoh router (a ``router``-mode session) listening on ``endpoint``."""
+
+    def __init__(self, session: zenoh.Session, endpoint: str) -> None:
+        self.session = session
+        self.endpoint = endpoint
+
+    def client_settings(self, **overrides: Any) -> BusSettings:
+        """Settings for a client session of this router."""
+        return BusSettings(mode="client", connect=(self.endpoint,), **overrides)
+
+    def close(self) -> None:
+        self.session.close()
+
+    def __enter__(self) -> Router:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_router(
+    endpoint: str | None = None, *, host: str = "127.0.0.1", attempts: int = 5
+) -> Router:
+    """Run a Zenoh router in this process, on ``endpoint`` or else a free TCP port of ``host``.
+
+    Multicast scouting is off. With no endpoint given, a port taken between choosing it and
+    binding it is retried on another port.
+    """
+    if endpoint is not None:
+        validate_endpoint(endpoint, listen=True)
+    last: Exception | None = None
+    for _ in range(1 if endpoint is not None else attempts):
+        listen = endpoint or f"tcp/{host}:{free_tcp_port(host)}"
+        conf = _config(
+            {
+                "mode": "router",
+                "listen/endpoints": [listen],
+                "scouting/multicast/enabled": False,
+                "scouting/delay": 0,  # nothing to scout: do not wait 0.5 s at open
+            }
+        )
+        try:
+            session = zenoh.open(conf)
+        except zenoh.ZError as e:
+            last = e
+            log.debug("router could not listen on %s: %s", listen, e)
+            continue
+        log.info("embedded zenoh router listening on %s", listen)
+        return Router(session, listen)
+    raise BusUnavailableError(f"cannot start a zenoh router: {last}")
