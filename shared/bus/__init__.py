@@ -13,6 +13,9 @@
   declares a liveliness token and its own job queryable; ``WorkerPool`` (in the controller)
   follows the tokens, spreads jobs round-robin, runs a batch in parallel and re-sends a job
   only when its worker died or timed out.
+
+Importing ``shared.bus`` loads keys, codec and schemas only (no Zenoh); import
+``shared.bus.session`` and ``shared.bus.pool`` where a session is needed.
 """
 
 from shared.bus import codec, keys, schemas  # noqa: F401  (schemas registers the messages)
