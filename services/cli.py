@@ -1,0 +1,99 @@
+"""The `stereonav` command line: thin argument parsing over the library and services."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def _progress_bar(desc: str, total: int | None = None):
+    bar = tqdm(total=total, desc=desc, unit="node", file=sys.stderr, dynamic_ncols=True)
+
+    def update(done: int, total_: int) -> None:
+        bar.total = total_
+        bar.n = done
+        bar.refresh()
+
+    return bar, update
+
+
+def cmd_map_build(args: argparse.Namespace) -> int:
+    from services.mapbuild import build_map
+    from shared.topomap import save_map
+
+    bar, update = _progress_bar("exploring")
+    with bar:
+        tmap = build_map(args.world_seed, args.profile, jobs=args.jobs, progress=update)
+    save_map(tmap, args.out)
+    s = tmap.summary()
+    print(f"wrote {args.out}: {s['nodes']} nodes × {s['models_per_node']} models, "
+          f"{s['edges']} edges, world of {s['segments']} segments")
+    return 0
+
+
+def cmd_map_info(args: argparse.Namespace) -> int:
+    from shared.topomap import load_map
+
+    s = load_map(args.path).summary()
+    if args.json:
+        print(json.dumps(s, indent=2))
+    else:
+        for k, v in s.items():
+            print(f"{k:>22}: {v}")
+    return 0
+
+
+def cmd_map_show(args: argparse.Namespace) -> int:
+    from services.figures import draw_map
+    from shared.topomap import load_map
+    from shared.world import generate_world
+
+    tmap = load_map(args.path)
+    world = generate_world(int(tmap.meta.get("world_seed", 0)))
+    draw_map(tmap, world, args.png)
+    print(f"wrote {args.png}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="stereonav", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    m = sub.add_parser("map", help="build, inspect and draw topological maps")
+    msub = m.add_subparsers(dest="map_command", required=True)
+    b = msub.add_parser("build", help="explore a seeded world into a 72-node map")
+    b.add_argument("--world-seed", type=int, default=0)
+    b.add_argument("--out", type=Path, required=True)
+    b.add_argument("--profile", default="paper", choices=("none", "paper", "double"))
+    b.add_argument("--jobs", type=int, default=None, help="capture processes (default: 2)")
+    b.set_defaults(func=cmd_map_build)
+    i = msub.add_parser("info", help="summarise a map file")
+    i.add_argument("path", type=Path)
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_map_info)
+    s = msub.add_parser("show", help="draw the floor plan, nodes and edges (Figure 7)")
+    s.add_argument("path", type=Path)
+    s.add_argument("--png", type=Path, required=True)
+    s.set_defaults(func=cmd_map_show)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from shared.topomap import MapFormatError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MapFormatError as e:
+        print(f"stereonav: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""Building, caching and loading the default map: the one place that knows how.
+
+The planner service, the CLI and the evaluation all get their map through here, so the
+cache key (world seed, perturbation profile, map-format version) is defined once.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from shared.exploration import exploration_path, explore
+from shared.perturbation import profile as perturbation_profile
+from shared.topomap import FORMAT_VERSION, TopologicalMap, load_map, save_map
+from shared.world import generate_world
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("STEREONAV_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "stereonav"
+    )
+    return Path(base)
+
+
+def cached_map_path(world_seed: int, profile: str) -> Path:
+    return cache_dir() / f"map-world{world_seed}-{profile}-v{FORMAT_VERSION}.snmap"
+
+
+def build_map(
+    world_seed: int = 0,
+    profile: str = "paper",
+    *,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TopologicalMap:
+    """Explore the seeded world; the per-node model capture runs on `jobs` processes."""
+    world = generate_world(world_seed)
+    prof = perturbation_profile(profile)
+    jobs = jobs or min(2, os.cpu_count() or 1)
+    path = exploration_path(world)
+    if jobs <= 1:
+        return explore(world, path, profile=prof, seed=world_seed, progress=progress)
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(jobs) as pool:
+        def run(fn, args_list):
+            return pool.imap(_star, [(fn, a) for a in args_list])
+
+        return explore(world, path, profile=prof, seed=world_seed, progress=progress,
+                       map_nodes=run)
+
+
+def _star(fn_args):
+    fn, args = fn_args
+    return fn(*args)
+
+
+def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
+    """The map at `map_path`, or the cached default map (built and cached on first use)."""
+    if map_path:
+        return load_map(map_path)
+    path = cached_map_path(world_seed, profile)
+    if path.exists():
+        try:
+            return load_map(path)
+        except Exception:  # a corrupt cache entry is rebuilt, never trusted
+            path.unlink(missing_ok=True)
+    tmap = build_map(world_seed, profile, progress=progress)
+    save_map(tmap, path)
+    return tmap

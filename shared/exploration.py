@@ -1,0 +1,173 @@
+"""Exploration (paper §3.1): drive a predefined path, stop at nodes, learn 12 stereo models each.
+
+The robot follows a predefined path that covers most of the free space, stopping at
+`n_nodes` points spaced uniformly along it. It drives on odometry, so the node poses it
+stores are its *beliefs*, drifting from the truth as the base's actuation noise adds up; the
+true capture poses are kept beside them for evaluation. At each node the head pans through
+12 directions and a 3D stereo edge model is triangulated per direction (sources 1–8).
+
+Edges join consecutive path nodes and nodes within `edge_radius_m` that see each other.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.camera import StereoRig, pan_angles_rad
+from shared.geometry import Pose2D, world_to_robot
+from shared.holonomic_base import BaseParams, HolonomicBase
+from shared.perturbation import PerturbationProfile, true_rig
+from shared.perturbation import profile as perturbation_profile
+from shared.sensing import capture_model
+from shared.topomap import Node, StereoModel, TopologicalMap
+from shared.world import World
+
+
+@dataclass(frozen=True)
+class ExplorationParams:
+    n_nodes: int = 72
+    views_per_node: int = 12
+    edge_radius_m: float = 1.6
+    #: distance to the next node under which the explorer counts it reached (odometry)
+    arrive_tol_m: float = 0.01
+
+
+def resample_polyline(points_m: np.ndarray, n: int) -> np.ndarray:
+    """`n` points spaced uniformly by arc length along a (P, 2) polyline, ends included."""
+    p = np.asarray(points_m, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    targets = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(targets, s, p[:, 0]), np.interp(targets, s, p[:, 1])], axis=1)
+
+
+def drive_to(base: HolonomicBase, target_xy_m: np.ndarray, heading_rad: float,
+             arrive_tol_m: float, max_steps: int = 2000) -> None:
+    """Turn to `heading_rad`, then drive straight to `target_xy_m`, both judged on odometry."""
+    p = base.params
+    for _ in range(max_steps):
+        err = math.remainder(heading_rad - base.odometry.theta_rad, math.tau)
+        if abs(err) < 1e-3:
+            break
+        base.command(0.0, 0.0, float(np.clip(err / p.control_period_s, -p.max_omega_radps, p.max_omega_radps)))
+    for _ in range(max_steps):
+        d = world_to_robot(np.asarray(target_xy_m), base.odometry)
+        dist = float(np.hypot(*d))
+        if dist < arrive_tol_m:
+            return
+        speed = min(p.max_speed_mps, dist / p.control_period_s)
+        base.command(float(d[0] / dist * speed), float(d[1] / dist * speed), 0.0)
+
+
+def explore(
+    world: World,
+    path_m: np.ndarray,
+    *,
+    profile: PerturbationProfile | None = None,
+    nominal_rig: StereoRig | None = None,
+    params: ExplorationParams | None = None,
+    base_params: BaseParams | None = None,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    map_nodes: Callable[..., list] | None = None,
+) -> TopologicalMap:
+    """Build the topological map of `world` by driving `path_m` (P, 2).
+
+    `map_nodes(fn, args_list)` may run the per-node model capture in parallel (it must
+    return results in order); by default it runs serially. `progress(done, total)` is
+    called after each node's models are captured.
+    """
+    params = params or ExplorationParams()
+    profile = profile or perturbation_profile("paper")
+    nominal_rig = nominal_rig or StereoRig()
+    rig = true_rig(nominal_rig, profile)
+    stops = resample_polyline(path_m, params.n_nodes)
+
+    # step 1: drive the path on odometry; note belief and truth at every stop
+    start_heading = math.atan2(*(stops[1] - stops[0])[::-1])
+    base = HolonomicBase(np.random.default_rng([seed, 1]), base_params or BaseParams(),
+                         Pose2D(float(stops[0, 0]), float(stops[0, 1]), start_heading))
+    believed, truth = [base.odometry], [base.true_pose]
+    for k in range(1, len(stops)):
+        heading = math.atan2(*(stops[k] - np.array([base.odometry.x_m, base.odometry.y_m]))[::-1])
+        drive_to(base, stops[k], heading, params.arrive_tol_m)
+        believed.append(base.odometry)
+        truth.append(base.true_pose)
+
+    # step 2: 12 stereo models per node, each node with its own random stream
+    pans = pan_angles_rad(params.views_per_node)
+    jobs = [(world, rig, nominal_rig, truth[k], pans, profile, (seed, 2, k))
+            for k in range(len(stops))]
+    run = map_nodes or (lambda fn, args: [fn(*a) for a in args])
+    models: list[tuple[StereoModel, ...]] = []
+    for done, result in enumerate(run(_capture_node, jobs), start=1):
+        models.append(result)
+        if progress:
+            progress(done, len(jobs))
+
+    nodes = tuple(Node(k, believed[k], truth[k], models[k]) for k in range(len(stops)))
+    edges = _edges(world, nodes, params.edge_radius_m)
+    meta = {
+        "world_seed": int(world.seed),
+        "profile": profile.name,
+        "world_segments": int(len(world.segments)),
+        "bounds_m": [float(v) for v in world.bounds_m],
+        "explore_seed": int(seed),
+    }
+    return TopologicalMap(nodes, edges, meta)
+
+
+def _capture_node(world, rig, nominal_rig, pose, pans, profile, seed_key):
+    rng = np.random.default_rng(list(seed_key))
+    return tuple(capture_model(world, rig, nominal_rig, pose, float(p), profile, rng)
+                 for p in pans)
+
+
+def _edges(world: World, nodes: tuple[Node, ...], radius_m: float) -> tuple[tuple[int, int], ...]:
+    """Consecutive path nodes, plus nodes closer than `radius_m` that see each other."""
+    edges = {(k, k + 1) for k in range(len(nodes) - 1)}
+    xy = np.array([[n.pose.x_m, n.pose.y_m] for n in nodes])
+    true_xy = np.array([[n.true_pose.x_m, n.true_pose.y_m] for n in nodes])
+    for i in range(len(nodes)):
+        for j in range(i + 2, len(nodes)):
+            if np.hypot(*(xy[i] - xy[j])) < radius_m and world.line_of_sight(true_xy[i], true_xy[j]):
+                edges.add((i, j))
+    return tuple(sorted(edges))
+
+
+def exploration_path(world: World, door_offset_m: float = 1.5, before_door_m: float = 0.5,
+                     inside_m: float = 0.8) -> np.ndarray:
+    """The predefined path (P, 2): east along the corridor, into every room and back.
+
+    The robot starts at the corridor's west end and walks its centre line. At each doorway
+    (west to east) it leaves the centre line `door_offset_m` before the door for a point
+    `before_door_m` in front of it, passes the doorway's centre, stops `inside_m` inside the
+    room and walks to the room's centre; it returns the same way and rejoins the centre line
+    `door_offset_m` past the door. Entering and leaving the corridor on a diagonal keeps
+    depth ahead of the camera (a node whose forward model faces a wall 1 m away is hard to
+    approach by its scale). Doors between two rooms are left to the graph's short edges.
+    """
+    corridor = world.rooms[0]
+    yc = float(corridor.centre_m[1])
+    x0, x1 = corridor.x_min_m + 0.8, corridor.x_max_m - 0.8
+    points: list[tuple[float, float]] = [(x0, yc)]
+    doors = sorted((d for d in world.doors if 0 in d.rooms), key=lambda d: d.x_m)
+    for door in doors:
+        room = world.rooms[door.rooms[0] if door.rooms[1] == 0 else door.rooms[1]]
+        # unit vector across the wall from the corridor into the room
+        into = np.array([math.cos(door.normal_rad), math.sin(door.normal_rad)])
+        if door.rooms[1] == 0:
+            into = -into
+        centre = np.array([door.x_m, door.y_m])
+        enter = (max(x0, door.x_m - door_offset_m), yc)
+        leave = (min(x1, door.x_m + door_offset_m), yc)
+        before = tuple(centre - before_door_m * into)
+        inside = tuple(centre + inside_m * into)
+        points += [enter, before, tuple(centre), inside, tuple(room.centre_m), inside,
+                   tuple(centre), before, leave]
+    points.append((x1, yc))
+    return np.array(points, dtype=np.float64)
