@@ -18,8 +18,13 @@ from shared.bus.schemas import (
     Compass,
     ErrorReply,
     Goal,
+    GoalGetRequest,
     GoalList,
+    GoalListRequest,
     GoalRequest,
+    GoalResidual,
+    GoalStatus,
+    GoalStatusList,
     Odometry,
     Plan,
     PlanRequest,
@@ -120,6 +125,44 @@ EXAMPLES = {
         )
     ),
 }
+GOAL_STATUS = GoalStatus(
+    goal_id="0f" * 16,
+    robot_id="robot-1",
+    target_node=42,
+    state="active",
+    created_at_s=1.7e9,
+    updated_at_s=1.7e9 + 3.5,
+    revision=7,
+    path_nodes=(3, 4, 42),
+    current_node=4,
+    next_node=42,
+    nodes_remaining=1,
+    distance_remaining_m=0.8,
+    eta_s=12.5,
+    residuals=(GoalResidual(node=4, dx_cm=-1.5, dy_cm=0.7, dtheta_deg=0.2),),
+)
+EXAMPLES.update(
+    {
+        "goal_residual": GoalResidual(node=4, dx_cm=-1.5, dy_cm=0.7, dtheta_deg=0.2),
+        "goal_status": GOAL_STATUS,
+        "goal_get_request": GoalGetRequest(goal_id="g-0001"),
+        "goal_list_request": GoalListRequest(state="queued", robot_id="robot-1"),
+        "goal_status_list": GoalStatusList(
+            goals=(
+                GOAL_STATUS,
+                GoalStatus(
+                    goal_id="g-0002",
+                    robot_id="robot-2",
+                    target_node=1,
+                    state="failed",
+                    created_at_s=1.0,
+                    updated_at_s=2.0,
+                    error=ErrorReply(code="service_missing", message="no recognition workers"),
+                ),
+            )
+        ),
+    }
+)
 
 
 def test_table_covers_every_message_type() -> None:

@@ -161,3 +161,8 @@ def service_alive_all(name: str | None = None) -> str:
     if name is None:
         return f"{ROOT}/service/*/*"
     return f"{ROOT}/service/{validate_id(name, 'service name')}/*"
+
+
+CONTROLLER_GOAL_GET = f"{ROOT}/controller/goals/get"
+"""Queryable: GoalGetRequest -> GoalStatus | ErrorReply. (The controller's submit and cancel
+answer GoalStatus, and list takes GoalListRequest or no payload -> GoalStatusList.)"""

@@ -241,3 +241,56 @@ class Goal(Message, tag="goal"):
 
 class GoalList(Message, tag="goal_list"):
     goals: tuple[Goal, ...]
+
+
+# --- controller / missions: shared.missions.Goal on the wire --------------------------------
+# The controller's goals follow shared.missions (queued → active → succeeded | failed |
+# canceled); `Goal` above predates it and is kept for compatibility.
+
+MISSION_STATES = ("queued", "active", "succeeded", "failed", "canceled")
+
+
+class GoalResidual(Message, tag="goal_residual"):
+    """Pose residual at an approached node (paper Table 1, from the simulation truth)."""
+
+    node: NodeId
+    dx_cm: float
+    dy_cm: float
+    dtheta_deg: float
+
+
+class GoalStatus(Message, tag="goal_status"):
+    """A goal and its feedback as the controller's MissionStore holds it (one revision)."""
+
+    goal_id: Id
+    robot_id: Id
+    target_node: NodeId
+    state: Annotated[str, OneOf(MISSION_STATES)]
+    created_at_s: float
+    updated_at_s: float
+    revision: Count = 0
+    path_nodes: tuple[NodeId, ...] = ()
+    current_node: NodeId | None = None
+    next_node: NodeId | None = None
+    nodes_remaining: Count | None = None
+    distance_remaining_m: Annotated[float, Range(0, None)] | None = None
+    eta_s: Annotated[float, Range(0, None)] | None = None
+    residuals: tuple[GoalResidual, ...] = ()
+    error: ErrorReply | None = None
+    """Why it failed or was canceled: code unreachable | node_not_reached | service_missing
+    | canceled | internal."""
+
+
+class GoalGetRequest(Message, tag="goal_get_request"):
+    goal_id: Id
+
+
+class GoalListRequest(Message, tag="goal_list_request"):
+    """Filters of a goal listing (None: any)."""
+
+    state: Annotated[str, OneOf(MISSION_STATES)] | None = None
+    robot_id: Id | None = None
+
+
+class GoalStatusList(Message, tag="goal_status_list"):
+    goals: tuple[GoalStatus, ...]
