@@ -25,6 +25,9 @@ from shared.bus.schemas import (
     GoalResidual,
     GoalStatus,
     GoalStatusList,
+    MapNodes,
+    MapSummary,
+    NodeInfo,
     Odometry,
     Plan,
     PlanRequest,
@@ -160,6 +163,27 @@ EXAMPLES.update(
                     error=ErrorReply(code="service_missing", message="no recognition workers"),
                 ),
             )
+        ),
+    }
+)
+NODE_INFO = NodeInfo(
+    node_id=3, x_m=1.0, y_m=2.0, theta_rad=0.1, true_x_m=1.02, true_y_m=1.97,
+    true_theta_rad=0.105, view_pans_rad=(0.0, 0.5236), neighbours=(2, 4),
+)
+EXAMPLES.update(
+    {
+        "map_summary": MapSummary(
+            n_nodes=72, n_edges=90, models_per_node=12, model_segments_total=123456,
+            world_segments=7400, bounds_m=(20.0, 15.0, 2.5), world_seed=0, profile="paper",
+            format_version=1,
+        ),
+        "node_info": NODE_INFO,
+        "map_nodes": MapNodes(
+            nodes=(NODE_INFO, NodeInfo(
+                node_id=4, x_m=0.0, y_m=0.0, theta_rad=0.0, true_x_m=0.0, true_y_m=0.0,
+                true_theta_rad=0.0,
+            )),
+            edges=((3, 4),),
         ),
     }
 )

@@ -41,6 +41,7 @@ def _all_concrete_keys() -> list[str]:
         keys.service_alive("planner", "0"),
         keys.PLANNER_MAP,
         keys.PLANNER_NODES,
+        keys.planner_node(5),
         keys.PLANNER_PLAN,
         keys.CONTROLLER_GOAL_SUBMIT,
         keys.CONTROLLER_GOAL_CANCEL,
@@ -67,6 +68,8 @@ def test_wildcards_match_what_they_should() -> None:
     assert inc(keys.RECOGNITION_ALIVE_ALL, keys.recognition_alive("w7"))
     assert not inc(keys.RECOGNITION_ALIVE_ALL, keys.recognition_job("w7"))
     assert inc(keys.PLANNER_MODEL_ALL, keys.planner_model(0, 0))
+    assert inc(keys.PLANNER_NODE_ALL, keys.planner_node(7))
+    assert not inc(keys.PLANNER_NODE_ALL, keys.PLANNER_NODES)
     assert inc(keys.CONTROLLER_STATUS_ALL, keys.controller_status("g-1"))
     assert inc(keys.service_alive_all(), keys.service_alive("sensor", "a"))
     assert inc(keys.service_alive_all("sensor"), keys.service_alive("sensor", "a"))
@@ -76,6 +79,10 @@ def test_wildcards_match_what_they_should() -> None:
 def test_parsers_invert_builders() -> None:
     assert keys.worker_id_from_alive_key(keys.recognition_alive("w-3")) == "w-3"
     assert keys.parse_planner_model(keys.planner_model(71, 11)) == (71, 11)
+    assert keys.parse_planner_node(keys.planner_node(71)) == 71
+    for bad in ["stereonav/planner/node/x", "stereonav/planner/node/1/2", "stereonav/planner/nodes"]:
+        with pytest.raises(keys.InvalidIdError):
+            keys.parse_planner_node(bad)
     for bad in ["stereonav/planner/model/1", "stereonav/planner/model/a/1", "x/planner/model/1/2"]:
         with pytest.raises(keys.InvalidIdError):
             keys.parse_planner_model(bad)

@@ -49,7 +49,7 @@ def robot_capture(robot_id: str) -> str:
 
 
 def robot_cmd(robot_id: str) -> str:
-    """Publisher (controller -> base): VelocityCommand."""
+    """Queryable (base): VelocityCommand -> Odometry once applied (with compass and cmd_seq)."""
     return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/base/cmd"
 
 
@@ -64,7 +64,10 @@ def robot_compass(robot_id: str) -> str:
 
 
 def sim_truth(robot_id: str) -> str:
-    """Publisher (base): TruthPose. Simulation and evaluation only; no controller reads it."""
+    """Publisher and queryable (base): TruthPose, the current true pose.
+
+    Simulation and evaluation only (the sensor renders from it); no controller reads it.
+    """
     return f"{ROOT}/sim/{validate_id(robot_id, 'robot id')}/truth"
 
 
@@ -96,16 +99,35 @@ def worker_id_from_alive_key(key: str) -> str:
 # --- planner / topological map --------------------------------------------------------------
 
 PLANNER_MAP = f"{ROOT}/planner/map"
-"""Queryable: the map summary (nodes, edges)."""
+"""Queryable: no payload -> MapSummary."""
 
 PLANNER_NODES = f"{ROOT}/planner/nodes"
-"""Queryable: node poses and neighbours."""
+"""Queryable: no payload -> MapNodes (every node's poses, views, neighbours; the edges)."""
 
 PLANNER_PLAN = f"{ROOT}/planner/plan"
 """Queryable: PlanRequest -> Plan | ErrorReply (A*, fewest nodes)."""
 
 PLANNER_MODEL_ALL = f"{ROOT}/planner/model/*/*"
 """The planner's queryable for every stored stereo model."""
+
+
+def planner_node(node_id: int) -> str:
+    """Queryable key of one node (no payload) -> NodeInfo | ErrorReply(not_found)."""
+    return f"{ROOT}/planner/node/{_index(node_id, 'node id')}"
+
+
+PLANNER_NODE_ALL = f"{ROOT}/planner/node/*"
+"""The planner's queryable for every node."""
+
+
+def parse_planner_node(key: str) -> int:
+    """Inverse of :func:`planner_node`."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[:3] != [ROOT, "planner", "node"]:
+        raise InvalidIdError(f"not a planner node key: {key!r}")
+    if not (parts[3].isascii() and parts[3].isdigit()):
+        raise InvalidIdError(f"not a planner node key: {key!r}")
+    return int(parts[3])
 
 
 def planner_model(node_id: int, view: int) -> str:

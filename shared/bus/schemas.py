@@ -56,6 +56,7 @@ class ErrorCode:
     TIMEOUT = "timeout"
     HANDLER_ERROR = "handler_error"  # the service's own code raised
     INTERNAL = "internal"
+    UNREACHABLE = "unreachable"  # no path between two existing map nodes
 
 
 class ErrorReply(Message, tag="error_reply"):
@@ -132,6 +133,8 @@ class Odometry(Message, tag="odometry"):
     stamp_s: float
     cmd_seq: Count | None = None
     """seq of the last VelocityCommand applied (lockstep: the step this pose follows)."""
+    compass_theta_rad: float | None = None
+    """A compass reading taken with this pose (the base's reply to a command carries one)."""
 
 
 class Compass(Message, tag="compass"):
@@ -294,3 +297,52 @@ class GoalListRequest(Message, tag="goal_list_request"):
 
 class GoalStatusList(Message, tag="goal_status_list"):
     goals: tuple[GoalStatus, ...]
+
+
+# --- planner: map summary and nodes ---------------------------------------------------------
+
+
+class MapSummary(Message, tag="map_summary"):
+    """What PLANNER_MAP answers: the size and provenance of the topological map."""
+
+    n_nodes: Count
+    n_edges: Count
+    models_per_node: Count
+    model_segments_total: Count
+    world_segments: Count = 0
+    bounds_m: tuple[float, ...] = ()
+    """World extent (x, y, z) [m]."""
+    world_seed: int | None = None
+    profile: Annotated[str, MaxLen(64)] | None = None
+    format_version: Count = 0
+
+
+class NodeInfo(Message, tag="node_info"):
+    """One map node: the believed pose the robot stored at exploration, and the true capture
+    pose (``true_*``: simulation and evaluation only, never for control)."""
+
+    node_id: NodeId
+    x_m: float
+    y_m: float
+    theta_rad: float
+    true_x_m: float
+    true_y_m: float
+    true_theta_rad: float
+    view_pans_rad: tuple[float, ...] = ()
+    """Head pan of each stored model, relative to the node heading (view k at index k)."""
+    neighbours: tuple[NodeId, ...] = ()
+
+
+class MapNodes(Message, tag="map_nodes"):
+    """What PLANNER_NODES answers: every node and the undirected edges (pairs of node ids)."""
+
+    nodes: tuple[NodeInfo, ...]
+    edges: tuple[tuple[NodeId, ...], ...] = ()
+
+    def _check(self) -> None:
+        ids = {n.node_id for n in self.nodes}
+        if len(ids) != len(self.nodes):
+            raise FieldError("map_nodes.nodes holds duplicate node ids")
+        for e in self.edges:
+            if len(e) != 2 or e[0] not in ids or e[1] not in ids:
+                raise FieldError(f"map_nodes.edges: {e} is not a pair of known node ids")
