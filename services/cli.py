@@ -59,6 +59,42 @@ def cmd_map_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval(args: argparse.Namespace) -> int:
+    from services.evaluate import evaluate, write_figures, write_json
+    from services.mapbuild import load_or_build
+    from shared.evaluation import table
+
+    bar, update = _progress_bar("building the map (cached after)")
+    with bar:
+        tmap = load_or_build(args.world_seed, args.profile, map_path=args.map, progress=update)
+    results, wall_s = evaluate(tmap, args.world_seed, args.experiments, args.profile,
+                               args.seed, jobs=args.jobs)
+    print(f"\nTable 1 — world seed {args.world_seed}, profile {args.profile}, "
+          f"{len(results)} experiments, {wall_s:.0f} s")
+    print(table(results))
+    meta = {"world_seed": args.world_seed, "profile": args.profile, "seed": args.seed,
+            "wall_s": wall_s, "command": " ".join(["stereonav", *sys.argv[1:]])}
+    if args.json:
+        write_json(args.json, results, meta)
+        print(f"wrote {args.json}")
+    if args.png:
+        for path in write_figures(args.png, tmap, args.world_seed, args.profile, results,
+                                  args.seed):
+            print(f"wrote {path}")
+    return 0 if all(r.reached for r in results) else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from services.benchmarks import run_benchmarks
+
+    figures = run_benchmarks(args.world_seed, quick=args.quick)
+    text = json.dumps(figures, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="stereonav", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -79,6 +115,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", type=Path)
     s.add_argument("--png", type=Path, required=True)
     s.set_defaults(func=cmd_map_show)
+
+    e = sub.add_parser("eval", help="navigation experiments: the paper's Table 1 (and Figs 8-9)")
+    e.add_argument("--world-seed", type=int, default=0)
+    e.add_argument("--experiments", type=int, default=4)
+    e.add_argument("--profile", default="paper", choices=("none", "paper", "double"))
+    e.add_argument("--seed", type=int, default=0, help="chooses the start/target pairs")
+    e.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    e.add_argument("--json", type=Path, default=None)
+    e.add_argument("--png", type=Path, default=None, help="a folder for the figures")
+    e.add_argument("--jobs", type=int, default=2, help="experiments run in parallel")
+    e.set_defaults(func=cmd_eval)
+
+    bn = sub.add_parser("bench", help="benchmarks, measured side by side in one run")
+    bn.add_argument("--world-seed", type=int, default=0)
+    bn.add_argument("--json", type=Path, default=None)
+    bn.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    bn.set_defaults(func=cmd_bench)
     return p
 
 

@@ -219,6 +219,19 @@ def match_scores_full(h_scene: np.ndarray, sqrt_model: np.ndarray) -> np.ndarray
     return sqrt_histograms(h_scene) @ sqrt_model.T
 
 
+def _oracle():
+    """The plain-Python oracle lives with the tests; the benchmark runs from a checkout."""
+    try:
+        from tests import pgh_reference
+    except ModuleNotFoundError:
+        import sys
+        from pathlib import Path
+
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from tests import pgh_reference
+    return pgh_reference.bhattacharyya_reference, pgh_reference.pairwise_histograms_reference
+
+
 def bench_vs_reference(
     rng: np.random.Generator,
     *,
@@ -233,7 +246,7 @@ def bench_vs_reference(
     The oracle builds ``reference_rows`` reference lines (each against all scene lines) and
     scores ``reference_pairs`` histogram pairs; both are scaled up to the full job.
     """
-    from tests.pgh_reference import bhattacharyya_reference, pairwise_histograms_reference
+    bhattacharyya_reference, pairwise_histograms_reference = _oracle()
 
     scene, model = _job(rng, scene_lines, model_rows)
     s_model = sqrt_histograms(model)

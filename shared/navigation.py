@@ -1,0 +1,189 @@
+"""Global navigation (paper §3.3): A* over the map, then local navigation edge by edge.
+
+The mission runner talks to the robot through three small ports, so the same logic runs
+in process (evaluation, tests) and over the bus (the controller service):
+
+- a **sensor** that captures the sampled scene at the robot's current pose,
+- a **base** that takes one velocity command per control period and reads the compass,
+- a **local navigator** that turns one scene and the reference model into velocity
+  commands and says when the node is reached (recognition + the three control loops).
+
+At each node the robot turns by compass towards the reference model of the next node: the
+model of the next node best aligned with the travel direction (paper §3.3). It faces that
+model's view direction rather than the bare travel direction, since that is the heading the
+visual loops converge to, and a holonomic base can translate sideways while it does.
+A node not reached within `max_steps_per_node` control periods fails the mission with
+`NodeNotReached`, never an endless loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from shared.geometry import Pose2D, relative_pose
+from shared.topomap import Node, TopologicalMap
+
+
+class Sensor(Protocol):
+    def capture(self) -> np.ndarray:
+        """The sampled scene (K, 4) px at the robot's current pose, head facing forward."""
+        ...
+
+
+class Base(Protocol):
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
+        """Apply one velocity command for one control period."""
+        ...
+
+    def compass_rad(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class LocalStep:
+    """What a local navigator decided from one scene."""
+
+    vx_mps: float
+    vy_mps: float
+    omega_radps: float
+    reached: bool
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class LocalNavigator(Protocol):
+    def begin(self, node: Node, view: int) -> None:
+        """Take model `view` of `node` as the reference for the next steps."""
+        ...
+
+    def step(self, scene_lines_px: np.ndarray) -> LocalStep: ...
+
+
+class NavigationError(RuntimeError):
+    """A mission that stopped short; `approaches` holds the nodes reached before."""
+
+    code = "navigation_failed"
+
+    def __init__(self, message: str, approaches: list[NodeApproach] | None = None) -> None:
+        super().__init__(message)
+        self.approaches = list(approaches or [])
+
+
+class NodeNotReached(NavigationError):
+    code = "node_not_reached"
+
+
+class Canceled(NavigationError):
+    code = "canceled"
+
+
+@dataclass(frozen=True)
+class NavigationParams:
+    max_steps_per_node: int = 600
+    #: compass alignment before local navigation starts [rad]
+    turn_tolerance_rad: float = math.radians(1.0)
+    turn_gain: float = 1.0
+    max_turn_steps: int = 200
+
+
+@dataclass(frozen=True)
+class NodeApproach:
+    """One approached node: where local navigation declared it reached."""
+
+    node: int
+    view: int
+    steps: int
+    #: residual of the true pose against the node's true capture pose (None without truth)
+    dx_m: float | None = None
+    dy_m: float | None = None
+    dtheta_rad: float | None = None
+
+
+@dataclass
+class MissionEvents:
+    """Optional callbacks a runner reports through (status publishing, progress bars)."""
+
+    on_plan: Callable[[list[int]], None] | None = None
+    on_node_start: Callable[[int, int], None] | None = None  # (node, view)
+    on_step: Callable[[int, LocalStep], None] | None = None  # (node, step)
+    on_node_reached: Callable[[NodeApproach], None] | None = None
+    should_cancel: Callable[[], bool] | None = None
+
+
+def residual(true_pose: Pose2D, node: Node, view: int) -> tuple[float, float, float]:
+    """Table 1's residual: the true pose against the node's true capture pose, the heading
+    being the reference model's true view direction. Returns (dx_m, dy_m, dtheta_rad)."""
+    ref = Pose2D(node.true_pose.x_m, node.true_pose.y_m, node.view_direction_rad(view, true=True))
+    rel = relative_pose(ref, true_pose)
+    return rel.x_m, rel.y_m, rel.theta_rad
+
+
+def turn_to(base: Base, heading_rad: float, params: NavigationParams,
+            period_s: float = 0.1, max_omega_radps: float = 0.5) -> None:
+    """Rotate in place by compass until within tolerance of `heading_rad`."""
+    for _ in range(params.max_turn_steps):
+        err = math.remainder(heading_rad - base.compass_rad(), math.tau)
+        if abs(err) < params.turn_tolerance_rad:
+            return
+        omega = max(-max_omega_radps, min(max_omega_radps, params.turn_gain * err / period_s))
+        base.command(0.0, 0.0, omega)
+
+
+def run_mission(
+    tmap: TopologicalMap,
+    start_node: int,
+    target_node: int,
+    sensor: Sensor,
+    base: Base,
+    local: LocalNavigator,
+    *,
+    params: NavigationParams | None = None,
+    truth: Callable[[], Pose2D] | None = None,
+    events: MissionEvents | None = None,
+) -> list[NodeApproach]:
+    """Drive from `start_node` to `target_node`; returns one NodeApproach per node reached.
+
+    Raises KeyError (unknown node), astar.NoPathError (unreachable), NodeNotReached or
+    Canceled. `truth` (simulation only) adds residuals to the approaches.
+    """
+    params = params or NavigationParams()
+    events = events or MissionEvents()
+    path = tmap.plan(start_node, target_node)
+    if events.on_plan:
+        events.on_plan(path)
+    approaches: list[NodeApproach] = []
+    for here, there in zip(path, path[1:], strict=False):
+        a, b = tmap.node(here), tmap.node(there)
+        # step 1: the reference is the next node's model best aligned with the travel direction
+        travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
+        view = b.best_aligned_view(travel)
+        turn_to(base, b.view_direction_rad(view), params)
+        local.begin(b, view)
+        if events.on_node_start:
+            events.on_node_start(there, view)
+        # step 2: local navigation until the three constraints are met
+        for steps in range(1, params.max_steps_per_node + 1):  # noqa: B007 - used after
+            if events.should_cancel and events.should_cancel():
+                raise Canceled(f"canceled on the way to node {there}", approaches)
+            out = local.step(sensor.capture())
+            if events.on_step:
+                events.on_step(there, out)
+            if out.reached:
+                break
+            base.command(out.vx_mps, out.vy_mps, out.omega_radps)
+        else:
+            raise NodeNotReached(
+                f"node {there} not reached within {params.max_steps_per_node} control steps",
+                approaches,
+            )
+        approach = NodeApproach(there, view, steps)
+        if truth is not None:
+            dx, dy, dth = residual(truth(), b, view)
+            approach = NodeApproach(there, view, steps, dx, dy, dth)
+        approaches.append(approach)
+        if events.on_node_reached:
+            events.on_node_reached(approach)
+    return approaches

@@ -1,0 +1,134 @@
+"""The mission runner's own logic: path, reference choice, turning, budget, cancel, residuals.
+
+Local navigation is replaced here by a navigator that reads the simulated truth (a test
+double for the vision loop, which has its own tests), so these tests isolate the runner.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shared.astar import NoPathError
+from shared.geometry import Pose2D, relative_pose
+from shared.holonomic_base import BaseParams, HolonomicBase
+from shared.navigation import (
+    Canceled,
+    LocalStep,
+    MissionEvents,
+    NavigationParams,
+    NodeNotReached,
+    residual,
+    run_mission,
+)
+from shared.topomap import Node, StereoModel, TopologicalMap
+
+
+def line_map(n=5, spacing_m=1.2):
+    empty = np.zeros((0, 2, 3), np.float32)
+    nodes = tuple(
+        Node(k, Pose2D(k * spacing_m, 0.0, 0.0), Pose2D(k * spacing_m + 0.02, -0.01, 0.003),
+             tuple(StereoModel(empty, v * math.pi / 6) for v in range(12)))
+        for k in range(n)
+    )
+    return TopologicalMap(nodes, tuple((k, k + 1) for k in range(n - 1)))
+
+
+class Robot:
+    def __init__(self, pose):
+        self.base = HolonomicBase(np.random.default_rng(0), BaseParams.noise_free(), pose)
+        self.commands = 0
+
+    def capture(self):
+        return np.zeros((0, 4))
+
+    def command(self, vx, vy, omega):
+        self.commands += 1
+        self.base.command(vx, vy, omega)
+
+    def compass_rad(self):
+        return self.base.compass_rad()
+
+
+class TruthServo:
+    """Servos on the true pose towards the reference's true capture pose."""
+
+    def __init__(self, robot, gain=1.0, tol_m=0.01):
+        self.robot, self.gain, self.tol = robot, gain, tol_m
+        self.begun = []
+
+    def begin(self, node, view):
+        self.begun.append((node.id, view))
+        t = node.true_pose
+        self.ref = Pose2D(t.x_m, t.y_m, node.view_direction_rad(view, true=True))
+
+    def step(self, scene):
+        rel = relative_pose(self.robot.base.true_pose, self.ref)
+        done = math.hypot(rel.x_m, rel.y_m) < self.tol and abs(rel.theta_rad) < 1e-3
+        return LocalStep(self.gain * rel.x_m / 0.1, self.gain * rel.y_m / 0.1,
+                         self.gain * rel.theta_rad / 0.1, done)
+
+
+def test_mission_follows_the_a_star_path_and_reports_residuals():
+    tmap = line_map()
+    robot = Robot(tmap.node(0).true_pose)
+    servo = TruthServo(robot)
+    plans, reached = [], []
+    events = MissionEvents(on_plan=plans.append, on_node_reached=reached.append)
+    out = run_mission(tmap, 0, 4, robot, robot, servo, truth=lambda: robot.base.true_pose,
+                      events=events)
+    assert plans == [[0, 1, 2, 3, 4]]
+    assert [a.node for a in out] == [1, 2, 3, 4] and reached == out
+    assert [v for _, v in servo.begun] == [0, 0, 0, 0]  # travel east: the pan-0 model
+    for a in out:
+        assert abs(a.dx_m) < 0.01 and abs(a.dy_m) < 0.01 and abs(a.dtheta_rad) < 1e-3
+
+
+def test_going_back_west_takes_the_model_facing_west():
+    tmap = line_map()
+    robot = Robot(tmap.node(3).true_pose)
+    servo = TruthServo(robot)
+    run_mission(tmap, 3, 1, robot, robot, servo)
+    assert servo.begun == [(2, 6), (1, 6)]  # 180° = pan index 6
+
+
+def test_step_budget_gives_node_not_reached_with_the_progress_so_far():
+    tmap = line_map()
+    robot = Robot(tmap.node(0).true_pose)
+    servo = TruthServo(robot, gain=0.002)  # far too slow to arrive
+    with pytest.raises(NodeNotReached, match="node 1 not reached within 50") as e:
+        run_mission(tmap, 0, 4, robot, robot, servo, params=NavigationParams(max_steps_per_node=50))
+    assert e.value.approaches == [] and e.value.code == "node_not_reached"
+
+
+def test_cancel_stops_between_steps():
+    tmap = line_map()
+    robot = Robot(tmap.node(0).true_pose)
+    calls = iter(range(1000))
+    events = MissionEvents(should_cancel=lambda: next(calls) > 30)
+    with pytest.raises(Canceled):
+        run_mission(tmap, 0, 4, robot, robot, TruthServo(robot), events=events)
+
+
+def test_unknown_and_unreachable_targets():
+    tmap = line_map()
+    robot = Robot(tmap.node(0).true_pose)
+    with pytest.raises(KeyError):
+        run_mission(tmap, 0, 17, robot, robot, TruthServo(robot))
+    cut = TopologicalMap(tmap.nodes, ((0, 1), (2, 3), (3, 4)))
+    with pytest.raises(NoPathError):
+        run_mission(cut, 0, 4, robot, robot, TruthServo(robot))
+
+
+def test_residual_is_expressed_along_the_reference_heading():
+    node = line_map().node(1)  # true pose (1.22, -0.01), heading 0.003 rad
+    view = 3  # pan 90°: the reference heading points north
+    ref_heading = 0.003 + math.pi / 2
+    # 5 cm ahead along the reference heading, 2 cm to its left, turned 0.01 rad
+    ahead, left = np.array([math.cos(ref_heading), math.sin(ref_heading)]), None
+    left = np.array([-ahead[1], ahead[0]])
+    p = np.array([1.22, -0.01]) + 0.05 * ahead + 0.02 * left
+    dx, dy, dth = residual(Pose2D(p[0], p[1], ref_heading + 0.01), node, view)
+    assert dx == pytest.approx(0.05) and dy == pytest.approx(0.02) and dth == pytest.approx(0.01)
