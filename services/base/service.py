@@ -1,0 +1,196 @@
+"""The base service: a HolonomicBase driven by velocity commands over the bus.
+
+Clocks (DESIGN §5):
+
+- ``lockstep``: each command is held for exactly one control period (0.1 s of simulated
+  time) before the reply; nothing moves between commands. Deterministic: the base's noise is
+  seeded from (world seed, robot id), so the same commands give the same poses.
+- ``realtime``: a command becomes the current velocity when it arrives and the base integrates
+  it on the wall clock (10 Hz loop, plus exactly up to each arrival and each truth query). A
+  command is held for at most ``command_timeout_s`` (0.5 s): without a newer one the base
+  stops (safety stop). Replies then carry the pose at arrival.
+
+The start pose is the true pose of map node ``start_node``, asked from the planner (waiting
+for it to come up), unless ``start_pose`` is set.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from services.common import (
+    QueryServer,
+    ServiceError,
+    ServiceSettings,
+    StartupError,
+    StopFlag,
+    declare_service_token,
+    request,
+    service_rng,
+)
+from shared.bus import keys
+from shared.bus.codec import encode
+from shared.bus.schemas import (
+    Compass,
+    ErrorCode,
+    NodeInfo,
+    Odometry,
+    TruthPose,
+    VelocityCommand,
+)
+from shared.bus.session import open_session
+from shared.geometry import Pose2D
+from shared.holonomic_base import BaseParams, HolonomicBase
+
+log = logging.getLogger(__name__)
+
+COMMAND_TIMEOUT_S = 0.5  #: realtime: a command older than this counts as zero [s]
+REALTIME_PERIOD_S = 0.1  #: realtime integration / publication period [s]
+
+
+class SimulatedBase:
+    """The base's state machine, free of Zenoh: commands in, poses out.
+
+    ``clock`` is the wall clock of realtime mode (monotonic seconds).
+    """
+
+    def __init__(
+        self,
+        settings: ServiceSettings,
+        start: Pose2D,
+        *,
+        params: BaseParams | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        command_timeout_s: float = COMMAND_TIMEOUT_S,
+    ) -> None:
+        self.base = HolonomicBase(service_rng(settings, "base"), params or BaseParams(), start)
+        self.realtime = settings.clock == "realtime"
+        self._clock = clock
+        self._timeout_s = command_timeout_s
+        self._t0 = clock()
+        self._advanced_to = 0.0  # realtime: simulated time integrated so far [s]
+        self._cmd = (0.0, 0.0, 0.0)
+        self._cmd_until = 0.0  # realtime: when the current command expires [s]
+        self.cmd_seq: int | None = None
+        self.commands = 0
+
+    @property
+    def time_s(self) -> float:
+        return self.base.time_s
+
+    def command(self, cmd: VelocityCommand) -> None:
+        """Apply a command: lockstep holds it one period, realtime makes it current."""
+        self.commands += 1
+        self.cmd_seq = cmd.seq
+        if not self.realtime:
+            self.base.command(cmd.vx_mps, cmd.vy_mps, cmd.omega_radps)
+            return
+        now = self.advance()
+        self._cmd = (cmd.vx_mps, cmd.vy_mps, cmd.omega_radps)
+        self._cmd_until = now + self._timeout_s
+
+    def advance(self) -> float:
+        """Realtime: integrate up to the wall clock now (the current command until it expires,
+        then rest). Returns the simulated time. Lockstep: nothing moves."""
+        if not self.realtime:
+            return self.base.time_s
+        now = self._clock() - self._t0
+        start = self._advanced_to
+        if now <= start:
+            return start
+        moving_until = min(now, self._cmd_until)
+        if moving_until > start and any(v != 0.0 for v in self._cmd):
+            self.base.command(*self._cmd, dt_s=moving_until - start)
+            start = moving_until
+        if now > start:
+            self.base.command(0.0, 0.0, 0.0, dt_s=now - start)  # at rest: no noise
+        self._advanced_to = now
+        return now
+
+    def odometry(self, compass_rad: float | None = None) -> Odometry:
+        p = self.base.odometry
+        return Odometry(
+            x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=self.base.time_s,
+            cmd_seq=self.cmd_seq, compass_theta_rad=compass_rad,
+        )
+
+    def truth(self) -> TruthPose:
+        p = self.base.true_pose
+        return TruthPose(x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=self.base.time_s)
+
+
+def start_pose(
+    session: object, settings: ServiceSettings, stop_event: StopFlag, *, retry_s: float = 1.0
+) -> Pose2D | None:
+    """``settings.start_pose``, or the true pose of ``start_node`` from the planner (waits for
+    the planner; None if stopped first). Raises StartupError for a node the map lacks."""
+    if settings.start_pose is not None:
+        return settings.start_pose
+    key = keys.planner_node(settings.start_node)
+    waited = 0
+    while not stop_event.is_set():
+        try:
+            node = request(session, key, None, NodeInfo, timeout_s=2.0)  # type: ignore[arg-type]
+        except ServiceError as e:
+            if e.code == ErrorCode.NOT_FOUND:
+                raise StartupError(f"start node {settings.start_node}: {e.message}") from None
+            if waited % 10 == 0:
+                log.info("waiting for the planner to give start node %d (%s)",
+                         settings.start_node, e)
+            waited += 1
+            stop_event.wait(retry_s)
+            continue
+        return Pose2D(node.true_x_m, node.true_y_m, node.true_theta_rad)
+    return None
+
+
+def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
+    """Serve the simulated base of ``settings.robot_id`` until ``stop_event`` is set."""
+    robot = settings.robot_id
+    with open_session(settings.bus) as session:
+        start = start_pose(session, settings, stop_event)
+        if start is None:
+            return
+        sim = SimulatedBase(settings, start)
+        pub_odom = session.declare_publisher(keys.robot_odom(robot))
+        pub_compass = session.declare_publisher(keys.robot_compass(robot))
+        pub_truth = session.declare_publisher(keys.sim_truth(robot))
+
+        def publish(compass_rad: float) -> None:
+            pub_odom.put(encode(sim.odometry()))
+            pub_compass.put(encode(Compass(theta_rad=compass_rad, stamp_s=sim.time_s)))
+            pub_truth.put(encode(sim.truth()))
+
+        def on_cmd(cmd: VelocityCommand, key: str) -> Odometry:
+            sim.command(cmd)
+            compass = sim.base.compass_rad()
+            publish(compass)
+            return sim.odometry(compass)
+
+        def on_truth(_: None, key: str) -> TruthPose:
+            sim.advance()
+            return sim.truth()
+
+        def tick() -> None:
+            sim.advance()
+            publish(sim.base.compass_rad())
+
+        server = QueryServer(session)
+        server.add(keys.robot_cmd(robot), VelocityCommand, on_cmd)
+        server.add(keys.sim_truth(robot), None, on_truth)
+        publish(sim.base.compass_rad())
+        token = declare_service_token(session, "base", settings.instance)
+        log.info("base of %s at %s, %s clock", robot, start, settings.clock)
+        try:
+            if sim.realtime:
+                server.serve(stop_event, tick=tick, tick_period_s=REALTIME_PERIOD_S)
+            else:
+                server.serve(stop_event)
+        finally:
+            token.undeclare()
+            server.close()
+            log.info("base stopped after %d commands, counters %s", sim.commands,
+                     server.counters.snapshot())

@@ -1,0 +1,143 @@
+"""The planner service: the map from ``services.mapbuild.load_or_build``, served over the bus.
+
+The map is loaded (or built and cached, ~10 s the first time) before the Zenoh session is
+opened: the build forks worker processes, which must not inherit a live session. A map file
+that does not parse stops the service at start with the MapFormatError message.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from services.common import (
+    QueryServer,
+    ServiceError,
+    ServiceSettings,
+    StartupError,
+    declare_service_token,
+)
+from services.mapbuild import load_or_build
+from shared.astar import NoPathError
+from shared.bus import keys
+from shared.bus.schemas import (
+    ErrorCode,
+    MapNodes,
+    MapSummary,
+    NodeInfo,
+    Plan,
+    PlanRequest,
+    StereoModel,
+)
+from shared.bus.session import open_session
+from shared.topomap import MapFormatError, Node, TopologicalMap
+
+log = logging.getLogger(__name__)
+
+MAP_ROBOT_ID = "map"
+"""``robot_id`` of the models the planner serves (a map file does not name its explorer)."""
+
+
+class Planner:
+    """The map's answers, as bus messages (free of Zenoh)."""
+
+    def __init__(self, tmap: TopologicalMap) -> None:
+        self.map = tmap
+        adjacency = tmap.adjacency()
+        self._nodes = {n.id: self._node_info(n, adjacency.get(n.id, [])) for n in tmap.nodes}
+
+    @staticmethod
+    def _node_info(node: Node, neighbours: list[int]) -> NodeInfo:
+        return NodeInfo(
+            node_id=node.id, x_m=node.pose.x_m, y_m=node.pose.y_m,
+            theta_rad=node.pose.theta_rad, true_x_m=node.true_pose.x_m,
+            true_y_m=node.true_pose.y_m, true_theta_rad=node.true_pose.theta_rad,
+            view_pans_rad=tuple(m.pan_rad for m in node.models),
+            neighbours=tuple(sorted(neighbours)),
+        )
+
+    def _find(self, node_id: int) -> Node:
+        try:
+            return self.map.node(node_id)
+        except KeyError:
+            last = len(self.map.nodes) - 1
+            raise ServiceError(
+                ErrorCode.NOT_FOUND, f"no node {node_id}: the map has nodes 0..{last}"
+            ) from None
+
+    def summary(self) -> MapSummary:
+        s = self.map.summary()
+        return MapSummary(
+            n_nodes=s["nodes"], n_edges=s["edges"], models_per_node=s["models_per_node"],
+            model_segments_total=s["model_segments_total"], world_segments=s["segments"],
+            bounds_m=tuple(s["bounds_m"]), world_seed=s["world_seed"], profile=s["profile"],
+            format_version=s["format_version"],
+        )
+
+    def nodes(self) -> MapNodes:
+        return MapNodes(nodes=tuple(self._nodes.values()), edges=self.map.edges)
+
+    def node(self, node_id: int) -> NodeInfo:
+        return self._nodes[self._find(node_id).id]
+
+    def model(self, node_id: int, view: int) -> StereoModel:
+        node = self._find(node_id)
+        if not 0 <= view < len(node.models):
+            last = len(node.models) - 1
+            raise ServiceError(
+                ErrorCode.NOT_FOUND, f"node {node_id} has views 0..{last}, not {view}"
+            )
+        m = node.models[view]
+        return StereoModel(
+            robot_id=MAP_ROBOT_ID, stamp_s=0.0, pan_rad=m.pan_rad,
+            capture_x_m=node.true_pose.x_m, capture_y_m=node.true_pose.y_m,
+            capture_theta_rad=node.true_pose.theta_rad, segments_cam_m=m.segments_cam_m,
+            node_id=node_id, view=view,
+        )
+
+    def plan(self, req: PlanRequest) -> Plan:
+        for n in (req.start_node, req.target_node):
+            self._find(n)
+        try:
+            path = self.map.plan(req.start_node, req.target_node)
+        except NoPathError as e:
+            raise ServiceError(ErrorCode.UNREACHABLE, str(e)) from None
+        return Plan(start_node=req.start_node, target_node=req.target_node,
+                    path_nodes=tuple(path))
+
+
+def _key_index(parse, key: str) -> object:
+    try:
+        return parse(key)
+    except keys.InvalidIdError as e:
+        raise ServiceError(ErrorCode.BAD_REQUEST, str(e)) from None
+
+
+def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
+    """Load the map, then serve it until ``stop_event`` is set."""
+    log.info("loading the map (%s)", settings.map_path or
+             f"default: world {settings.world_seed}, profile {settings.profile}")
+    try:
+        tmap = load_or_build(settings.world_seed, settings.profile, map_path=settings.map_path)
+    except MapFormatError as e:
+        raise StartupError(str(e)) from None
+    if stop_event.is_set():
+        return
+    planner = Planner(tmap)
+    log.info("map: %s", tmap.summary())
+    with open_session(settings.bus) as session:
+        server = QueryServer(session)
+        server.add(keys.PLANNER_MAP, None, lambda _, key: planner.summary())
+        server.add(keys.PLANNER_NODES, None, lambda _, key: planner.nodes())
+        server.add(keys.PLANNER_NODE_ALL, None,
+                   lambda _, key: planner.node(_key_index(keys.parse_planner_node, key)))
+        server.add(keys.PLANNER_MODEL_ALL, None,
+                   lambda _, key: planner.model(*_key_index(keys.parse_planner_model, key)))
+        server.add(keys.PLANNER_PLAN, PlanRequest, lambda req, key: planner.plan(req))
+        token = declare_service_token(session, "planner", settings.instance)
+        try:
+            server.serve(stop_event)
+        finally:
+            token.undeclare()
+            server.close()
+            log.info("planner stopped, counters %s", server.counters.snapshot())

@@ -1,0 +1,126 @@
+"""The recognition worker: one job = one scene against one scaled model database.
+
+A job's ``params`` override fields of ``shared.recognition.RecognitionParams`` by name (an int
+field takes an integral value); an unknown name fails the job. The database of (node, view,
+angle) is built exactly as the in-process ``LocalNavigator`` builds it (nominal rig, default
+``DatabaseParams``, the builder's fixed seed), with the angle rounded to a millidegree, so a
+worker's answer equals ``run_job`` called in process on the same model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+from collections import OrderedDict
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from services.common import ServiceSettings, declare_service_token, request
+from shared.bus import keys
+from shared.bus.pool import serve_worker
+from shared.bus.schemas import RecognitionJob, StereoModel
+from shared.bus.session import open_session
+from shared.camera import StereoRig
+from shared.local_navigation import DatabaseCache
+from shared.recognition import (
+    DatabaseParams,
+    RecognitionParams,
+    ScaledModelDatabase,
+    build_model_database,
+    run_job,
+)
+
+log = logging.getLogger(__name__)
+
+MODEL_TIMEOUT_S = 5.0  #: how long a job waits for the planner's model [s]
+_PARAM_TYPES = {f.name: type(getattr(RecognitionParams(), f.name))
+                for f in dataclasses.fields(RecognitionParams)}
+
+
+def recognition_params(overrides: Mapping[str, float]) -> RecognitionParams:
+    """RecognitionParams with ``overrides`` applied; ValueError for an unknown or bad one."""
+    values: dict[str, Any] = {}
+    for name, value in overrides.items():
+        kind = _PARAM_TYPES.get(name)
+        if kind is None:
+            raise ValueError(f"unknown recognition parameter {name!r}; known: {sorted(_PARAM_TYPES)}")
+        if kind is int:
+            if not float(value).is_integer():
+                raise ValueError(f"recognition parameter {name} takes an integer, got {value}")
+            values[name] = int(value)
+        else:
+            values[name] = float(value)
+    return dataclasses.replace(RecognitionParams(), **values)
+
+
+def angle_deg_of(angle_rad: float) -> float:
+    """The job's angle in degrees, rounded to a millidegree (the database cache's key)."""
+    return round(math.degrees(angle_rad) * 1000.0) / 1000.0
+
+
+class RecognitionHandler:
+    """The worker's job handler: models from the planner, databases per angle, ``run_job``."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        *,
+        rig: StereoRig | None = None,
+        database_params: DatabaseParams | None = None,
+        max_models: int = 32,
+        max_databases: int = 64,
+    ) -> None:
+        self._session = session
+        self.rig = rig or StereoRig()
+        self.database_params = database_params or DatabaseParams()
+        self._models: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._max_models = max_models
+        self.databases = DatabaseCache(max_databases)
+        self.models_fetched = 0
+
+    def model(self, node_id: int, view: int) -> np.ndarray:
+        """The (N, 2, 3) float32 segments of model (node, view), from the planner (cached)."""
+        key = (node_id, view)
+        seg = self._models.get(key)
+        if seg is not None:
+            self._models.move_to_end(key)
+            return seg
+        msg = request(self._session, keys.planner_model(node_id, view), None, StereoModel,
+                      timeout_s=MODEL_TIMEOUT_S)
+        self.models_fetched += 1
+        seg = msg.segments_cam_m
+        self._models[key] = seg
+        while len(self._models) > self._max_models:
+            self._models.popitem(last=False)
+        return seg
+
+    def database(self, node_id: int, view: int, angle_deg: float) -> ScaledModelDatabase:
+        return self.databases.get(
+            (node_id, view), angle_deg,
+            lambda: build_model_database(self.model(node_id, view), angle_deg,
+                                         self.database_params, rig=self.rig),
+        )
+
+    def __call__(self, job: RecognitionJob) -> dict[str, Any]:
+        params = recognition_params(job.params)
+        db = self.database(job.node_id, job.view, angle_deg_of(job.angle_rad))
+        scene = np.asarray(job.scene_lines_px, dtype=np.float64)
+        return run_job(scene, db, params).as_dict()
+
+
+def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
+    """Serve recognition jobs as worker ``settings.instance`` until ``stop_event`` is set."""
+    with open_session(settings.bus) as session:
+        handler = RecognitionHandler(session)
+        token = declare_service_token(session, "recognition", settings.instance)
+        try:
+            stats = serve_worker(session, settings.instance, handler, stop_event)
+        finally:
+            token.undeclare()
+        log.info("worker %s: %s, %d models fetched", settings.instance, stats,
+                 handler.models_fetched)

@@ -1,0 +1,110 @@
+"""The sensor service: renders what the robot's stereo head sees at its true pose.
+
+The scene is the left view perturbed by sources 1-5 (``shared.sensing.capture_scene``); a
+model, when asked, is triangulated with the nominal rig (sources 1-8,
+``shared.sensing.capture_model``). Randomness comes from one generator seeded from (world
+seed, robot id), so a lockstep run is reproducible.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from services.common import (
+    QueryServer,
+    ServiceError,
+    ServiceSettings,
+    declare_service_token,
+    request,
+    service_rng,
+)
+from shared.bus import keys
+from shared.bus.schemas import (
+    CaptureReply,
+    CaptureRequest,
+    ErrorCode,
+    Scene,
+    StereoModel,
+    TruthPose,
+)
+from shared.bus.session import open_session
+from shared.camera import StereoRig
+from shared.geometry import Pose2D
+from shared.perturbation import profile as perturbation_profile
+from shared.perturbation import true_rig
+from shared.sensing import capture_model, capture_scene
+from shared.world import World, generate_world
+
+log = logging.getLogger(__name__)
+
+TRUTH_TIMEOUT_S = 2.0  #: how long a capture waits for the base's true pose [s]
+
+
+class Sensor:
+    """The world, the rigs and the noise of one robot's stereo head."""
+
+    def __init__(self, settings: ServiceSettings, world: World | None = None) -> None:
+        self.robot_id = settings.robot_id
+        self.world = world if world is not None else generate_world(settings.world_seed)
+        self.profile = perturbation_profile(settings.profile)
+        self.nominal_rig = StereoRig()
+        self.true_rig = true_rig(self.nominal_rig, self.profile)
+        self.rng = service_rng(settings, "sensor")
+
+    def capture(self, req: CaptureRequest, truth: TruthPose) -> CaptureReply:
+        pose = Pose2D(truth.x_m, truth.y_m, truth.theta_rad)
+        lines = capture_scene(self.world, self.true_rig, pose, self.profile, self.rng,
+                              pan_rad=req.pan_rad)
+        scene = Scene(robot_id=self.robot_id, stamp_s=truth.stamp_s, pan_rad=req.pan_rad,
+                      lines_px=lines)
+        model = None
+        if req.want_model:
+            m = capture_model(self.world, self.true_rig, self.nominal_rig, pose, req.pan_rad,
+                              self.profile, self.rng)
+            model = StereoModel(
+                robot_id=self.robot_id, stamp_s=truth.stamp_s, pan_rad=req.pan_rad,
+                capture_x_m=pose.x_m, capture_y_m=pose.y_m, capture_theta_rad=pose.theta_rad,
+                segments_cam_m=m.segments_cam_m,
+            )
+        return CaptureReply(scene=scene, model=model)
+
+
+def run(settings: ServiceSettings, stop_event: threading.Event, *, world: World | None = None
+        ) -> None:
+    """Serve captures for ``settings.robot_id`` until ``stop_event`` is set.
+
+    ``world``: an already generated world of ``settings.world_seed`` (tests); else generated.
+    """
+    sensor = Sensor(settings, world)  # before the session: generating takes a moment
+    truth_key = keys.sim_truth(settings.robot_id)
+    with open_session(settings.bus) as session:
+
+        def on_capture(req: CaptureRequest, key: str) -> CaptureReply:
+            if req.robot_id != settings.robot_id:
+                raise ServiceError(
+                    ErrorCode.NOT_FOUND,
+                    f"this sensor belongs to {settings.robot_id}, not {req.robot_id}",
+                )
+            try:
+                truth = request(session, truth_key, None, TruthPose, timeout_s=TRUTH_TIMEOUT_S)
+            except ServiceError as e:
+                raise ServiceError(
+                    ErrorCode.UNAVAILABLE, f"no true pose from the base of {req.robot_id}: {e}"
+                ) from None
+            return sensor.capture(req, truth)
+
+        server = QueryServer(session)
+        server.add(keys.robot_capture(settings.robot_id), CaptureRequest, on_capture)
+        token = declare_service_token(session, "sensor", settings.instance)
+        log.info("sensor of %s: world seed %d (%d segments), profile %s",
+                 settings.robot_id, settings.world_seed, len(sensor.world.segments),
+                 settings.profile)
+        try:
+            server.serve(stop_event)
+        finally:
+            token.undeclare()
+            server.close()
+            log.info("sensor stopped, counters %s", server.counters.snapshot())
+
+
