@@ -187,4 +187,17 @@ def service_alive_all(name: str | None = None) -> str:
 
 CONTROLLER_GOAL_GET = f"{ROOT}/controller/goals/get"
 """Queryable: GoalGetRequest -> GoalStatus | ErrorReply. (The controller's submit and cancel
-answer GoalStatus, and list takes GoalListRequest or no payload -> GoalStatusList.)"""
+answer GoalStatus, and list takes GoalListRequest -> GoalStatusList.)"""
+
+
+ROBOT_ODOM_ALL = f"{ROOT}/robot/*/base/odom"
+"""Subscriber key expression for every robot's Odometry."""
+
+
+def robot_id_from_odom_key(key: str) -> str:
+    """Inverse of :func:`robot_odom`; raises :class:`InvalidIdError` on other keys."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[:2] != [ROOT, "robot"] or parts[3:] != ["base", "odom"]:
+        raise InvalidIdError(f"not an odometry key: {key!r}")
+    return validate_id(parts[2], "robot id")
+
