@@ -1,0 +1,5 @@
+"""The controller service: goals in, missions run over the bus, status out (see `service`)."""
+
+from services.controller.service import Controller, ControllerParams, run
+
+__all__ = ["Controller", "ControllerParams", "run"]

@@ -1,0 +1,277 @@
+"""The navigation ports of `shared.navigation` over the bus, for the controller's missions.
+
+- :class:`BusSensor` — `Sensor`: one ``robot_capture`` query per control step (head forward).
+- :class:`BusBase` — `Base`: one ``robot_cmd`` query per control period; the reply carries
+  the odometry and compass after the command. With the ``realtime`` clock it paces the
+  commands at the control period (10 Hz); in ``lockstep`` each reply is the next period.
+- :class:`PoolLocalNavigator` — `LocalNavigator`: the three view-angle recognition jobs of a
+  step go through the worker pool at once (``WorkerPool.map``), their results are combined
+  by the same code as in process (`shared.local_navigation.LocalNavigator.finish`).
+- :class:`BusTruth` — the simulation's true pose (``sim_truth``), for residuals only.
+
+A service that does not answer raises :class:`ServiceMissing` (the controller fails the goal
+with ``service_missing``); the pool's own errors (NoWorkersError, JobTimeoutError) are left to
+the caller, which treats them the same way.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from services.common import ServiceError, request
+from shared.bus import keys
+from shared.bus.pool import WorkerPool
+from shared.bus.schemas import (
+    CaptureReply,
+    CaptureRequest,
+    ErrorCode,
+    Odometry,
+    RecognitionJob,
+    StereoModel,
+    TruthPose,
+    VelocityCommand,
+)
+from shared.camera import StereoRig
+from shared.geometry import Pose2D
+from shared.local_navigation import LocalNavigator, NavigationStep, NavigatorParams
+from shared.recognition import RecognitionResult
+from shared.topomap import Node
+
+log = logging.getLogger(__name__)
+
+#: ErrorReply codes that mean "the service is not there (or not able to serve now)"
+MISSING_CODES = frozenset({ErrorCode.TIMEOUT, ErrorCode.UNAVAILABLE})
+
+
+class ServiceMissing(RuntimeError):
+    """A service the mission needs did not answer (or answered that it cannot serve)."""
+
+
+class BadReply(RuntimeError):
+    """A service answered with something the controller cannot use."""
+
+
+@dataclass
+class BusCounters:
+    """Queries a mission made and the bytes they moved (requests + replies), per kind."""
+
+    queries: dict[str, int] = field(default_factory=dict)
+    bytes: dict[str, int] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def add(self, kind: str, n: int = 1, nbytes: int = 0, seconds: float = 0.0) -> None:
+        self.queries[kind] = self.queries.get(kind, 0) + n
+        self.bytes[kind] = self.bytes.get(kind, 0) + nbytes
+        self.seconds[kind] = self.seconds.get(kind, 0.0) + seconds
+
+
+def ask(session: zenoh.Session, what: str, key: str, msg, expected, timeout_s: float):
+    """`services.common.request`, with "not there" errors turned into ServiceMissing."""
+    try:
+        return request(session, key, msg, expected, timeout_s=timeout_s)
+    except ServiceError as e:
+        if e.code in MISSING_CODES:
+            raise ServiceMissing(f"{what} did not answer on {key}: {e.message}") from None
+        raise BadReply(f"{what} answered {e.code} on {key}: {e.message}") from None
+
+
+class BusSensor:
+    """`Sensor` port: the sampled scene from the robot's sensor service."""
+
+    def __init__(
+        self, session: zenoh.Session, robot_id: str, *, timeout_s: float = 10.0,
+        counters: BusCounters | None = None,
+    ) -> None:
+        self._session, self.robot_id, self.timeout_s = session, robot_id, timeout_s
+        self._key = keys.robot_capture(robot_id)
+        self.counters = counters if counters is not None else BusCounters()
+        self.last_scene_bytes = 0
+
+    def capture(self) -> np.ndarray:
+        t0 = time.perf_counter()
+        reply = ask(self._session, f"the sensor of {self.robot_id}", self._key,
+                     CaptureRequest(robot_id=self.robot_id, pan_rad=0.0), CaptureReply,
+                     self.timeout_s)
+        lines = reply.scene.lines_px
+        self.last_scene_bytes = int(lines.nbytes)
+        self.counters.add("capture", nbytes=lines.nbytes, seconds=time.perf_counter() - t0)
+        return lines
+
+
+@dataclass(frozen=True)
+class BaseReading:
+    """What the base said after a command: odometry (believed pose) and compass heading."""
+
+    odometry: Pose2D
+    compass_rad: float
+    stamp_s: float
+
+
+def reading_from_odometry(odom: Odometry) -> BaseReading:
+    pose = Pose2D(odom.x_m, odom.y_m, odom.theta_rad)
+    compass = odom.compass_theta_rad
+    if compass is None:
+        raise BadReply("the base's reply to a command carries no compass reading")
+    return BaseReading(pose, compass, odom.stamp_s)
+
+
+class BusBase:
+    """`Base` port: velocity commands to the robot's base service, one query per period.
+
+    ``realtime``: commands are spaced by ``period_s`` of wall-clock time (the base integrates
+    on the wall clock); ``stop`` (a threading.Event) cuts a pacing wait short.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, robot_id: str, *, realtime: bool = False,
+        period_s: float = 0.1, timeout_s: float = 5.0, counters: BusCounters | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        self._session, self.robot_id = session, robot_id
+        self.realtime, self.period_s, self.timeout_s = realtime, period_s, timeout_s
+        self._key = keys.robot_cmd(robot_id)
+        self._seq = itertools.count(1)
+        self._next_send = 0.0
+        self._stop = stop
+        self.counters = counters if counters is not None else BusCounters()
+        self.last: BaseReading | None = None
+
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
+        self._send(vx_mps, vy_mps, omega_radps)
+
+    def stop(self) -> BaseReading:
+        """A zero command: the robot stands still (also how the controller reads odometry)."""
+        return self._send(0.0, 0.0, 0.0)
+
+    def compass_rad(self) -> float:
+        if self.last is None:
+            self.stop()
+        assert self.last is not None
+        return self.last.compass_rad
+
+    def _send(self, vx: float, vy: float, omega: float) -> BaseReading:
+        if self.realtime:
+            wait = self._next_send - time.monotonic()
+            if wait > 0:
+                if self._stop is not None:
+                    self._stop.wait(wait)
+                else:
+                    time.sleep(wait)
+            self._next_send = max(self._next_send + self.period_s, time.monotonic())
+        t0 = time.perf_counter()
+        cmd = VelocityCommand(vx_mps=float(vx), vy_mps=float(vy), omega_radps=float(omega),
+                              stamp_s=time.time(), seq=next(self._seq))
+        odom = ask(self._session, f"the base of {self.robot_id}", self._key, cmd, Odometry,
+                    self.timeout_s)
+        self.counters.add("cmd", seconds=time.perf_counter() - t0)
+        self.last = reading_from_odometry(odom)
+        return self.last
+
+
+class BusTruth:
+    """The simulation's ground truth of one robot (evaluation only: residuals)."""
+
+    def __init__(self, session: zenoh.Session, robot_id: str, *, timeout_s: float = 2.0) -> None:
+        self._session, self.robot_id, self.timeout_s = session, robot_id, timeout_s
+        self._key = keys.sim_truth(robot_id)
+
+    def pose(self) -> Pose2D:
+        """Raises ServiceMissing / BadReply when the simulation does not say."""
+        t = ask(self._session, f"the simulation truth of {self.robot_id}", self._key, None,
+                 TruthPose, self.timeout_s)
+        return Pose2D(t.x_m, t.y_m, t.theta_rad)
+
+
+ModelFetcher = Callable[[int, int], np.ndarray]
+"""(node id, view) -> the stored 3D stereo edge model (N, 2, 3) m."""
+
+
+def planner_model_fetcher(session: zenoh.Session, *, timeout_s: float = 10.0) -> ModelFetcher:
+    """Models from the planner's ``planner_model(node, view)`` queryable."""
+
+    def fetch(node_id: int, view: int) -> np.ndarray:
+        msg = ask(session, "the planner", keys.planner_model(node_id, view), None, StereoModel,
+                   timeout_s)
+        return np.asarray(msg.segments_cam_m, dtype=np.float64)
+
+    return fetch
+
+
+class PoolLocalNavigator:
+    """`LocalNavigator` port whose recognition runs on the worker pool.
+
+    ``begin`` fetches the reference model once per node (its centroid depth schedules the
+    gains, as in process); each ``step`` sends the scene with the three view angles of the
+    coarse-to-fine state as three jobs in parallel and combines their results.
+    """
+
+    def __init__(
+        self,
+        pool: WorkerPool,
+        fetch_model: ModelFetcher,
+        params: NavigatorParams | None = None,
+        *,
+        rig: StereoRig | None = None,
+        job_timeout_s: float = 30.0,
+        job_params: dict[str, float] | None = None,
+        job_prefix: str = "nav",
+        counters: BusCounters | None = None,
+    ) -> None:
+        self._pool = pool
+        self._fetch = fetch_model
+        self._nav = LocalNavigator(params, rig=rig)
+        self.job_timeout_s = job_timeout_s
+        self._job_params = dict(job_params or {})
+        self._prefix = keys.validate_id(job_prefix, "job prefix")[:40]
+        self._step_ids = itertools.count()
+        self._ref: tuple[int, int] | None = None
+        self.counters = counters if counters is not None else BusCounters()
+
+    @property
+    def state(self):
+        return self._nav.state
+
+    @property
+    def gains(self):
+        return self._nav.gains
+
+    def begin(self, node: Node, view: int) -> None:
+        segments = self._fetch(node.id, view)
+        self._nav.set_model(segments, key=(node.id, view))
+        self._ref = (node.id, view)
+
+    def jobs(self, scene_lines_px: np.ndarray) -> list[RecognitionJob]:
+        """The three jobs of this step: the scene against the model at (−a, 0, +a)."""
+        if self._ref is None:
+            raise RuntimeError("no reference model: call begin() first")
+        node_id, view = self._ref
+        step = next(self._step_ids)
+        return [
+            RecognitionJob(
+                job_id=f"{self._prefix}-{step}-{k}", scene_lines_px=scene_lines_px,
+                node_id=node_id, view=view, angle_rad=math.radians(a),
+                params=self._job_params,
+            )
+            for k, a in enumerate(self._nav.job_angles())
+        ]
+
+    def step(self, scene_lines_px: np.ndarray) -> NavigationStep:
+        jobs = self.jobs(scene_lines_px)
+        t0 = time.perf_counter()
+        replies = self._pool.map(jobs, self.job_timeout_s)
+        self.counters.add("job", n=len(jobs), nbytes=sum(j.scene_lines_px.nbytes for j in jobs),
+                          seconds=time.perf_counter() - t0)
+        try:
+            results = [RecognitionResult.from_dict(r.result) for r in replies]
+        except (KeyError, TypeError, ValueError) as e:
+            raise BadReply(f"a recognition worker returned an unusable result: {e!r}") from None
+        return self._nav.finish(results)
