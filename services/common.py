@@ -61,6 +61,7 @@ __all__ = [
     "ServiceSettings",
     "StartupError",
     "declare_service_token",
+    "accept_payload",
     "decode_or_reject",
     "main_entry",
     "request",
@@ -341,8 +342,23 @@ def decode_or_reject(
     max_bytes: int = MAX_PAYLOAD_BYTES,
 ) -> _M | None:
     """The decoded message, or None after logging, counting and (for a query) answering
-    ``ErrorReply(bad_request)``. ``expected=None``: the key takes no payload (empty is fine).
+    ``ErrorReply(bad_request)``. ``expected=None``: the key takes no payload (None is then
+    returned either way: use ``counters`` or :func:`accept_payload` to tell).
     """
+    return accept_payload(payload, expected, key=key, counters=counters, query=query,
+                          max_bytes=max_bytes)[1]
+
+
+def accept_payload(
+    payload: bytes | None,
+    expected: type[_M] | None,
+    *,
+    key: str,
+    counters: MessageCounters,
+    query: zenoh.Query | None = None,
+    max_bytes: int = MAX_PAYLOAD_BYTES,
+) -> tuple[bool, _M | None]:
+    """``(accepted, message)``: like :func:`decode_or_reject`, with the verdict apart."""
     try:
         if expected is None:
             if payload:
@@ -357,9 +373,9 @@ def decode_or_reject(
         log.warning("rejected a message on %s: %s", key, e)
         if query is not None:
             reply_error(query, ErrorCode.BAD_REQUEST, str(e))
-        return None
+        return False, None
     counters.count(key)
-    return msg
+    return True, msg
 
 
 # --- serving queries ------------------------------------------------------------------------
@@ -431,11 +447,11 @@ class QueryServer:
     def _serve(self, route: _Route, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else None
         key = str(query.key_expr)
-        msg = decode_or_reject(
+        accepted, msg = accept_payload(
             payload, route.request, key=route.key, counters=self.counters, query=query,
             max_bytes=self._max_bytes,
         )
-        if msg is None and route.request is not None:
+        if not accepted:
             return
         try:
             reply = route.handler(msg, key)
