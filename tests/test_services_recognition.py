@@ -1,0 +1,160 @@
+"""The recognition worker with the planner on a loopback router: same answers as in process."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from services import planner as planner_service
+from services import recognition as recognition_service
+from services.recognition import RecognitionHandler, recognition_params
+from shared.bus import keys
+from shared.bus.codec import decode
+from shared.bus.pool import JobFailedError, WorkerPool
+from shared.bus.schemas import ErrorCode, ErrorReply, RecognitionJob
+from shared.bus.session import Router, open_session, start_router
+from shared.camera import StereoRig
+from shared.perturbation import profile, true_rig
+from shared.recognition import (
+    RecognitionParams,
+    RecognitionResult,
+    build_model_database,
+    run_job,
+)
+from shared.sensing import capture_scene
+from shared.topomap import TopologicalMap, save_map
+from tests.service_harness import GARBAGE, running, settings_for, small_map
+
+NODE, VIEW = 2, 0
+ANGLES_DEG = (-3.0, 0.0, 3.0)
+
+
+@pytest.fixture(scope="module")
+def tmap() -> TopologicalMap:
+    return small_map()
+
+
+@pytest.fixture(scope="module")
+def router() -> Iterator[Router]:
+    with start_router() as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
+def session(router: Router, tmap: TopologicalMap, tmp_path_factory) -> Iterator[zenoh.Session]:
+    path: Path = tmp_path_factory.mktemp("maps") / "small.snmap"
+    save_map(tmap, path)
+    settings = settings_for(router, "planner", map_path=str(path))
+    with open_session(router.client_settings()) as s, running(s, planner_service.run, settings):
+        yield s
+
+
+@pytest.fixture(scope="module")
+def worker(router: Router, session: zenoh.Session) -> Iterator[str]:
+    settings = settings_for(router, "recognition", instance="w-test")
+    with running(session, recognition_service.run, settings):
+        yield settings.instance
+
+
+@pytest.fixture(scope="module")
+def scene(world0, tmap: TopologicalMap) -> np.ndarray:
+    """A paper-noise scene a little behind node 2, as float32 (what travels)."""
+    node = tmap.nodes[NODE]
+    pose = node.true_pose
+    behind = type(pose)(pose.x_m - 0.3 * math.cos(pose.theta_rad),
+                        pose.y_m - 0.3 * math.sin(pose.theta_rad), pose.theta_rad)
+    p = profile("paper")
+    lines = capture_scene(world0, true_rig(StereoRig(), p), behind, p,
+                          np.random.default_rng(11), pan_rad=node.models[VIEW].pan_rad)
+    return lines.astype(np.float32)
+
+
+def job(scene: np.ndarray, angle_deg: float, job_id: str, node: int = NODE,
+        params: dict[str, float] | None = None) -> RecognitionJob:
+    return RecognitionJob(job_id=job_id, scene_lines_px=scene, node_id=node, view=VIEW,
+                          angle_rad=math.radians(angle_deg), params=params or {})
+
+
+def assert_same(a: RecognitionResult, b: RecognitionResult) -> None:
+    for name, value in a.as_dict().items():
+        other = getattr(b, name)
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(value, other, err_msg=name)
+        else:
+            assert value == other, name
+
+
+def direct(tmap: TopologicalMap, scene: np.ndarray, angle_deg: float,
+           params: RecognitionParams | None = None) -> RecognitionResult:
+    db = build_model_database(tmap.nodes[NODE].models[VIEW].segments_cam_m, angle_deg)
+    return run_job(scene.astype(np.float64), db, params)
+
+
+def test_three_angle_jobs_match_run_job_in_process(session: zenoh.Session, worker: str,
+                                                   tmap: TopologicalMap, scene) -> None:
+    with WorkerPool(session) as pool:
+        pool.wait_for_workers(1)
+        replies = pool.map([job(scene, a, f"a{i}") for i, a in enumerate(ANGLES_DEG)],
+                           timeout_s=30.0)
+    for reply, angle in zip(replies, ANGLES_DEG, strict=True):
+        assert reply.worker_id == worker
+        got = RecognitionResult.from_dict(reply.result)
+        assert got.angle_deg == angle
+        assert_same(got, direct(tmap, scene, angle))
+    centre = RecognitionResult.from_dict(replies[1].result)
+    assert centre.trusted and 0.8 < centre.scale < 1.0  # behind the node: the scene is smaller
+
+
+def test_params_override_recognition_params(session: zenoh.Session, worker: str,
+                                            tmap: TopologicalMap, scene) -> None:
+    with WorkerPool(session) as pool:
+        pool.wait_for_workers(1)
+        reply = pool.submit(job(scene, 0.0, "p", params={"max_scene_lines": 120,
+                                                          "label_fraction": 0.5}), 30.0)
+        got = RecognitionResult.from_dict(reply.result)
+        want = direct(tmap, scene, 0.0, RecognitionParams(max_scene_lines=120,
+                                                          label_fraction=0.5))
+        assert_same(got, want)
+        with pytest.raises(JobFailedError, match="unknown recognition parameter"):
+            pool.submit(job(scene, 0.0, "q", params={"no_such": 1.0}), 30.0)
+        with pytest.raises(JobFailedError, match="not_found"):
+            pool.submit(job(scene, 0.0, "r", node=99), 30.0)
+
+
+def test_garbage_is_rejected_and_the_worker_still_answers(session: zenoh.Session, worker: str,
+                                                          scene) -> None:
+    key = keys.recognition_job(worker)
+    for junk in GARBAGE:
+        replies = list(session.get(key, payload=junk, timeout=5.0))
+        assert len(replies) == 1 and replies[0].err is not None
+        assert decode(replies[0].err.payload.to_bytes(),
+                      expected=ErrorReply).code == ErrorCode.BAD_REQUEST
+    with WorkerPool(session) as pool:
+        pool.wait_for_workers(1)
+        assert pool.submit(job(scene, 0.0, "after"), 30.0).result["n_lines"] > 0
+
+
+def test_models_and_databases_are_cached(session: zenoh.Session, scene) -> None:
+    handler = RecognitionHandler(session, max_models=1, max_databases=2)
+    first = handler(job(scene, 3.0, "c1"))
+    assert handler(job(scene, 3.0, "c2"))["score"] == first["score"]
+    assert (handler.models_fetched, len(handler.databases)) == (1, 1)
+    handler(job(scene, -3.0, "c3"))
+    assert (handler.models_fetched, len(handler.databases)) == (1, 2)
+    handler(job(scene, 0.0, "c4", node=3))  # evicts node 2's model and its oldest database
+    handler(job(scene, 3.0, "c5"))
+    assert (handler.models_fetched, len(handler.databases)) == (3, 2)
+
+
+def test_recognition_params_validation() -> None:
+    assert recognition_params({}) == RecognitionParams()
+    assert recognition_params({"min_lines": 8.0}).min_lines == 8
+    with pytest.raises(ValueError, match="takes an integer"):
+        recognition_params({"min_lines": 8.5})
+    with pytest.raises(ValueError, match="unknown"):
+        recognition_params({"gain": 1.0})
