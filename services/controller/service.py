@@ -184,11 +184,15 @@ def nearest_node(tmap: TopologicalMap, pose: Pose2D) -> int:
 # --- robots ---------------------------------------------------------------------------------
 
 
+class _Unreachable(Exception):
+    """No path in the map from the robot's node to the target."""
+
+
 class RobotTracker:
     """Robots whose base service is alive (liveliness ``service_alive("base", robot_id)``)."""
 
     def __init__(self, session: zenoh.Session, on_new: Callable[[str], None] | None = None):
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()
         self._alive: set[str] = set()
         self._seen: set[str] = set()
         self._on_new = on_new
@@ -216,6 +220,7 @@ class RobotTracker:
                 self._seen.add(robot)
             else:
                 self._alive.discard(robot)
+            self._lock.notify_all()
         log.info("base of robot %s is %s", robot, "alive" if alive else "gone")
         if new and alive and self._on_new is not None:
             self._on_new(robot)
@@ -223,6 +228,11 @@ class RobotTracker:
     def alive(self, robot_id: str) -> bool:
         with self._lock:
             return robot_id in self._alive
+
+    def wait_until(self, robot_id: str, alive: bool, timeout_s: float) -> bool:
+        """Block until the robot's base is (or is no longer) alive; False on timeout."""
+        with self._lock:
+            return self._lock.wait_for(lambda: (robot_id in self._alive) == alive, timeout_s)
 
     def known(self, robot_id: str) -> bool:
         """A base announced this robot at some point (it may be gone now)."""
@@ -476,6 +486,8 @@ class Controller:
                                    counters=counters)
         feedback = _Feedback(self.store, goal.goal_id, self.map, truth.pose, self._stop.is_set)
         moved = False
+        # the outcome: None = succeeded, a (code, message) = failed, "canceled" = left as is
+        outcome: tuple[GoalErrorCode, str] | str | None = "canceled"
         try:
             if not self.robots.alive(robot):
                 raise ServiceMissing(f"the base of robot {robot!r} is not alive")
@@ -483,39 +495,45 @@ class Controller:
             try:
                 self.map.plan(start, goal.target_node)
             except (KeyError, NoPathError) as e:
-                self._fail(goal.goal_id, GoalErrorCode.UNREACHABLE,
-                           f"node {goal.target_node} is not reachable from node {start}: {e}")
-                return
+                raise _Unreachable(
+                    f"node {goal.target_node} is not reachable from node {start}: {e}"
+                ) from None
             log.info("goal %s active: robot %s from node %d to node %d", goal.goal_id, robot,
                      start, goal.target_node)
             moved = True
             run_mission(self.map, start, goal.target_node, sensor, base, local,
                         params=p.navigation, events=feedback.events())
+            outcome = None
+        except Canceled:
+            log.info("goal %s: mission stopped (%s)", goal.goal_id,
+                     "controller stopping" if self._stop.is_set() else "canceled")
+        except _Unreachable as e:
+            outcome = (GoalErrorCode.UNREACHABLE, str(e))
+        except NodeNotReached as e:
+            outcome = (GoalErrorCode.NODE_NOT_REACHED, str(e))
+        except (ServiceMissing, NoWorkersError, JobTimeoutError) as e:
+            outcome = (GoalErrorCode.SERVICE_MISSING, str(e))
+        except JobFailedError as e:
+            missing = e.code in MISSING_CODES
+            outcome = (GoalErrorCode.SERVICE_MISSING if missing else GoalErrorCode.INTERNAL,
+                       str(e))
+        except BadReply as e:
+            outcome = (GoalErrorCode.INTERNAL, str(e))
+        finally:
+            if feedback.last_node is not None:
+                with self._lock:
+                    self._last_node[robot] = feedback.last_node
+            if moved:  # the robot stands still before the goal's end is announced
+                self._stop_robot(base, goal.goal_id)
+        if outcome is None:
             try:
                 self.store.succeed(goal.goal_id)
                 log.info("goal %s succeeded (%d nodes, %d steps)", goal.goal_id,
                          feedback.reached, feedback.steps)
             except GoalFinalError:
                 pass  # canceled just as the last node was reached
-        except Canceled:
-            log.info("goal %s: mission stopped (%s)", goal.goal_id,
-                     "controller stopping" if self._stop.is_set() else "canceled")
-        except NodeNotReached as e:
-            self._fail(goal.goal_id, GoalErrorCode.NODE_NOT_REACHED, str(e))
-        except (ServiceMissing, NoWorkersError, JobTimeoutError) as e:
-            self._fail(goal.goal_id, GoalErrorCode.SERVICE_MISSING, str(e))
-        except JobFailedError as e:
-            code = (GoalErrorCode.SERVICE_MISSING if e.code in MISSING_CODES
-                    else GoalErrorCode.INTERNAL)
-            self._fail(goal.goal_id, code, str(e))
-        except BadReply as e:
-            self._fail(goal.goal_id, GoalErrorCode.INTERNAL, str(e))
-        finally:
-            if feedback.last_node is not None:
-                with self._lock:
-                    self._last_node[robot] = feedback.last_node
-            if moved:
-                self._stop_robot(base, goal.goal_id)
+        elif isinstance(outcome, tuple):
+            self._fail(goal.goal_id, *outcome)
 
     def _stop_robot(self, base: BusBase, goal_id: str) -> None:
         try:
