@@ -15,7 +15,9 @@ One control step:
        U_θ = ν · (x_m − x_s)      scene right of the model → the robot turned left → turn right
 
    in robot-frame velocity units (vx, vy in m/s, ω in rad/s; robot x forward, y left).
-4. :func:`node_reached` — all three below their thresholds, at the finest view angle.
+4. :func:`node_reached` — all three below their thresholds, at the finest view angle;
+   :func:`advance_reached` applies it over steps to the smoothed errors, `reached_after`
+   steps in a row (one noisy draw must not end the approach).
 
 Signs, checked against renders: a model rotated by +a about the vertical (counter-clockwise
 from above, :func:`shared.recognition.rotate_model`) is what a camera displaced to the left,
@@ -97,6 +99,9 @@ class Thresholds:
     out_of_plane_deg: float = 0.2
     #: |x_m − x_s| [px] (2 px is 0.23° at f = 500 px)
     position_px: float = 2.0
+    #: a flatter score curve at the finest level cannot place the node (measured curvatures
+    #: of converged approaches in the generated world: 0.0017–0.08 per deg²)
+    min_curvature_per_deg2: float = 0.001
 
 
 @dataclass(frozen=True)
@@ -112,6 +117,14 @@ class NavigatorParams:
     regrow_after: int = 3
     #: U_Y waits (and the level stays) while |x_m − x_s| exceeds this [px]
     heading_gate_px: float = 15.0
+    #: weight of the newest scores in the per-level moving average of (b−, b0, b+): the top
+    #: of the score curve is flat, a 0.01 difference decides, and one draw of noise can flip it
+    score_smoothing: float = 0.5
+    #: the node is reached when every constraint, smoothed over the fine steps with this
+    #: weight of the newest, holds `reached_after` steps in a row (measured per-step noise on
+    #: weak views of the generated world: σ 0.3 % scale, 1.5 px position, 0.2–0.5° angle)
+    estimate_smoothing: float = 0.4
+    reached_after: int = 2
     #: gains from the model's centroid depth (rates below) instead of `gains`
     schedule_gains: bool = True
     rate_x: float = 1.0
@@ -130,6 +143,12 @@ class NavigatorState:
     #: consecutive steps at this level without b0 the largest
     off_peak_steps: int = 0
     steps: int = 0
+    #: the scores (b−, b0, b+) at this level, smoothed over steps (None after a level change)
+    scores: tuple[float, float, float] | None = None
+    #: consecutive steps with every (smoothed) constraint below its threshold
+    reached_streak: int = 0
+    #: (a_p − 1, out-of-plane deg, x_m − x_s px) smoothed over consecutive fine, trusted steps
+    smoothed: tuple[float, float, float] | None = None
 
     @staticmethod
     def initial(params: NavigatorParams) -> NavigatorState:
@@ -162,6 +181,7 @@ class Estimates:
     #: x_m − x_s [px]
     dx_px: float
     best_angle_deg: float
+    #: the best job's trust; confidence is its confidence, lowered for a flat curve
     trusted: bool
     confidence: float
 
@@ -215,8 +235,14 @@ def out_of_plane(
     Coarse levels (a > a_min): b0 on top → estimate 0 and halve a (not below a_min); b− or
     b+ on top → ∓a. Finest level: b0 on top → the parabola vertex; otherwise ∓a_min.
     A level that keeps missing b0 `regrow_after` steps in a row doubles (up to a_max).
+    The decisions use the scores averaged over the steps spent at this level
+    (`score_smoothing`, the weight of the newest).
     """
-    bm, b0, bp = (float(r.score) for r in results)
+    raw = np.array([float(r.score) for r in results])
+    if state.scores is not None:
+        w = params.score_smoothing
+        raw = w * raw + (1.0 - w) * np.asarray(state.scores)
+    bm, b0, bp = (float(v) for v in raw)
     a = state.a_deg
     vertex, curv = parabola_vertex(a, bm, b0, bp)
     at_min = a <= params.a_min_deg + 1e-9
@@ -234,7 +260,8 @@ def out_of_plane(
         if off >= params.regrow_after and a < params.a_max_deg - 1e-9:
             next_a, off = min(2.0 * a, params.a_max_deg), 0
     est = OutOfPlaneEstimate(a, (bm, b0, bp), float(angle), fine, float(curv), bp - bm)
-    return est, replace(state, a_deg=next_a, off_peak_steps=off)
+    kept = (bm, b0, bp) if next_a == a else None
+    return est, replace(state, a_deg=next_a, off_peak_steps=off, scores=kept)
 
 
 def combine(
@@ -253,8 +280,12 @@ def combine(
     gains = gains or params.gains
     oop, next_state = out_of_plane(results, state, params)
     best = max(results, key=lambda r: r.score)
+    confidence = float(best.confidence)
+    if oop.fine:  # a flat top at the finest level says little about the lateral error
+        flat = params.thresholds.min_curvature_per_deg2
+        confidence *= float(np.clip(oop.curvature_per_deg2 / (2.0 * flat), 0.0, 1.0))
     est = Estimates(oop, float(best.scale), float(best.dx_px), float(best.angle_deg),
-                    bool(best.trusted), float(best.confidence))
+                    bool(best.trusted), confidence)
     stepped = replace(next_state, steps=state.steps + 1)
     if not best.trusted or not math.isfinite(est.dx_px):
         return ControlSignals.zero(), est, replace(state, steps=state.steps + 1)
@@ -280,10 +311,35 @@ def node_reached(estimates: Estimates, thresholds: Thresholds) -> bool:
     return bool(
         estimates.trusted
         and oop.fine
-        and abs(oop.angle_deg) <= thresholds.out_of_plane_deg
-        and abs(estimates.scale_error) <= thresholds.scale
-        and abs(estimates.dx_px) <= thresholds.position_px
+        and oop.curvature_per_deg2 >= thresholds.min_curvature_per_deg2
+        and within(thresholds, (estimates.scale_error, oop.angle_deg, estimates.dx_px))
     )
+
+
+def within(thresholds: Thresholds, errors: tuple[float, float, float]) -> bool:
+    """(a_p − 1, out-of-plane deg, x_m − x_s px) all within the thresholds."""
+    return bool(abs(errors[0]) <= thresholds.scale
+                and abs(errors[1]) <= thresholds.out_of_plane_deg
+                and abs(errors[2]) <= thresholds.position_px)
+
+
+def advance_reached(
+    estimates: Estimates, state: NavigatorState, params: NavigatorParams
+) -> tuple[bool, NavigatorState]:
+    """The node-reached decision over steps: the three errors are smoothed over consecutive
+    fine, trusted steps (a coarse or untrusted step restarts), and must be within the
+    thresholds `reached_after` steps in a row."""
+    oop = estimates.out_of_plane
+    if not (estimates.trusted and oop.fine
+            and oop.curvature_per_deg2 >= params.thresholds.min_curvature_per_deg2):
+        return False, replace(state, smoothed=None, reached_streak=0)
+    new = np.array([estimates.scale_error, oop.angle_deg, estimates.dx_px])
+    if state.smoothed is not None:
+        w = params.estimate_smoothing
+        new = w * new + (1.0 - w) * np.asarray(state.smoothed)
+    errors = (float(new[0]), float(new[1]), float(new[2]))
+    streak = state.reached_streak + 1 if within(params.thresholds, errors) else 0
+    return streak >= params.reached_after, replace(state, smoothed=errors, reached_streak=streak)
 
 
 def _clip(v: float, limit: float) -> float:
@@ -415,7 +471,7 @@ class LocalNavigator:
     def finish(self, results: Sequence[RecognitionResult]) -> NavigationStep:
         """Combine the three jobs of this step into a command; advance the state."""
         sig, est, new_state = combine(results, self.state, self.params, self.gains)
-        reached = node_reached(est, self.params.thresholds)
+        reached, new_state = advance_reached(est, new_state, self.params)
         self.state = new_state
         info = {
             "a_deg": est.out_of_plane.a_deg,

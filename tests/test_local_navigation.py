@@ -79,6 +79,7 @@ def test_parabola_without_a_peak_has_no_vertex() -> None:
 
 
 def test_coarse_to_fine_schedule() -> None:
+    PARAMS = LN.NavigatorParams(score_smoothing=1.0)  # noqa: N806 - the raw scores decide
     s = LN.NavigatorState.initial(PARAMS)
     assert LN.job_angles(s) == (-3.0, 0.0, 3.0)
     # b0 on top at a coarse level: no lateral command, halve
@@ -97,6 +98,21 @@ def test_coarse_to_fine_schedule() -> None:
     assert s.a_deg == 2.0 and s.off_peak_steps == 0
     est, _ = LN.out_of_plane([fake(0.97), fake(0.95), fake(0.93)], s, PARAMS)
     assert est.angle_deg == -2.0
+
+
+def test_scores_are_averaged_within_a_level_and_reset_on_a_change() -> None:
+    p = LN.NavigatorParams(score_smoothing=0.5)
+    s = LN.NavigatorState(a_deg=1.0)
+    est, s = LN.out_of_plane([fake(0.95), fake(0.97), fake(0.96)], s, p)
+    assert s.scores == pytest.approx((0.95, 0.97, 0.96))
+    est, s = LN.out_of_plane([fake(0.99), fake(0.97), fake(0.92)], s, p)
+    assert est.scores == pytest.approx((0.97, 0.97, 0.94))
+    # a level change (b+ on top long enough: regrow) forgets the average
+    for _ in range(p.regrow_after + 1):
+        est, s = LN.out_of_plane([fake(0.90), fake(0.91), fake(0.99)], s, p)
+        if s.a_deg != 1.0:
+            break
+    assert s.a_deg == 2.0 and s.scores is None
 
 
 def test_untrusted_best_result_stops_and_keeps_the_state() -> None:
@@ -157,6 +173,40 @@ def test_at_the_node_every_signal_vanishes_and_it_is_reached(
     assert not LN.node_reached(est, PARAMS.thresholds)
     _, est, _ = signals_at(navigator, world, Pose2D(-0.3, 0.0, 0.0), 1.0)
     assert not LN.node_reached(est, PARAMS.thresholds)
+
+
+def estimates(scale: float = 1.0, angle: float = 0.0, dx: float = 0.0, curv: float = 0.02,
+              fine: bool = True, trusted: bool = True) -> LN.Estimates:
+    oop = LN.OutOfPlaneEstimate(1.0, (0.95, 0.97, 0.95), angle, fine, curv, 0.0)
+    return LN.Estimates(oop, scale, dx, 0.0, trusted, 1.0)
+
+
+def test_node_reached_needs_every_constraint_and_a_curved_top() -> None:
+    th = LN.Thresholds()
+    assert LN.node_reached(estimates(), th)
+    assert not LN.node_reached(estimates(scale=1.0 / 1.01), th)  # a_p − 1 = 0.01
+    assert not LN.node_reached(estimates(angle=0.3), th)
+    assert not LN.node_reached(estimates(dx=-2.5), th)
+    assert not LN.node_reached(estimates(curv=0.0005), th)
+    assert not LN.node_reached(estimates(fine=False), th)
+    assert not LN.node_reached(estimates(trusted=False), th)
+
+
+def test_reached_needs_consecutive_smoothed_passes() -> None:
+    p = LN.NavigatorParams(reached_after=2, estimate_smoothing=0.5)
+    s = LN.NavigatorState(a_deg=1.0)
+    done, s = LN.advance_reached(estimates(dx=1.0), s, p)
+    assert not done and s.reached_streak == 1
+    # one noisy outlier (dx 4 px) smoothed with the previous 1 px: 2.5 px, over the threshold
+    done, s = LN.advance_reached(estimates(dx=4.0), s, p)
+    assert not done and s.reached_streak == 0 and s.smoothed[2] == pytest.approx(2.5)
+    done, s = LN.advance_reached(estimates(dx=0.0), s, p)
+    assert not done and s.reached_streak == 1
+    done, s = LN.advance_reached(estimates(dx=0.0), s, p)
+    assert done
+    # a coarse step restarts the smoothing
+    done, s = LN.advance_reached(estimates(fine=False), s, p)
+    assert not done and s.smoothed is None and s.reached_streak == 0
 
 
 def test_gains_scale_with_the_model_depth(navigator: LN.LocalNavigator) -> None:
