@@ -237,9 +237,16 @@ def install_stop_handlers(stop_event: threading.Event) -> None:
     """SIGTERM and SIGINT set ``stop_event`` (docker stops with SIGTERM: same as Ctrl-C).
 
     A second signal raises KeyboardInterrupt, for a service stuck before it looks at the event.
+    A forked child (the map build's worker pool) that inherits the handlers dies of the signal
+    as it would by default, so ``Pool.terminate`` still ends it.
     """
+    owner = os.getpid()
 
     def on_signal(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
         if stop_event.is_set():
             raise KeyboardInterrupt
         log.info("%s received: stopping", signal.Signals(signum).name)

@@ -223,3 +223,26 @@ def test_healthcheck_without_a_router_fails() -> None:
            "STEREONAV_ZENOH_CONNECT": f"tcp/127.0.0.1:{free_tcp_port()}"}
     assert healthcheck.main(["planner", "--timeout-s", "0.5"], env) == 1
 
+
+
+def test_forked_children_die_of_sigterm_as_by_default() -> None:
+    """The planner's map build forks a pool after the stop handlers are installed."""
+    script = (
+        "import os, signal, threading, time\n"
+        "from services.common import install_stop_handlers\n"
+        "install_stop_handlers(threading.Event())\n"
+        "r, w = os.pipe()\n"
+        "pid = os.fork()\n"
+        "if pid == 0:\n"
+        "    os.write(w, b'up')\n"
+        "    time.sleep(30)\n"
+        "    os._exit(0)\n"
+        "os.read(r, 2)\n"
+        "os.kill(pid, signal.SIGTERM)\n"
+        "_, status = os.waitpid(pid, 0)\n"
+        "print(os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM)\n"
+    )
+    proc = subprocess.run([PYTHON, "-c", script], cwd=REPO, capture_output=True, text=True,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "True"
