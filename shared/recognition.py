@@ -791,24 +791,37 @@ def hough_position(
     x = np.array([x0 + (k % nx + 0.5) * cell, y0 + (k // nx + 0.5) * cell])
     # step 2: mean shift on the exact mixture from the peak cell (its fixed point is the mode)
     inv, det = _inv2(cov)
+    ia, ib, ic = inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 1]
     norm = 1.0 / (2 * math.pi * np.sqrt(det))
-    d = x - mu
-    near = np.einsum("pi,pij,pj->p", d, inv, d) < 36.0
-    mu_n, inv_n, norm_n = mu[near], inv[near], norm[near]
-    inv_mu = np.einsum("pij,pj->pi", inv_n, mu_n)
+
+    def mahalanobis2(x: np.ndarray, sel: np.ndarray | slice = slice(None)) -> np.ndarray:
+        dx, dy = x[0] - mu[sel, 0], x[1] - mu[sel, 1]
+        return ia[sel] * dx * dx + 2.0 * ib[sel] * dx * dy + ic[sel] * dy * dy
+
+    near = np.flatnonzero(mahalanobis2(x) < 36.0)
+    na, nb, nc, nn = ia[near], ib[near], ic[near], norm[near]
+    mx, my = mu[near, 0], mu[near, 1]
+    pmx, pmy = na * mx + nb * my, nb * mx + nc * my  # P μ per vote
     for _ in range(30):
-        d = x - mu_n
-        wv = norm_n * np.exp(-0.5 * np.einsum("pi,pij,pj->p", d, inv_n, d))
-        if wv.sum() <= 0:
+        wv = nn * np.exp(-0.5 * mahalanobis2(x, near))
+        total = wv.sum()
+        if total <= 0:
             break
-        x_new = np.linalg.solve(np.tensordot(wv, inv_n, 1), wv @ inv_mu)
+        a11, a12, a22 = wv @ na, wv @ nb, wv @ nc
+        r1, r2 = wv @ pmx, wv @ pmy
+        den = a11 * a22 - a12 * a12
+        if den <= 0:
+            break
+        x_new = np.array([(a22 * r1 - a12 * r2) / den, (a11 * r2 - a12 * r1) / den])
         step = float(np.hypot(*(x_new - x)))
         x = x_new
         if step < 1e-4:
             break
+    # support: the share of ALL votes (outside the grid too) within Mahalanobis 3
     inv_all, _ = _inv2(votes.covs)
     d = x - votes.means
-    m2 = np.einsum("pi,pij,pj->p", d, inv_all, d)
+    m2 = (inv_all[:, 0, 0] * d[:, 0] ** 2 + 2.0 * inv_all[:, 0, 1] * d[:, 0] * d[:, 1]
+          + inv_all[:, 1, 1] * d[:, 1] ** 2)
     return x, float(np.mean(m2 < 9.0))
 
 
