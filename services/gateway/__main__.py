@@ -1,0 +1,133 @@
+"""``python -m services.gateway``: the REST gateway over the bus, until SIGTERM or Ctrl-C.
+
+Settings (besides ``STEREONAV_ZENOH_*``, see :mod:`shared.bus.session`):
+
+  STEREONAV_HTTP_HOST         address to listen on (default 127.0.0.1; compose sets 0.0.0.0)
+  STEREONAV_HTTP_PORT         TCP port, 1-65535 (default 8000)
+  STEREONAV_LOG_LEVEL         DEBUG | INFO | WARNING | ERROR | CRITICAL (default INFO)
+  STEREONAV_BUS_TIMEOUT_S     how long a request waits for the controller / planner (default 5)
+
+uvicorn runs in this thread and handles SIGTERM and SIGINT itself (a graceful shutdown);
+the Zenoh session is closed after it returns. Exit status 2 for bad settings, 1 when the bus
+cannot be reached or the port cannot be bound.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import os
+import re
+import signal
+import sys
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import uvicorn
+
+from services.common import LOG_LEVELS, configure_logging, env_choice
+from services.gateway.main import create_app
+from services.gateway.zenoh_backend import ZenohBackend
+from shared.bus.session import BusSettings, BusUnavailableError, ConfigError, open_session
+
+log = logging.getLogger("services.gateway")
+
+_HOSTNAME_RE = re.compile(r"(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+                          r"(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*")
+
+
+@dataclass(frozen=True)
+class GatewaySettings:
+    host: str = "127.0.0.1"
+    port: int = 8000
+    bus: BusSettings = field(default_factory=BusSettings)
+    log_level: str = "INFO"
+    bus_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        try:
+            ipaddress.ip_address(self.host)
+        except ValueError:
+            if _HOSTNAME_RE.fullmatch(self.host) is None:
+                raise ConfigError(
+                    f"STEREONAV_HTTP_HOST={self.host!r}: expected an IP address or a host name"
+                ) from None
+        if isinstance(self.port, bool) or not isinstance(self.port, int) or not (
+                1 <= self.port <= 65535):
+            raise ConfigError(f"STEREONAV_HTTP_PORT={self.port!r}: expected 1-65535")
+        if self.log_level not in LOG_LEVELS:
+            raise ConfigError(f"log level {self.log_level!r}: expected one of {LOG_LEVELS}")
+        if not 0 < self.bus_timeout_s <= 300:
+            raise ConfigError(f"STEREONAV_BUS_TIMEOUT_S={self.bus_timeout_s}: expected 0-300 s")
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str]) -> GatewaySettings:
+        """Settings from the environment; raises ConfigError naming the bad variable."""
+        port_raw = environ.get("STEREONAV_HTTP_PORT", "").strip() or "8000"
+        if not port_raw.isascii() or not port_raw.isdigit():
+            raise ConfigError(f"STEREONAV_HTTP_PORT={port_raw!r}: expected 1-65535")
+        timeout_raw = environ.get("STEREONAV_BUS_TIMEOUT_S", "").strip() or "5"
+        try:
+            timeout_s = float(timeout_raw)
+        except ValueError:
+            raise ConfigError(
+                f"STEREONAV_BUS_TIMEOUT_S={timeout_raw!r}: expected seconds") from None
+        return cls(
+            host=environ.get("STEREONAV_HTTP_HOST", "").strip() or "127.0.0.1",
+            port=int(port_raw),
+            bus=BusSettings.from_env(environ),
+            log_level=env_choice(environ, "STEREONAV_LOG_LEVEL", LOG_LEVELS, "INFO",
+                                 upper=True),
+            bus_timeout_s=timeout_s,
+        )
+
+
+def _absorb_stop_signals() -> None:
+    """uvicorn shuts down gracefully on SIGTERM / SIGINT, then re-raises the signal with the
+    handler it found: make that a no-op, so that the session is closed and the exit is 0
+    (Python's defaults would kill the process on SIGTERM or raise KeyboardInterrupt)."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda signum, frame: log.info(
+                "%s: stopping", signal.Signals(signum).name))
+
+
+def serve(settings: GatewaySettings) -> bool:
+    """Open the session, serve HTTP until uvicorn is told to stop; True after a clean stop."""
+    with open_session(settings.bus) as session:
+        backend = ZenohBackend(session, timeout_s=settings.bus_timeout_s)
+        try:
+            config = uvicorn.Config(create_app(backend), host=settings.host, port=settings.port,
+                                    log_level=settings.log_level.lower(), access_log=False,
+                                    lifespan="off")
+            server = uvicorn.Server(config)
+            _absorb_stop_signals()
+            log.info("gateway on http://%s:%d", settings.host, settings.port)
+            server.run()  # returns on SIGTERM / SIGINT (uvicorn's own handlers)
+            return server.started
+        finally:
+            backend.close()
+
+
+def main(environ: Mapping[str, str] | None = None) -> int:
+    try:
+        settings = GatewaySettings.from_env(os.environ if environ is None else environ)
+    except ConfigError as e:
+        print(f"stereonav gateway: configuration error: {e}", file=sys.stderr)
+        return 2
+    configure_logging("gateway", settings.log_level)
+    try:
+        clean = serve(settings)
+    except BusUnavailableError as e:
+        log.error("gateway cannot run: %s", e)
+        return 1
+    if not clean:
+        log.error("gateway did not start (is port %d free?)", settings.port)
+        return 1
+    log.info("gateway stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,241 @@
+"""`GatewayBackend` over the bus: the controller's goal queryables, the planner's map, the
+services' liveliness tokens and the robots' odometry.
+
+- robots: the robot ids whose base declared ``service_alive("base", robot_id)`` (alive →
+  idle or navigating, gone → offline) plus any seen publishing odometry; the pose is the latest
+  ``robot_odom`` sample, the state and node come from the controller's goals (an active goal
+  → navigating; the node is the last one a goal of the robot reached).
+- map: ``PLANNER_NODES`` once (cached after the first answer).
+- goals: ``CONTROLLER_GOAL_*`` queries; ``ErrorReply`` not_found → NotFound, conflict →
+  Conflict, anything else (no answer in time included) → BackendUnavailable.
+- readiness: planner, controller, sensor and base tokens, and at least one recognition worker
+  token (``recognition_alive``), followed by liveliness subscribers.
+
+An id the bus could not carry (``shared.bus.keys.validate_id``) names nothing: lookups give
+None / NotFound without a query.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+import zenoh
+
+from services.common import MessageCounters, ServiceError, request
+from services.controller.wire import goal_from_wire
+from services.gateway.backend import (
+    REQUIRED_SERVICES,
+    BackendUnavailable,
+    Conflict,
+    MapInfo,
+    NotFound,
+    RobotInfo,
+)
+from shared.bus import keys
+from shared.bus.codec import WireError, decode
+from shared.bus.schemas import (
+    CancelRequest,
+    ErrorCode,
+    GoalGetRequest,
+    GoalListRequest,
+    GoalRequest,
+    GoalStatus,
+    GoalStatusList,
+    MapNodes,
+    Odometry,
+)
+from shared.geometry import Pose2D
+from shared.missions import Goal, GoalState
+
+log = logging.getLogger(__name__)
+
+
+def _valid(value: str) -> bool:
+    try:
+        keys.validate_id(value)
+    except keys.InvalidIdError:
+        return False
+    return True
+
+
+class LivelinessSet:
+    """The keys of live tokens matching ``key_expr`` (a subscriber plus an initial get)."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, timeout_s: float = 1.0) -> None:
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._gone: set[str] = set()
+        self._sub = session.liveliness().declare_subscriber(key_expr, self._on, history=True)
+        for reply in session.liveliness().get(key_expr, timeout=timeout_s):
+            if reply.ok is not None:
+                key = str(reply.ok.key_expr)
+                with self._lock:
+                    if key not in self._gone:  # a get answer may trail a deletion
+                        self._alive.add(key)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(key)
+                self._gone.discard(key)
+            else:
+                self._alive.discard(key)
+                self._gone.add(key)
+
+    def live(self) -> set[str]:
+        with self._lock:
+            return set(self._alive)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class ZenohBackend:
+    """GatewayBackend over a Zenoh session (which the caller opens and closes)."""
+
+    def __init__(self, session: zenoh.Session, *, timeout_s: float = 5.0) -> None:
+        self._session = session
+        self.timeout_s = timeout_s
+        self.counters = MessageCounters()
+        self._lock = threading.Condition()
+        self._poses: dict[str, Pose2D] = {}
+        self._map: MapInfo | None = None
+        self._service_prefix = keys.ROOT + "/service/"
+        self._services = LivelinessSet(session, keys.service_alive_all())
+        self._workers = LivelinessSet(session, keys.RECOGNITION_ALIVE_ALL)
+        self._odom = session.declare_subscriber(keys.ROBOT_ODOM_ALL, self._on_odometry)
+
+    def close(self) -> None:
+        self._odom.undeclare()
+        self._workers.close()
+        self._services.close()
+
+    # bus plumbing --------------------------------------------------------------------------
+
+    def _on_odometry(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            robot = keys.robot_id_from_odom_key(key)
+            odom = decode(sample.payload.to_bytes(), expected=Odometry)
+        except (keys.InvalidIdError, WireError) as e:
+            self.counters.count(keys.ROBOT_ODOM_ALL, rejected=True)
+            log.warning("ignoring odometry on %s: %s", key, e)
+            return
+        self.counters.count(keys.ROBOT_ODOM_ALL)
+        with self._lock:
+            self._poses[robot] = Pose2D(odom.x_m, odom.y_m, odom.theta_rad)
+            self._lock.notify_all()
+
+    def wait_for_pose(self, robot_id: str, timeout_s: float) -> Pose2D | None:
+        """The robot's latest odometry pose, waiting up to ``timeout_s`` for a first one."""
+        with self._lock:
+            self._lock.wait_for(lambda: robot_id in self._poses, timeout_s)
+            return self._poses.get(robot_id)
+
+    def _ask(self, who: str, key: str, msg, expected):
+        try:
+            return request(self._session, key, msg, expected, timeout_s=self.timeout_s)
+        except ServiceError as e:
+            if e.code == ErrorCode.NOT_FOUND:
+                raise NotFound(e.message) from None
+            if e.code == ErrorCode.CONFLICT:
+                raise Conflict(e.message) from None
+            raise BackendUnavailable(f"{who}: {e.code}: {e.message}") from None
+        except zenoh.ZError as e:
+            raise BackendUnavailable(f"{who}: {e}") from None
+
+    def _goal(self, msg: GoalStatus) -> Goal:
+        try:
+            return goal_from_wire(msg)
+        except ValueError as e:
+            raise BackendUnavailable(f"controller: unreadable goal {msg.goal_id}: {e}") from None
+
+    def _instances(self, service: str) -> set[str]:
+        prefix = f"{self._service_prefix}{service}/"
+        return {k[len(prefix):] for k in self._services.live() if k.startswith(prefix)}
+
+    # robots --------------------------------------------------------------------------------
+
+    def _robot_infos(self, want: Callable[[str], bool]) -> list[RobotInfo]:
+        alive = self._instances("base")
+        with self._lock:
+            poses = dict(self._poses)
+        ids = sorted(r for r in alive | set(poses) if want(r))
+        if not ids:
+            return []
+        goals = self.goals()
+        infos = []
+        for robot in ids:
+            mine = [g for g in goals if g.robot_id == robot]
+            if robot not in alive:
+                state = "offline"
+            elif any(g.state == GoalState.ACTIVE for g in mine):
+                state = "navigating"
+            else:
+                state = "idle"
+            reached = [g for g in mine if g.current_node is not None]
+            node = max(reached, key=lambda g: g.updated_at).current_node if reached else None
+            infos.append(RobotInfo(robot, state, node, poses.get(robot)))
+        return infos
+
+    def robots(self) -> list[RobotInfo]:
+        return self._robot_infos(lambda r: True)
+
+    def robot(self, robot_id: str) -> RobotInfo | None:
+        infos = self._robot_infos(lambda r: r == robot_id)
+        return infos[0] if infos else None
+
+    # map -----------------------------------------------------------------------------------
+
+    def map(self) -> MapInfo:
+        if self._map is None:
+            msg = self._ask("planner", keys.PLANNER_NODES, None, MapNodes)
+            self._map = MapInfo.build(
+                ((n.node_id, n.x_m, n.y_m) for n in sorted(msg.nodes, key=lambda n: n.node_id)),
+                (tuple(e) for e in msg.edges),
+            )
+        return self._map
+
+    # goals ---------------------------------------------------------------------------------
+
+    def submit_goal(self, robot_id: str, target_node: int) -> Goal:
+        if not _valid(robot_id):
+            raise NotFound(f"unknown robot {robot_id!r}")
+        msg = self._ask("controller", keys.CONTROLLER_GOAL_SUBMIT,
+                        GoalRequest(robot_id=robot_id, target_node=target_node), GoalStatus)
+        return self._goal(msg)
+
+    def goals(self, state: GoalState | None = None, robot_id: str | None = None) -> list[Goal]:
+        if robot_id is not None and not _valid(robot_id):
+            return []
+        req = GoalListRequest(state=None if state is None else GoalState(state).value,
+                              robot_id=robot_id)
+        msg = self._ask("controller", keys.CONTROLLER_GOAL_LIST, req, GoalStatusList)
+        return [self._goal(g) for g in msg.goals]
+
+    def goal(self, goal_id: str) -> Goal | None:
+        if not _valid(goal_id):
+            return None
+        try:
+            msg = self._ask("controller", keys.CONTROLLER_GOAL_GET,
+                            GoalGetRequest(goal_id=goal_id), GoalStatus)
+        except NotFound:
+            return None
+        return self._goal(msg)
+
+    def cancel_goal(self, goal_id: str) -> Goal:
+        if not _valid(goal_id):
+            raise NotFound(f"unknown goal {goal_id!r}")
+        msg = self._ask("controller", keys.CONTROLLER_GOAL_CANCEL,
+                        CancelRequest(goal_id=goal_id), GoalStatus)
+        return self._goal(msg)
+
+    # readiness -----------------------------------------------------------------------------
+
+    def readiness(self) -> dict[str, bool]:
+        ready = {name: bool(self._instances(name)) for name in REQUIRED_SERVICES}
+        ready["recognition"] = bool(self._workers.live())
+        return ready

@@ -1,0 +1,235 @@
+"""The gateway over the bus: ZenohBackend behind the REST routes, and the gateway process.
+
+The system behind it is the one of test_controller: the real planner and controller, a
+scripted robot and scripted recognition workers, on an embedded loopback router.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+from services.common import declare_service_token
+from services.gateway.__main__ import GatewaySettings
+from services.gateway.main import create_app
+from services.gateway.zenoh_backend import ZenohBackend
+from shared.bus import keys
+from shared.bus.codec import encode
+from shared.bus.schemas import Odometry
+from shared.bus.session import ConfigError, free_tcp_port, open_session, start_router
+from tests.service_harness import GARBAGE, PYTHON, REPO, child_env
+from tests.test_controller import MAP, ROBOT, WAIT_S, System
+
+API = "/api/v1"
+
+
+@pytest.fixture
+def gateway(tmp_path: Path) -> Iterator[tuple[System, ZenohBackend, TestClient]]:
+    system = System(tmp_path)
+    backend = ZenohBackend(system.client, timeout_s=5.0)
+    try:
+        with TestClient(create_app(backend)) as client:
+            yield system, backend, client
+    finally:
+        backend.close()
+        system.close()
+
+
+def test_readiness_names_what_is_missing_until_everything_is_up(gateway) -> None:
+    system, _, client = gateway
+    r = client.get("/ready")
+    assert r.status_code == 503
+    assert r.json()["missing"] == ["sensor"]  # the scripted robot declares only its base
+    assert "not ready, missing: sensor" in r.json()["detail"]
+    token = declare_service_token(system.robot_session, "sensor", ROBOT)
+    fresh = ZenohBackend(system.client)  # its first liveliness query sees the new token
+    try:
+        r = TestClient(create_app(fresh)).get("/ready")
+        assert r.status_code == 200 and r.json()["ready"] is True
+        assert r.json()["services"] == dict.fromkeys(
+            ("planner", "controller", "sensor", "base", "recognition"), True)
+    finally:
+        fresh.close()
+        token.undeclare()
+
+
+def test_map_comes_from_the_planner(gateway) -> None:
+    _, _, client = gateway
+    body = client.get(f"{API}/map").json()
+    assert [(n["id"], n["x_m"], n["y_m"]) for n in body["nodes"]] == [
+        (n.id, n.pose.x_m, n.pose.y_m) for n in MAP.nodes]
+    assert [(e["a"], e["b"]) for e in body["edges"]] == list(MAP.edges)
+
+
+def test_goal_submitted_over_rest_runs_and_reports_feedback(gateway) -> None:
+    system, backend, client = gateway
+    r = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 2})
+    assert r.status_code == 202 and r.json()["state"] == "queued"
+    goal_id = r.json()["goal_id"]
+    system.status.wait(goal_id, "succeeded")
+    body = client.get(f"{API}/goals/{goal_id}").json()
+    assert body["state"] == "succeeded" and body["path"] == [0, 1, 2]
+    assert [r["node"] for r in body["residuals"]] == [1, 2]
+    assert body["residuals"][0]["dx_cm"] == pytest.approx(5.0)
+    listed = client.get(f"{API}/goals", params={"state": "succeeded", "robot_id": ROBOT}).json()
+    assert listed["count"] == 1 and listed["data"][0]["goal_id"] == goal_id
+    assert client.get(f"{API}/goals", params={"state": "queued"}).json()["count"] == 0
+    assert client.get(f"{API}/goals", params={"robot_id": ".hidden"}).json()["count"] == 0
+
+    robot = client.get(f"{API}/robots/{ROBOT}").json()
+    assert (robot["state"], robot["current_node"]) == ("idle", 2)
+    assert robot["pose"] is None  # nothing published odometry yet
+    r = client.post(f"{API}/goals/{goal_id}/cancel")
+    assert r.status_code == 409 and "succeeded" in r.json()["detail"]
+
+
+def test_robot_pose_from_odometry_and_garbage_is_counted(gateway) -> None:
+    system, backend, client = gateway
+    for payload in GARBAGE:
+        system.robot_session.put(keys.robot_odom(ROBOT), payload)
+    system.robot_session.put(keys.robot_odom(ROBOT), encode(
+        Odometry(x_m=1.5, y_m=-0.5, theta_rad=0.25, stamp_s=3.0)))
+    # samples of one publisher arrive in order: the pose comes after every garbage payload
+    assert backend.wait_for_pose(ROBOT, WAIT_S) is not None
+    assert backend.counters.snapshot()["rejected"][keys.ROBOT_ODOM_ALL] == len(GARBAGE)
+    robots = client.get(f"{API}/robots").json()
+    assert robots["count"] == 1
+    assert robots["data"][0]["pose"] == {"x_m": 1.5, "y_m": -0.5, "theta_rad": 0.25}
+
+
+def test_navigating_robot_and_cancel_over_rest(gateway) -> None:
+    system, _, client = gateway
+    system.script.scale = 0.9  # never reached: stays active
+    first = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 1}).json()
+    second = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 2}).json()
+    system.status.wait(first["goal_id"], "active")
+    assert client.get(f"{API}/robots/{ROBOT}").json()["state"] == "navigating"
+    assert client.get(f"{API}/goals/{second['goal_id']}").json()["state"] == "queued"
+    r = client.post(f"{API}/goals/{second['goal_id']}/cancel")
+    assert r.status_code == 200 and r.json()["state"] == "canceled"
+    r = client.post(f"{API}/goals/{first['goal_id']}/cancel")
+    assert r.status_code == 200 and r.json()["state"] == "canceled"
+    assert r.json()["error"]["code"] == "canceled"
+
+
+def test_unknown_things_are_404(gateway) -> None:
+    _, _, client = gateway
+    r = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 99})
+    assert r.status_code == 404 and "unknown node 99" in r.json()["detail"]
+    r = client.post(f"{API}/goals", json={"robot_id": "robot-9", "target_node": 1})
+    assert r.status_code == 404 and "robot-9" in r.json()["detail"]
+    # valid for the REST schema, impossible on the bus: no robot can have it
+    r = client.post(f"{API}/goals", json={"robot_id": ".x", "target_node": 1})
+    assert r.status_code == 404
+    assert client.get(f"{API}/goals/no-such-goal").status_code == 404
+    assert client.post(f"{API}/goals/no-such-goal/cancel").status_code == 404
+    assert client.get(f"{API}/robots/robot-9").status_code == 404
+
+
+def test_without_the_services_the_gateway_answers_503() -> None:
+    with start_router() as router, open_session(router.client_settings()) as session:
+        backend = ZenohBackend(session, timeout_s=0.5)
+        try:
+            client = TestClient(create_app(backend))
+            r = client.get("/ready")
+            assert r.status_code == 503
+            assert r.json()["missing"] == ["planner", "controller", "sensor", "base",
+                                           "recognition"]
+            assert client.get(f"{API}/map").status_code == 503
+            r = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 1})
+            assert r.status_code == 503 and "controller" in r.json()["detail"]
+            assert client.get(f"{API}/goals").status_code == 503
+            assert client.get(f"{API}/robots").json() == {"data": [], "count": 0}
+            assert client.get("/health").status_code == 200
+        finally:
+            backend.close()
+
+
+# --- settings and the process ---------------------------------------------------------------
+
+
+def test_settings_from_env() -> None:
+    s = GatewaySettings.from_env({})
+    assert (s.host, s.port, s.bus.mode, s.log_level) == ("127.0.0.1", 8000, "peer", "INFO")
+    s = GatewaySettings.from_env({"STEREONAV_HTTP_HOST": "0.0.0.0", "STEREONAV_HTTP_PORT": "8080",
+                                  "STEREONAV_ZENOH_MODE": "client",
+                                  "STEREONAV_ZENOH_CONNECT": "tcp/zenoh:7447"})
+    assert (s.host, s.port, s.bus.connect) == ("0.0.0.0", 8080, ("tcp/zenoh:7447",))
+    assert GatewaySettings.from_env({"STEREONAV_HTTP_HOST": "gateway.local"}).host == \
+        "gateway.local"
+    for env, what in [
+        ({"STEREONAV_HTTP_PORT": "0"}, "STEREONAV_HTTP_PORT"),
+        ({"STEREONAV_HTTP_PORT": "70000"}, "STEREONAV_HTTP_PORT"),
+        ({"STEREONAV_HTTP_PORT": "80a"}, "STEREONAV_HTTP_PORT"),
+        ({"STEREONAV_HTTP_PORT": "-1"}, "STEREONAV_HTTP_PORT"),
+        ({"STEREONAV_HTTP_HOST": "bad host!"}, "STEREONAV_HTTP_HOST"),
+        ({"STEREONAV_BUS_TIMEOUT_S": "soon"}, "STEREONAV_BUS_TIMEOUT_S"),
+        ({"STEREONAV_LOG_LEVEL": "chatty"}, "STEREONAV_LOG_LEVEL"),
+        ({"STEREONAV_ZENOH_MODE": "client"}, "STEREONAV_ZENOH"),
+    ]:
+        with pytest.raises(ConfigError, match=what):
+            GatewaySettings.from_env(env)
+
+
+def _read_until(stream, needle: str, timeout_s: float) -> tuple[bool, list[str]]:
+    """Lines of `stream` until one contains `needle` (True) or `timeout_s` passes (False)."""
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def pump() -> None:
+        for line in stream:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=pump, daemon=True).start()
+    seen: list[str] = []
+    while True:
+        try:
+            line = lines.get(timeout=timeout_s)
+        except queue.Empty:
+            return False, seen
+        if line is None:
+            return False, seen
+        seen.append(line)
+        if needle in line:
+            return True, seen
+
+
+def test_gateway_process_serves_and_stops_cleanly_on_sigterm() -> None:
+    with start_router() as router:
+        port = free_tcp_port()
+        env = child_env(router, STEREONAV_HTTP_PORT=str(port))
+        proc = subprocess.Popen([PYTHON, "-m", "services.gateway"], cwd=REPO, env=env,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            ok, lines = _read_until(proc.stderr, "Uvicorn running", 30.0)
+            assert ok, "".join(lines)
+            base = f"http://127.0.0.1:{port}"
+            assert httpx.get(f"{base}/health", timeout=5).status_code == 200
+            r = httpx.get(f"{base}/ready", timeout=5)
+            assert r.status_code == 503 and "controller" in r.json()["missing"]
+            proc.send_signal(signal.SIGTERM)
+            ok, rest = _read_until(proc.stderr, "gateway stopped", 30.0)
+            assert ok, "".join(lines + rest)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def test_gateway_process_refuses_bad_settings() -> None:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
+    env.update(STEREONAV_HTTP_PORT="99999", PYTHONPATH=str(REPO))
+    out = subprocess.run([PYTHON, "-m", "services.gateway"], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "STEREONAV_HTTP_PORT" in out.stderr and "Traceback" not in out.stderr
