@@ -37,6 +37,13 @@ loop is therefore gated — U_Y is held at zero and the coarse-to-fine level fro
 |x_m − x_s| exceeds `heading_gate_px` (heading first) — and a reading that is small only slows
 the lateral loop, it does not move its fixed point. At the node all three errors vanish
 together.
+
+Measured (this module's defaults; start 0.3 m behind, 0.1 m left, 2° turned; a plain
+integrator, no base noise): on 48 views of generated worlds 0 and 1 with occlusion, the paper
+noise and the calibration error, 44 reached the node in 16–116 steps (mean ≈ 32) with mean
+residuals |ΔX| 1.1–1.5 cm, |ΔY| 1.3 cm, |Δθ| 0.2–0.3°; the 4 others were views of under 25
+lines, never trusted, so the robot stood still. One sparse view (45 lines) was "reached"
+8.7 cm / 2.3° off: the out-of-plane signal of a sparse view is weak.
 """
 
 from __future__ import annotations

@@ -284,17 +284,26 @@ class DatabaseParams:
     pgh: PGHParams = field(default_factory=PGHParams)
     scale_min: float = 0.5
     scale_max: float = 2.0
-    #: ratio between consecutive entries; None: measured where the mutual score meets `border`
+    #: ratio between consecutive entries; None: measured where the mutual score meets
+    #: `border`. 1.10 measured: the floor-relative half-way border gives 1.05–1.18 (median
+    #: ≈ 1.10) on views of the generated world, the paper's 0.9 gives 1.05–1.14; the scale at
+    #: the node (s ≈ 1) came out with σ 0.1–0.3 % and no bias beyond 0.1 % for any spacing
+    #: 1.06–1.2 (the joint refinement frees the estimate from the grid), and each entry costs
+    #: one block of the GEMM
     scale_ratio: float | None = 1.10
     #: absolute mutual-score border (the paper's 0.9); None: floor + border_frac·(1 − floor)
     border: float | None = None
     border_frac: float = 0.5
-    #: keep only this many of the longest model lines (bounds the GEMM)
+    #: keep only this many of the longest model lines (bounds the GEMM). Measured on views of
+    #: the generated world (paper noise): 300 → σ of the out-of-plane vertex 0.05°, 200 →
+    #: 0.16°, 150 → 1.3°; the job time hardly changes (23 → 19 ms), so keep 300
     max_lines: int = 300
     min_length_px: float = 10.0
     #: unrelated-scene draws used to measure the score floor
     floor_draws: int = 2
-    #: noise-matched histograms: average over this many perturbed renders (0: clean)
+    #: noise-matched histograms: average over this many perturbed renders (0: clean). Off by
+    #: default: the model is itself a noisy capture, and averaging more noise into it flattened
+    #: the out-of-plane curve (vertex σ 0.2 → 0.4–0.5° on the synthetic views)
     noise_renders: int = 0
 
 

@@ -271,8 +271,7 @@ def test_closed_loop_converges_to_the_node_noise_free(world: np.ndarray) -> None
     assert abs(math.degrees(rel.theta_rad)) < 0.5
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in (1, 2, 3))])
 def test_closed_loop_converges_under_paper_noise(seed: int) -> None:
     rng = np.random.default_rng(seed)
     w = synthetic_world(seed)
@@ -283,4 +282,30 @@ def test_closed_loop_converges_under_paper_noise(seed: int) -> None:
     assert k is not None
     rel = relative_pose(NODE, pose)
     assert abs(rel.x_m) < 0.06 and abs(rel.y_m) < 0.05
+    assert abs(math.degrees(rel.theta_rad)) < 0.6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("room, yaw_deg", [(1, 0.0), (3, 90.0), (4, 180.0)])
+def test_closed_loop_in_the_generated_world(room: int, yaw_deg: float) -> None:
+    """With occlusion, the paper noise and the calibration error of the true rig."""
+    from shared.camera import StereoRig
+    from shared.perturbation import true_rig
+    from shared.sensing import capture_model, capture_scene
+    from shared.world import generate_world
+
+    w = generate_world(0)
+    prof = profile("paper")
+    nominal = StereoRig()
+    rig = true_rig(nominal, prof)
+    rng = np.random.default_rng(7)
+    c = w.rooms[room].centre_m
+    node = Pose2D(float(c[0]), float(c[1]), math.radians(yaw_deg))
+    nav = LN.LocalNavigator()
+    nav.set_model(capture_model(w, rig, nominal, node, 0.0, prof, rng).segments_cam_m)
+    start = compose(node, Pose2D(-0.3, 0.1, math.radians(2.0)))
+    pose, k = simulate(nav, lambda p: capture_scene(w, rig, p, prof, rng), start, 200)
+    assert k is not None
+    rel = relative_pose(node, pose)
+    assert abs(rel.x_m) < 0.05 and abs(rel.y_m) < 0.05
     assert abs(math.degrees(rel.theta_rad)) < 0.6
