@@ -1,0 +1,186 @@
+"""``python -m services.controller.bench``: one control step over the bus vs in process.
+
+The same approach (start node → next node of a short corridor map of world 0, `paper` noise)
+is driven twice, side by side in one run:
+
+- in process: ``SimulatedRobot.capture`` + ``LocalNavigator.step`` (three ``run_job`` calls
+  in a row) + ``SimulatedRobot.command``;
+- over the bus: ``BusSensor.capture`` + ``PoolLocalNavigator.step`` (the three jobs through
+  the worker pool at once) + ``BusBase.command``, with the planner, base, sensor and
+  ``--workers`` recognition workers as separate processes on an embedded loopback router.
+
+It prints the median time of each part (the first ``--warmup`` steps, which build the model
+databases, are left out), the ratio bus / in process, the messages per control step and the
+bytes of a scene on the wire.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.common import request
+from services.controller.adapters import (
+    BusBase,
+    BusSensor,
+    PoolLocalNavigator,
+    planner_model_fetcher,
+)
+from services.controller.service import fetch_map
+from shared.bus import keys
+from shared.bus.codec import encode
+from shared.bus.pool import WorkerPool
+from shared.bus.schemas import CaptureReply, CaptureRequest, RecognitionJob
+from shared.bus.session import open_session, start_router
+from shared.exploration import ExplorationParams, exploration_path, explore
+from shared.local_navigation import LocalNavigator
+from shared.perturbation import profile as perturbation_profile
+from shared.simulation import SimulatedRobot
+from shared.topomap import save_map
+from shared.world import generate_world
+
+REPO = Path(__file__).resolve().parents[2]
+ROBOT = "robot-1"
+
+
+def _median_ms(xs: list[float]) -> float:
+    return 1000.0 * statistics.median(xs) if xs else float("nan")
+
+
+def in_process(tmap, world, steps: int, warmup: int) -> dict[str, float]:
+    node = tmap.node(1)
+    robot = SimulatedRobot(world, tmap.node(0).true_pose, perturbation_profile("paper"),
+                           np.random.default_rng(0))
+    nav = LocalNavigator()
+    nav.begin(node, 0)
+    parts: dict[str, list[float]] = {"capture": [], "step": [], "cmd": [], "total": []}
+    for k in range(steps):
+        t0 = time.perf_counter()
+        scene = robot.capture()
+        t1 = time.perf_counter()
+        out = nav.step(scene)
+        t2 = time.perf_counter()
+        robot.command(out.vx_mps, out.vy_mps, out.omega_radps)
+        t3 = time.perf_counter()
+        if k >= warmup:
+            for name, dt in (("capture", t1 - t0), ("step", t2 - t1), ("cmd", t3 - t2),
+                             ("total", t3 - t0)):
+                parts[name].append(dt)
+    return {name: _median_ms(v) for name, v in parts.items()}
+
+
+def over_the_bus(map_path: Path, steps: int, warmup: int, workers: int) -> dict[str, float]:
+    with start_router() as router:
+        env = {
+            "STEREONAV_ZENOH_MODE": "client", "STEREONAV_ZENOH_CONNECT": router.endpoint,
+            "STEREONAV_MAP_PATH": str(map_path), "STEREONAV_LOG_LEVEL": "WARNING",
+            "PYTHONPATH": str(REPO),
+        }
+        specs = [("planner", "planner"), ("base", ROBOT), ("sensor", "sensor")]
+        specs += [("recognition", f"w{k}") for k in range(workers)]
+        procs = [
+            subprocess.Popen([sys.executable, "-m", f"services.{name}"], cwd=REPO,
+                             env={**env, "STEREONAV_INSTANCE": instance})
+            for name, instance in specs
+        ]
+        try:
+            with open_session(router.client_settings()) as session:
+                return _drive(session, steps, warmup, workers)
+        finally:
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                p.wait(timeout=30)
+
+
+def _wait_for(session, name: str, timeout_s: float = 60.0) -> None:
+    seen = threading.Event()
+    sub = session.liveliness().declare_subscriber(keys.service_alive_all(name),
+                                                  lambda s: seen.set(), history=True)
+    try:
+        if not seen.wait(timeout_s):
+            raise RuntimeError(f"{name} did not come up within {timeout_s} s")
+    finally:
+        sub.undeclare()
+
+
+def _drive(session, steps: int, warmup: int, workers: int) -> dict[str, float]:
+    for name in ("planner", "base", "sensor"):
+        _wait_for(session, name)
+    tmap = fetch_map(session)
+    sensor, base = BusSensor(session, ROBOT), BusBase(session, ROBOT)
+    with WorkerPool(session, grace_s=30.0) as pool:
+        pool.wait_for_workers(workers, timeout_s=60.0)
+        nav = PoolLocalNavigator(pool, planner_model_fetcher(session), job_timeout_s=60.0)
+        nav.begin(tmap.node(1), 0)
+        parts: dict[str, list[float]] = {"capture": [], "step": [], "cmd": [], "total": []}
+        for k in range(steps):
+            t0 = time.perf_counter()
+            scene = sensor.capture()
+            t1 = time.perf_counter()
+            out = nav.step(scene)
+            t2 = time.perf_counter()
+            base.command(out.vx_mps, out.vy_mps, out.omega_radps)
+            t3 = time.perf_counter()
+            if k >= warmup:
+                for name, dt in (("capture", t1 - t0), ("step", t2 - t1), ("cmd", t3 - t2),
+                                 ("total", t3 - t0)):
+                    parts[name].append(dt)
+        result = {name: _median_ms(v) for name, v in parts.items()}
+        reply = request(session, keys.robot_capture(ROBOT),
+                        CaptureRequest(robot_id=ROBOT, pan_rad=0.0), CaptureReply)
+        lines = reply.scene.lines_px
+        job = RecognitionJob(job_id="x" * 40, scene_lines_px=lines, node_id=1, view=0,
+                             angle_rad=0.0)
+        result.update(
+            scene_lines=float(len(lines)),
+            capture_reply_bytes=float(len(encode(reply))),
+            job_bytes=float(len(encode(job))),
+        )
+        return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services.controller.bench",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=25)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", type=Path, help="also write the numbers here")
+    args = ap.parse_args(argv)
+    world = generate_world(0)
+    start = exploration_path(world)[0]
+    tmap = explore(world, np.array([start, start + np.array([2.4, 0.0])]),
+                   params=ExplorationParams(n_nodes=4, views_per_node=12))
+    with tempfile.TemporaryDirectory() as tmp:
+        map_path = Path(tmp) / "corridor.snmap"
+        save_map(tmap, map_path)
+        local = in_process(tmap, world, args.steps, args.warmup)
+        bus = over_the_bus(map_path, args.steps, args.warmup, args.workers)
+    print(f"one control step, median of {args.steps - args.warmup} (ms)   in process   bus")
+    for part in ("capture", "step", "cmd", "total"):
+        print(f"  {part:<8}{local[part]:>40.1f}{bus[part]:>9.1f}")
+    print(f"  ratio bus / in process (total): {bus['total'] / local['total']:.2f} "
+          f"({args.workers} workers)")
+    print("  messages per control step: 5 queries from the controller (capture, 3 jobs, cmd) "
+          "= 10 messages, + the sensor's truth query to the base (2), + the base's odometry, "
+          "compass and truth publications (3) = 15")
+    print(f"  scene: {bus['scene_lines']:.0f} lines, capture reply {bus['capture_reply_bytes']:.0f}"
+          f" B, one job {bus['job_bytes']:.0f} B (x3 per step)")
+    if args.json:
+        args.json.write_text(json.dumps({"in_process_ms": local, "bus_ms": bus,
+                                         "workers": args.workers}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
