@@ -14,6 +14,17 @@ model's view direction rather than the bare travel direction, since that is the 
 visual loops converge to, and a holonomic base can translate sideways while it does.
 A node not reached within `max_steps_per_node` control periods fails the mission with
 `NodeNotReached`, never an endless loop.
+
+Approach by dead reckoning (an addition to the paper, on by default). Visual servoing
+converges reliably from well inside a node's catchment (about 0.9 m in the generated world's
+deep views), less so from the previous node: from 1.2 m back, the near floor, walls and
+ceiling that the model never saw dominate the scene and the scale reads wrong. So the robot
+first drives the map's node-to-node displacement open loop, stopping `approach_standoff_m`
+short of the next node, and the three visual loops then take it the rest of the way; the
+residual at the node is the visual loops' alone. The displacement comes from the map's
+believed node poses, which are locally consistent (their odometry drift between two
+neighbouring nodes is millimetres); no distance to the scene is ever used. Set
+`approach_standoff_m=None` for the paper's pure visual servoing from node to node.
 """
 
 from __future__ import annotations
@@ -87,6 +98,11 @@ class NavigationParams:
     turn_tolerance_rad: float = math.radians(1.0)
     turn_gain: float = 1.0
     max_turn_steps: int = 200
+    #: drive open loop to this far short of the next node before the visual loops take over
+    #: [m]; None: visual servoing all the way (the paper)
+    approach_standoff_m: float | None = 0.3
+    approach_speed_mps: float = 0.4
+    period_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -132,6 +148,32 @@ def turn_to(base: Base, heading_rad: float, params: NavigationParams,
         base.command(0.0, 0.0, omega)
 
 
+def dead_reckon(base: Base, here: Node, there: Node, view: int, params: NavigationParams) -> int:
+    """Drive from node `here` towards `there`, stopping `approach_standoff_m` short of it.
+
+    The displacement is taken between the map's believed node poses and expressed in the
+    robot frame by the compass; the robot keeps its heading. Returns the commands sent.
+    """
+    if params.approach_standoff_m is None:
+        return 0
+    heading = there.view_direction_rad(view)
+    goal = np.array([there.pose.x_m - params.approach_standoff_m * math.cos(heading),
+                     there.pose.y_m - params.approach_standoff_m * math.sin(heading)])
+    d_world = goal - np.array([here.pose.x_m, here.pose.y_m])
+    theta = base.compass_rad()
+    c, s = math.cos(theta), math.sin(theta)
+    d_robot = np.array([c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1]])
+    dist = float(np.hypot(*d_robot))
+    # a standoff larger than the hop would mean driving backwards: stay and let vision work
+    if dist < 1e-3 or float(d_robot[0]) < 0.0:
+        return 0
+    steps = math.ceil(dist / (params.approach_speed_mps * params.period_s))
+    v = d_robot / (steps * params.period_s)
+    for _ in range(steps):
+        base.command(float(v[0]), float(v[1]), 0.0)
+    return steps
+
+
 def run_mission(
     tmap: TopologicalMap,
     start_node: int,
@@ -161,6 +203,7 @@ def run_mission(
         travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
         view = b.best_aligned_view(travel)
         turn_to(base, b.view_direction_rad(view), params)
+        dead_reckon(base, a, b, view, params)
         local.begin(b, view)
         if events.on_node_start:
             events.on_node_start(there, view)

@@ -132,3 +132,18 @@ def test_residual_is_expressed_along_the_reference_heading():
     p = np.array([1.22, -0.01]) + 0.05 * ahead + 0.02 * left
     dx, dy, dth = residual(Pose2D(p[0], p[1], ref_heading + 0.01), node, view)
     assert dx == pytest.approx(0.05) and dy == pytest.approx(0.02) and dth == pytest.approx(0.01)
+
+
+def test_dead_reckoning_stops_the_standoff_short_of_the_next_node():
+    from shared.navigation import dead_reckon
+
+    tmap = line_map()
+    a, b = tmap.node(0), tmap.node(1)
+    robot = Robot(a.pose)  # on the believed pose of node 0, heading east
+    sent = dead_reckon(robot, a, b, 0, NavigationParams(approach_standoff_m=0.3))
+    assert sent == math.ceil(0.9 / 0.04)
+    p = robot.base.true_pose
+    assert p.x_m == pytest.approx(0.9, abs=1e-9) and p.y_m == pytest.approx(0.0, abs=1e-9)
+    # a standoff beyond the hop never drives backwards, and None is the paper's pure servoing
+    assert dead_reckon(robot, a, b, 0, NavigationParams(approach_standoff_m=2.0)) == 0
+    assert dead_reckon(robot, a, b, 0, NavigationParams(approach_standoff_m=None)) == 0
