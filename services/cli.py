@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -95,6 +96,74 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _system_config(args: argparse.Namespace):
+    from services.launcher import SystemConfig
+
+    return SystemConfig(workers=args.workers, robots=args.robots, clock=args.clock,
+                        port=args.port, zenoh_listen=args.zenoh_listen,
+                        map_path=str(args.map) if args.map else None,
+                        world_seed=args.world_seed, profile=args.profile,
+                        log_dir=args.log_dir)
+
+
+def _start_system(args: argparse.Namespace):
+    from services.launcher import LocalSystem, prepare_map
+
+    config = _system_config(args)
+    bar, update = _progress_bar("map (built once, then cached)")
+    with bar:
+        config.map_path, n_nodes = prepare_map(config, progress=update)
+    system = LocalSystem(config, n_nodes)
+    kids = len(system.plan_children())
+    print(f"starting a zenoh router on {config.zenoh_listen} and {kids} services "
+          f"(logs in {system.log_dir}) ...", flush=True)
+    t0 = time.monotonic()
+    try:
+        system.start()
+    except BaseException:
+        system.stop()
+        raise
+    print(f"ready in {time.monotonic() - t0:.1f} s: gateway at {system.gateway_url} "
+          f"(API docs at {system.gateway_url}/docs)", flush=True)
+    return system
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from services.launcher import wait_for_signal
+
+    system = _start_system(args)
+    try:
+        print("press Ctrl-C to stop", flush=True)
+        status = wait_for_signal(system)
+    finally:
+        codes = system.stop()
+        print(f"stopped {len(codes)} services", flush=True)
+    return status
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from services.demo import run_demo
+
+    system = _start_system(args)
+    try:
+        return run_demo(system.gateway_url, target=args.target)
+    finally:
+        system.stop()
+        print("stopped every service", flush=True)
+
+
+def _add_system_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=2, help="recognition workers")
+    p.add_argument("--robots", type=int, default=1)
+    p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--port", type=int, default=8000, help="the gateway's HTTP port")
+    p.add_argument("--zenoh-listen", default="tcp/127.0.0.1:7447")
+    p.add_argument("--map", type=Path, default=None, help="a map file (default: cached map)")
+    p.add_argument("--world-seed", type=int, default=0)
+    p.add_argument("--profile", default="paper", choices=("none", "paper", "double"))
+    p.add_argument("--log-dir", type=Path, default=None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="stereonav", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -132,6 +201,14 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--json", type=Path, default=None)
     bn.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
     bn.set_defaults(func=cmd_bench)
+
+    u = sub.add_parser("up", help="the whole system locally: router + every service")
+    _add_system_args(u)
+    u.set_defaults(func=cmd_up)
+    d = sub.add_parser("demo", help="up, one goal over REST with a progress bar, residuals, down")
+    _add_system_args(d)
+    d.add_argument("--target", type=int, default=None, help="target node (default: 12 hops)")
+    d.set_defaults(func=cmd_demo)
     return p
 
 
@@ -146,6 +223,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as e:  # launch failures and bad settings: one clear line, no traceback
+        from services.launcher import LaunchError
+        from shared.bus.session import BusUnavailableError, ConfigError
+
+        if isinstance(e, LaunchError | BusUnavailableError | ConfigError | ValueError):
+            print(f"stereonav: {e}", file=sys.stderr)
+            return 1
+        raise
 
 
 if __name__ == "__main__":

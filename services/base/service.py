@@ -147,6 +147,10 @@ def start_pose(
     return None
 
 
+#: how often an idle lockstep base republishes its odometry [s]
+HEARTBEAT_PERIOD_S = 0.5
+
+
 def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
     """Serve the simulated base of ``settings.robot_id`` until ``stop_event`` is set."""
     robot = settings.robot_id
@@ -188,7 +192,11 @@ def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
             if sim.realtime:
                 server.serve(stop_event, tick=tick, tick_period_s=REALTIME_PERIOD_S)
             else:
-                server.serve(stop_event)
+                # lockstep: time stands still between commands, but late subscribers (the
+                # gateway's robot list) still learn the pose. Odometry only: a compass reading
+                # draws noise and would make lockstep runs depend on wall-clock timing.
+                server.serve(stop_event, tick=lambda: pub_odom.put(encode(sim.odometry())),
+                             tick_period_s=HEARTBEAT_PERIOD_S)
         finally:
             token.undeclare()
             server.close()

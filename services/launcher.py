@@ -1,0 +1,254 @@
+"""`stereonav up`: the whole system on this machine, with an embedded Zenoh router.
+
+The launcher holds the router in its own process and starts every service as a child
+process, exactly as docker compose would start its containers: planner, one sensor and
+one base per robot, `workers` recognition workers, the controller and the gateway. It waits
+until the gateway's /ready answers 200, and on SIGTERM or Ctrl-C stops every child (SIGTERM,
+then SIGKILL after a grace period). Children also get SIGTERM from the kernel if the
+launcher itself dies (PR_SET_PDEATHSIG), so no process is left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+
+from shared.bus.session import Router, start_router
+
+log = logging.getLogger(__name__)
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    # not Linux: no prctl, and the launcher's own shutdown still stops every child
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class LaunchError(RuntimeError):
+    """The system did not come up: a child died or /ready never answered."""
+
+
+@dataclass
+class SystemConfig:
+    workers: int = 2
+    robots: int = 1
+    clock: str = "lockstep"
+    port: int = 8000
+    zenoh_listen: str = "tcp/127.0.0.1:7447"
+    map_path: str | None = None
+    world_seed: int = 0
+    profile: str = "paper"
+    log_dir: Path | None = None
+    log_level: str = "INFO"
+    #: start node of each robot (default: spread along the map)
+    start_nodes: list[int] | None = None
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+    def robot_ids(self) -> list[str]:
+        return [f"robot-{k + 1}" for k in range(self.robots)]
+
+
+@dataclass
+class Child:
+    name: str
+    args: list[str]
+    env: dict[str, str]
+    proc: subprocess.Popen | None = None
+    log_path: Path | None = None
+
+
+class LocalSystem:
+    """Router + services as processes. Use as a context manager; `stop()` is idempotent."""
+
+    def __init__(self, config: SystemConfig, n_nodes: int) -> None:
+        if config.workers < 1 or config.robots < 1:
+            raise ValueError("need at least one worker and one robot")
+        self.config = config
+        self.n_nodes = n_nodes
+        self.router: Router | None = None
+        self.children: list[Child] = []
+        self.log_dir = config.log_dir or Path(os.environ.get("TMPDIR", "/tmp")) / (
+            f"stereonav-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}")
+
+    # -- the pieces ------------------------------------------------------------------------
+
+    @property
+    def gateway_url(self) -> str:
+        return f"http://127.0.0.1:{self.config.port}"
+
+    def _env(self, **extra: str) -> dict[str, str]:
+        c = self.config
+        env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
+        env.update({
+            "STEREONAV_ZENOH_MODE": "client",
+            "STEREONAV_ZENOH_CONNECT": c.zenoh_listen,
+            "STEREONAV_WORLD_SEED": str(c.world_seed),
+            "STEREONAV_PROFILE": c.profile,
+            "STEREONAV_CLOCK": c.clock,
+            "STEREONAV_LOG_LEVEL": c.log_level,
+            "PYTHONUNBUFFERED": "1",
+            # one BLAS thread per service: the processes are the parallelism
+            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+        })
+        if c.map_path:
+            env["STEREONAV_MAP_PATH"] = str(c.map_path)
+        env.update(c.extra_env)
+        env.update(extra)
+        return env
+
+    def plan_children(self) -> list[Child]:
+        c = self.config
+        py = [sys.executable, "-m"]
+        kids = [Child("planner", py + ["services.planner"], self._env(STEREONAV_INSTANCE="planner"))]
+        starts = c.start_nodes or [k * self.n_nodes // c.robots for k in range(c.robots)]
+        for rid, start in zip(c.robot_ids(), starts, strict=False):
+            kids.append(Child(f"base-{rid}", py + ["services.base"],
+                              self._env(STEREONAV_ROBOT_ID=rid, STEREONAV_START_NODE=str(start),
+                                        STEREONAV_INSTANCE=rid)))
+            kids.append(Child(f"sensor-{rid}", py + ["services.sensor"],
+                              self._env(STEREONAV_ROBOT_ID=rid, STEREONAV_INSTANCE=rid)))
+        for k in range(c.workers):
+            kids.append(Child(f"recognition-{k + 1}", py + ["services.recognition"],
+                              self._env(STEREONAV_INSTANCE=f"worker-{k + 1}")))
+        kids.append(Child("controller", py + ["services.controller"],
+                          self._env(STEREONAV_INSTANCE="controller")))
+        kids.append(Child("gateway", py + ["services.gateway"],
+                          self._env(STEREONAV_HTTP_PORT=str(c.port), STEREONAV_INSTANCE="gateway")))
+        return kids
+
+    def spawn(self, child: Child) -> Child:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        child.log_path = self.log_dir / f"{child.name}.log"
+        with open(child.log_path, "ab") as out:
+            child.proc = subprocess.Popen(child.args, env=child.env, stdout=out,
+                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                          preexec_fn=_die_with_parent)
+        return child
+
+    def start_router(self) -> None:
+        self.router = start_router(self.config.zenoh_listen)
+
+    def restart_router(self, down_s: float = 1.0) -> None:
+        """Close the router and start it again on the same endpoint (clients reconnect)."""
+        if self.router is not None:
+            self.router.close()
+        time.sleep(down_s)  # a real outage: the clients must notice and retry
+        self.start_router()
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def start(self, ready_timeout_s: float = 180.0) -> None:
+        self.start_router()
+        self.children = [self.spawn(c) for c in self.plan_children()]
+        self.wait_ready(ready_timeout_s)
+
+    def dead_children(self) -> list[Child]:
+        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None]
+
+    def wait_ready(self, timeout_s: float) -> dict:
+        deadline = time.monotonic() + timeout_s
+        last: dict | str = "no answer"
+        with httpx.Client(timeout=2.0) as http:
+            while time.monotonic() < deadline:
+                dead = self.dead_children()
+                if dead:
+                    c = dead[0]
+                    raise LaunchError(f"{c.name} exited with status {c.proc.returncode} "
+                                      f"before the system was ready:\n{self.tail(c)}")
+                try:
+                    r = http.get(f"{self.gateway_url}/ready")
+                    if r.status_code == 200:
+                        return r.json()
+                    last = r.json()
+                except (httpx.HTTPError, ValueError) as e:
+                    last = str(e)
+                time.sleep(0.25)
+        raise LaunchError(f"not ready after {timeout_s:.0f} s: {last}")
+
+    def tail(self, child: Child, lines: int = 15) -> str:
+        try:
+            text = child.log_path.read_text(errors="replace").splitlines() if child.log_path else []
+        except OSError:
+            return ""
+        return "\n".join(f"  | {line}" for line in text[-lines:])
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        child = next(c for c in self.children if c.name == name)
+        assert child.proc is not None
+        child.proc.send_signal(sig)
+        child.proc.wait(timeout=10)
+
+    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+        """SIGTERM every child, SIGKILL what is left after `grace_s`; close the router."""
+        live = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+        for c in live:
+            c.proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for c in live:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop within %.0f s: killing it", c.name, grace_s)
+                c.proc.kill()
+                c.proc.wait()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
+        return {c.name: (c.proc.returncode if c.proc else None) for c in self.children}
+
+    def __enter__(self) -> LocalSystem:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def prepare_map(config: SystemConfig, progress=None) -> tuple[str, int]:
+    """The map the planner will serve: validated if given, else built once and cached."""
+    from services.mapbuild import cached_map_path, load_or_build
+
+    tmap = load_or_build(config.world_seed, config.profile, map_path=config.map_path,
+                         progress=progress)
+    path = config.map_path or str(cached_map_path(config.world_seed, config.profile))
+    return path, len(tmap.nodes)
+
+
+def wait_for_signal(system: LocalSystem, extra: Mapping[str, str] | None = None) -> int:
+    """Block until SIGTERM/SIGINT (or a child's death); returns the exit status."""
+    stop = {"sig": None}
+
+    def handler(signum, _frame):
+        stop["sig"] = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        while stop["sig"] is None:
+            dead = system.dead_children()
+            if dead:
+                c = dead[0]
+                print(f"stereonav: {c.name} exited with status {c.proc.returncode}; "
+                      f"stopping\n{system.tail(c)}", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
+        return 0
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
