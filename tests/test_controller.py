@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,6 +26,7 @@ from services import controller
 from services.common import QueryServer, ServiceError, declare_service_token, request
 from services.controller import ControllerParams
 from services.controller.adapters import PoolLocalNavigator
+from services.controller.service import fetch_map
 from services.controller.wire import goal_from_wire, goal_to_wire
 from shared.bus import keys
 from shared.bus.codec import decode, encode
@@ -74,8 +75,8 @@ def synthetic_map() -> TopologicalMap:
         true = Pose2D(x + 0.03, -0.01, 0.004)
         models = tuple(
             StereoModel(
-                np.concatenate([rng.uniform(-1.5, 1.5, (20, 2, 2)),
-                                np.full((20, 2, 1), 4.0)], axis=2).astype(np.float32),
+                np.concatenate([rng.uniform(-1.5, 1.5, (80, 2, 2)),
+                                np.full((80, 2, 1), 4.0)], axis=2).astype(np.float32),
                 math.radians(30.0 * v),
             )
             for v in range(12)
@@ -302,6 +303,24 @@ def test_goal_round_trips_through_the_wire_message() -> None:
     assert back == goal
 
 
+def test_realtime_base_paces_commands_at_the_control_period() -> None:
+    from services.controller.adapters import BusBase
+
+    script = Script()
+    with start_router() as router, open_session(router.client_settings()) as session:
+        robot = ScriptedRobot(session, script)
+        try:
+            base = BusBase(session, ROBOT, realtime=True, period_s=0.1)
+            for k in range(4):
+                base.command(0.1 * k, 0.0, 0.0)
+        finally:
+            robot.close()
+    stamps = [c.stamp_s for c in script.commands]  # wall clock at sending
+    assert [c.vx_mps for c in script.commands] == pytest.approx([0.0, 0.1, 0.2, 0.3])
+    assert min(np.diff(stamps)) >= 0.1 - 2e-3
+    assert base.compass_rad() == pytest.approx(0.0)
+
+
 # --- missions -------------------------------------------------------------------------------
 
 
@@ -327,10 +346,15 @@ def test_goal_runs_queued_active_succeeded_with_feedback_and_residuals(system: S
     assert feedback[1] == (1, 2, 1, pytest.approx(1.0))
     eta_after_first = next(g.eta_s for g in history if g.current_node == 1)
     assert eta_after_first is not None and eta_after_first > 0
-    # four control steps per node with the scripted results; a stop before and after
-    cmds = system.script.commands
-    assert len(cmds) == 2 * 3 + 2
-    assert (cmds[-1].vx_mps, cmds[-1].vy_mps, cmds[-1].omega_radps) == (0.0, 0.0, 0.0)
+    # per hop: dead reckoning to the standoff, then four control steps (three commands, all
+    # zero with the scripted results: the robot is where the model says); a stop around it all
+    nav = NavigationParams()
+    reckon = math.ceil((1.0 - nav.approach_standoff_m) / (nav.approach_speed_mps
+                                                          * nav.period_s))
+    cmds = [(c.vx_mps, c.vy_mps, c.omega_radps) for c in system.script.commands]
+    zero = (0.0, 0.0, 0.0)
+    hop = [pytest.approx((0.7 / reckon / nav.period_s, 0.0, 0.0))] * reckon + [zero] * 3
+    assert cmds == [zero, *hop, *hop, zero]
 
     got = system.ask(keys.CONTROLLER_GOAL_GET, GoalGetRequest(goal_id=goal.goal_id))
     assert got == final
@@ -496,28 +520,54 @@ def corridor_map(tmp_path_factory, world0) -> Path:
     return path
 
 
-@pytest.fixture
-def real_system(corridor_map: Path, world0) -> Iterator[tuple[Router, zenoh.Session, dict]]:
+@contextmanager
+def real_services(map_path: Path, world, sensor_profile: str):
+    """Router, planner, base, sensor and two recognition workers; yields (router, client)."""
     from services import base, planner, recognition, sensor
 
     with ExitStack() as stack:
         router = stack.enter_context(start_router())
         client = stack.enter_context(open_session(router.client_settings()))
-        kw = {"map_path": str(corridor_map)}
+        kw = {"map_path": str(map_path)}
         stack.enter_context(running(client, planner.run, settings_for(router, "planner", **kw)))
         stack.enter_context(running(client, base.run,
                                     settings_for(router, "base", instance=ROBOT, **kw)))
-        stack.enter_context(running(client, sensor.run, settings_for(router, "sensor", **kw),
-                                    world=world0))
+        stack.enter_context(running(
+            client, sensor.run, settings_for(router, "sensor", profile=sensor_profile, **kw),
+            world=world))
         for k in range(2):
             stack.enter_context(running(client, recognition.run,
                                         settings_for(router, "recognition", instance=f"w{k}")))
-        yield router, client, kw
+        yield router, client
+
+
+@pytest.fixture
+def real_system(corridor_map: Path, world0) -> Iterator[tuple[Router, zenoh.Session]]:
+    """The real services; the sensor without noise, so that a mission takes few steps."""
+    with real_services(corridor_map, world0, "none") as system:
+        yield system
+
+
+def real_mission(router: Router, client: zenoh.Session, targets: list[int],
+                 timeout_s: float) -> tuple[list[GoalStatus], controller.Controller]:
+    """Submit goals to `targets` back to back; their final statuses once all ended."""
+    holder: dict = {}
+    with running(client, controller.run, settings_for(router, "controller"),
+                 params=replace(ControllerParams(), job_timeout_s=30.0),
+                 on_ready=lambda c: holder.setdefault("c", c)):
+        status = StatusLog(client)
+        goals = [request(client, keys.CONTROLLER_GOAL_SUBMIT,
+                         GoalRequest(robot_id=ROBOT, target_node=t), GoalStatus)
+                 for t in targets]
+        assert [g.state for g in goals] == ["queued"] * len(goals)
+        finals = [status.wait(g.goal_id, "succeeded", timeout_s=timeout_s) for g in goals]
+        status.sub.undeclare()
+    return finals, holder["c"]
 
 
 def test_pool_step_equals_the_in_process_step(real_system) -> None:
     """Three jobs on the workers, combined here == LocalNavigator.step in process."""
-    router, client, _ = real_system
+    router, client = real_system
     from services.controller.adapters import BusSensor, planner_model_fetcher
 
     scene = BusSensor(client, ROBOT).capture()
@@ -526,7 +576,8 @@ def test_pool_step_equals_the_in_process_step(real_system) -> None:
         pool.wait_for_workers(2)
         remote = PoolLocalNavigator(pool, fetch)
         local = LocalNavigator()
-        node = MAP.node(1)  # only its id is used for the model fetch
+        node = fetch_map(client).node(1)  # as the controller sees it: views without segments
+        assert node.models[0].n_segments == 0
         remote.begin(node, 0)
         local.set_model(fetch(1, 0), key=(1, 0))
         for _ in range(3):  # coarse-to-fine state advances identically
@@ -538,22 +589,26 @@ def test_pool_step_equals_the_in_process_step(real_system) -> None:
 
 
 def test_real_mission_reaches_the_next_node_with_small_residuals(real_system) -> None:
-    router, client, _ = real_system
-    holder: dict = {}
-    params = replace(ControllerParams(), job_timeout_s=30.0)
-    with running(client, controller.run, settings_for(router, "controller"), params=params,
-                 on_ready=lambda c: holder.setdefault("c", c)):
-        status = StatusLog(client)
-        goal = request(client, keys.CONTROLLER_GOAL_SUBMIT,
-                       GoalRequest(robot_id=ROBOT, target_node=1), GoalStatus)
-        final = status.wait(goal.goal_id, "succeeded", timeout_s=60.0)
-        status.sub.undeclare()
+    (final,), ctl = real_mission(*real_system, [1], timeout_s=60.0)
     assert final.path_nodes == (0, 1)
     assert len(final.residuals) == 1
     r = final.residuals[0]
     assert abs(r.dx_cm) < 10 and abs(r.dy_cm) < 10 and abs(r.dtheta_deg) < 1.0
-    bus = holder["c"].bus
-    assert bus.queries["job"] == 3 * bus.queries["capture"]
+    assert ctl.bus.queries["job"] == 3 * ctl.bus.queries["capture"]
+
+
+@pytest.mark.slow
+def test_real_missions_under_paper_noise_one_after_the_other(corridor_map: Path, world0) -> None:
+    """Two queued goals with the paper perturbations: 0 → 1, then 1 → 3 (eastward: going
+    west, node 1's model of the corridor's end wall 1.6 m ahead is not approached, in
+    process alike)."""
+    with real_services(corridor_map, world0, "paper") as (router, client):
+        first, second = real_mission(router, client, [1, 3], timeout_s=120.0)[0]
+    assert first.path_nodes == (0, 1) and second.path_nodes == (1, 3)
+    residuals = first.residuals + second.residuals
+    assert [r.node for r in residuals] == [1, 3]
+    for r in residuals:
+        assert abs(r.dx_cm) < 10 and abs(r.dy_cm) < 10 and abs(r.dtheta_deg) < 1.0
 
 
 def test_goal_wire_state_names_match_the_store() -> None:

@@ -180,27 +180,32 @@ def test_settings_from_env() -> None:
             GatewaySettings.from_env(env)
 
 
-def _read_until(stream, needle: str, timeout_s: float) -> tuple[bool, list[str]]:
-    """Lines of `stream` until one contains `needle` (True) or `timeout_s` passes (False)."""
-    lines: queue.Queue[str | None] = queue.Queue()
+class Lines:
+    """The lines of a stream, read by one thread, waited for with a timeout."""
 
-    def pump() -> None:
-        for line in stream:
-            lines.put(line)
-        lines.put(None)
+    def __init__(self, stream) -> None:
+        self._queue: queue.Queue[str | None] = queue.Queue()
+        self.seen: list[str] = []
 
-    threading.Thread(target=pump, daemon=True).start()
-    seen: list[str] = []
-    while True:
-        try:
-            line = lines.get(timeout=timeout_s)
-        except queue.Empty:
-            return False, seen
-        if line is None:
-            return False, seen
-        seen.append(line)
-        if needle in line:
-            return True, seen
+        def pump() -> None:
+            for line in stream:
+                self._queue.put(line)
+            self._queue.put(None)
+
+        threading.Thread(target=pump, daemon=True).start()
+
+    def until(self, needle: str, timeout_s: float) -> bool:
+        """Read until a line contains `needle` (True), the stream ends or time is up."""
+        while True:
+            try:
+                line = self._queue.get(timeout=timeout_s)
+            except queue.Empty:
+                return False
+            if line is None:
+                return False
+            self.seen.append(line)
+            if needle in line:
+                return True
 
 
 def test_gateway_process_serves_and_stops_cleanly_on_sigterm() -> None:
@@ -210,15 +215,14 @@ def test_gateway_process_serves_and_stops_cleanly_on_sigterm() -> None:
         proc = subprocess.Popen([PYTHON, "-m", "services.gateway"], cwd=REPO, env=env,
                                 stderr=subprocess.PIPE, text=True)
         try:
-            ok, lines = _read_until(proc.stderr, "Uvicorn running", 30.0)
-            assert ok, "".join(lines)
+            lines = Lines(proc.stderr)
+            assert lines.until("Uvicorn running", 30.0), "".join(lines.seen)
             base = f"http://127.0.0.1:{port}"
             assert httpx.get(f"{base}/health", timeout=5).status_code == 200
             r = httpx.get(f"{base}/ready", timeout=5)
             assert r.status_code == 503 and "controller" in r.json()["missing"]
             proc.send_signal(signal.SIGTERM)
-            ok, rest = _read_until(proc.stderr, "gateway stopped", 30.0)
-            assert ok, "".join(lines + rest)
+            assert lines.until("gateway stopped", 30.0), "".join(lines.seen)
             assert proc.wait(timeout=30) == 0
         finally:
             if proc.poll() is None:

@@ -159,14 +159,14 @@ class BusBase:
         return self.last.compass_rad
 
     def _send(self, vx: float, vy: float, omega: float) -> BaseReading:
-        if self.realtime:
-            wait = self._next_send - time.monotonic()
-            if wait > 0:
+        if self.realtime:  # one command per period: wait for the slot, never catch up
+            now = time.monotonic()
+            if now < self._next_send:
                 if self._stop is not None:
-                    self._stop.wait(wait)
+                    self._stop.wait(self._next_send - now)
                 else:
-                    time.sleep(wait)
-            self._next_send = max(self._next_send + self.period_s, time.monotonic())
+                    time.sleep(self._next_send - now)
+            self._next_send = max(self._next_send, now) + self.period_s
         t0 = time.perf_counter()
         cmd = VelocityCommand(vx_mps=float(vx), vy_mps=float(vy), omega_radps=float(omega),
                               stamp_s=time.time(), seq=next(self._seq))
@@ -209,8 +209,8 @@ def planner_model_fetcher(session: zenoh.Session, *, timeout_s: float = 10.0) ->
 class PoolLocalNavigator:
     """`LocalNavigator` port whose recognition runs on the worker pool.
 
-    ``begin`` fetches the reference model once per node (its centroid depth schedules the
-    gains, as in process); each ``step`` sends the scene with the three view angles of the
+    ``begin`` takes the reference model from the node (or fetches it when the node carries
+    only its pan): its centroid depth schedules the gains, as in process; each ``step`` sends the scene with the three view angles of the
     coarse-to-fine state as three jobs in parallel and combines their results.
     """
 
@@ -245,7 +245,8 @@ class PoolLocalNavigator:
         return self._nav.gains
 
     def begin(self, node: Node, view: int) -> None:
-        segments = self._fetch(node.id, view)
+        model = node.models[view]
+        segments = model.segments_cam_m if model.n_segments else self._fetch(node.id, view)
         self._nav.set_model(segments, key=(node.id, view))
         self._ref = (node.id, view)
 

@@ -31,6 +31,7 @@ command.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import threading
@@ -342,6 +343,8 @@ class Controller:
         self._threads: dict[str, threading.Thread] = {}
         self._last_node: dict[str, int] = {}
         self._models: dict[tuple[int, int], np.ndarray] = {}
+        self._full_nodes: dict[int, Node] = {}
+        self._models_lock = threading.Lock()  # mission threads of several robots share both
         self._fetch_planner_model = planner_model_fetcher(
             session, timeout_s=self.params.model_timeout_s)
         self._unsubscribe = self.store.subscribe(self._publish)
@@ -454,6 +457,24 @@ class Controller:
             model = self._models[key] = self._fetch_planner_model(node_id, view)
         return model
 
+    def _map_with_models(self, path: list[int]) -> TopologicalMap:
+        """The map whose nodes along ``path`` carry their stored models (fetched from the
+        planner once): run_mission chooses each reference among the models rich and deep
+        enough to servo on, exactly as in process. Raises ServiceMissing / BadReply."""
+        with self._models_lock:
+            return self._map_with_models_locked(path)
+
+    def _map_with_models_locked(self, path: list[int]) -> TopologicalMap:
+        for node_id in path[1:]:
+            if node_id in self._full_nodes:
+                continue
+            node = self.map.node(node_id)
+            models = tuple(StereoModel(self._fetch_model(node_id, v), m.pan_rad)
+                           for v, m in enumerate(node.models))
+            self._full_nodes[node_id] = dataclasses.replace(node, models=models)
+        nodes = tuple(self._full_nodes.get(n.id, n) for n in self.map.nodes)
+        return TopologicalMap(nodes, self.map.edges, self.map.meta)
+
     def _fail(self, goal_id: str, code: GoalErrorCode, message: str) -> None:
         try:
             self.store.fail(goal_id, code, message[:2000])
@@ -493,15 +514,16 @@ class Controller:
                 raise ServiceMissing(f"the base of robot {robot!r} is not alive")
             start = self._start_node(robot, base)
             try:
-                self.map.plan(start, goal.target_node)
+                path = self.map.plan(start, goal.target_node)
             except (KeyError, NoPathError) as e:
                 raise _Unreachable(
                     f"node {goal.target_node} is not reachable from node {start}: {e}"
                 ) from None
             log.info("goal %s active: robot %s from node %d to node %d", goal.goal_id, robot,
                      start, goal.target_node)
+            tmap = self._map_with_models(path)
             moved = True
-            run_mission(self.map, start, goal.target_node, sensor, base, local,
+            run_mission(tmap, start, goal.target_node, sensor, base, local,
                         params=p.navigation, events=feedback.events())
             outcome = None
         except Canceled:
