@@ -9,7 +9,9 @@ in process (evaluation, tests) and over the bus (the controller service):
   commands and says when the node is reached (recognition + the three control loops).
 
 At each node the robot turns by compass towards the reference model of the next node: the
-model of the next node best aligned with the travel direction (paper §3.3). It faces that
+model of the next node best aligned with the travel direction (paper §3.3), among the models
+rich and deep enough to servo on (a node at a corridor's end has a model facing the end wall
+a metre away; the holonomic base approaches along a neighbouring view instead). It faces that
 model's view direction rather than the bare travel direction, since that is the heading the
 visual loops converge to, and a holonomic base can translate sideways while it does.
 A node not reached within `max_steps_per_node` control periods fails the mission with
@@ -101,6 +103,10 @@ class NavigationParams:
     #: drive open loop to this far short of the next node before the visual loops take over
     #: [m]; None: visual servoing all the way (the paper)
     approach_standoff_m: float | None = 0.3
+    #: the reference is the best-aligned model among those with at least this many segments
+    #: and this median depth (a model facing a wall 1 m away gives no usable scale signal)
+    min_model_segments: int = 60
+    min_model_depth_m: float = 2.0
     approach_speed_mps: float = 0.4
     period_s: float = 0.1
 
@@ -201,7 +207,8 @@ def run_mission(
         a, b = tmap.node(here), tmap.node(there)
         # step 1: the reference is the next node's model best aligned with the travel direction
         travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
-        view = b.best_aligned_view(travel)
+        view = b.best_aligned_view(travel, min_segments=params.min_model_segments,
+                                   min_depth_m=params.min_model_depth_m)
         turn_to(base, b.view_direction_rad(view), params)
         dead_reckon(base, a, b, view, params)
         local.begin(b, view)

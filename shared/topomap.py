@@ -54,10 +54,27 @@ class Node:
         base = self.true_pose if true else self.pose
         return base.theta_rad + self.models[view].pan_rad
 
-    def best_aligned_view(self, direction_rad: float) -> int:
-        """The model whose view direction is closest to `direction_rad` (paper §3.3)."""
+    def usable_view(self, view: int, min_segments: int = 0, min_depth_m: float = 0.0) -> bool:
+        """Whether model `view` holds enough, deep enough structure to servo on."""
+        m = self.models[view]
+        if m.n_segments < max(1, min_segments):
+            return False
+        return bool(np.median(m.segments_cam_m[..., 2]) >= min_depth_m)
+
+    def best_aligned_view(self, direction_rad: float, *, min_segments: int = 0,
+                          min_depth_m: float = 0.0) -> int:
+        """The model whose view direction is closest to `direction_rad` (paper §3.3).
+
+        With `min_segments` / `min_depth_m`, only models that pass :meth:`usable_view`
+        compete (a model facing a wall a metre away cannot be approached by its scale); if
+        none passes, the best-aligned model of all.
+        """
         dirs = np.array([self.view_direction_rad(k) for k in range(len(self.models))])
         diff = np.abs(np.angle(np.exp(1j * (dirs - direction_rad))))
+        usable = np.array([self.usable_view(k, min_segments, min_depth_m)
+                           for k in range(len(self.models))])
+        if (min_segments > 0 or min_depth_m > 0.0) and usable.any():
+            diff = np.where(usable, diff, np.inf)
         return int(np.argmin(diff))
 
 

@@ -146,3 +146,24 @@ def test_plan_and_best_aligned_view():
     node = tmap.node(0)  # heading 0, pans every 30°
     assert node.best_aligned_view(np.deg2rad(62)) == 2
     assert node.best_aligned_view(np.deg2rad(-29)) == 11
+
+
+def test_best_aligned_view_skips_models_too_poor_to_servo_on():
+    rng = np.random.default_rng(0)
+
+    def model(n, depth, pan):
+        seg = rng.normal(size=(n, 2, 3)).astype(np.float32)
+        seg[..., 2] = depth
+        return StereoModel(seg, pan)
+
+    pans = [v * np.pi / 6 for v in range(12)]
+    models = tuple(model(100, 5.0, p) for p in pans)
+    # the model facing west (pan 180°) sees a wall 1 m away, its neighbour has too few lines
+    models = models[:6] + (model(100, 1.0, pans[6]), model(10, 5.0, pans[7])) + models[8:]
+    node = Node(0, Pose2D(0, 0, 0), Pose2D(0, 0, 0), models)
+    west = np.pi
+    assert node.best_aligned_view(west) == 6
+    assert node.best_aligned_view(west, min_segments=60, min_depth_m=2.0) == 5
+    assert not node.usable_view(6, 60, 2.0) and not node.usable_view(7, 60, 2.0)
+    poor = Node(1, Pose2D(0, 0, 0), Pose2D(0, 0, 0), tuple(model(5, 1.0, p) for p in pans))
+    assert poor.best_aligned_view(west, min_segments=60, min_depth_m=2.0) == 6  # fallback
