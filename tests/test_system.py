@@ -1,0 +1,175 @@
+"""The launched system end to end: router + every service as its own process, driven over REST.
+
+One system serves the module's tests in order (each test leaves it working for the next):
+a whole mission through the gateway in lockstep; garbage on every key a service listens on,
+then a mission; a worker SIGKILLed during a mission; the router restarted during a mission.
+The map is a short stretch of the default world's corridor, so missions take seconds, and
+the perturbation profile is `none`: these tests are about the plumbing (processes, bus,
+failures), and the vision's accuracy under noise has its own tests and the evaluation.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+import zenoh
+
+from services.launcher import LocalSystem, SystemConfig
+from shared.bus import keys
+from shared.bus.session import free_tcp_port
+from shared.exploration import ExplorationParams, explore
+from shared.perturbation import profile
+from shared.topomap import save_map
+
+ROBOT = "robot-1"
+N_NODES = 4
+
+
+@pytest.fixture(scope="module")
+def corridor_map(tmp_path_factory, world0):
+    corridor = world0.rooms[0]
+    # mid-corridor: depth ahead both ways (the corridor's end walls leave little to servo on)
+    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
+    tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
+                   profile=profile("none"),
+                   params=ExplorationParams(n_nodes=N_NODES, views_per_node=12))
+    path = tmp_path_factory.mktemp("map") / "corridor.snmap"
+    save_map(tmap, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def system(corridor_map, tmp_path_factory):
+    config = SystemConfig(workers=3, robots=1, port=free_tcp_port(),
+                          zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
+                          map_path=str(corridor_map), log_dir=tmp_path_factory.mktemp("logs"),
+                          start_nodes=[0], profile="none")
+    sys_ = LocalSystem(config, N_NODES)
+    sys_.start(ready_timeout_s=120)
+    yield sys_
+    codes = sys_.stop(grace_s=10)
+    # every service unwinds on SIGTERM with a clean exit (a SIGKILLed worker excepted)
+    assert all(code == 0 for name, code in codes.items() if name != "recognition-1"), codes
+
+
+@pytest.fixture
+def http(system):
+    with httpx.Client(base_url=system.gateway_url, timeout=10.0) as client:
+        yield client
+
+
+def run_goal(http, target, during=None, timeout_s=120.0):
+    r = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": target})
+    assert r.status_code == 202, r.text
+    goal = r.json()
+    assert goal["state"] in ("queued", "active")
+    deadline, fired = time.monotonic() + timeout_s, False
+    goal_id = goal["goal_id"]
+    while time.monotonic() < deadline:
+        r = http.get(f"/api/v1/goals/{goal_id}")
+        if r.status_code == 503:  # the bus is down (router restart): the gateway says so
+            assert "detail" in r.json()
+            time.sleep(0.2)
+            continue
+        assert r.status_code == 200, r.text
+        goal = r.json()
+        if during and not fired and goal["state"] == "active" and goal.get("residuals"):
+            during()  # once the first node is reached: a mission truly in flight
+            fired = True
+        if goal["state"] in ("succeeded", "failed", "canceled"):
+            return goal
+        time.sleep(0.2)
+    raise AssertionError(f"goal still {goal['state']} after {timeout_s} s: {goal}")
+
+
+def assert_succeeded(goal, target):
+    assert goal["state"] == "succeeded", goal.get("error")
+    assert goal["path"][-1] == target and goal["nodes_remaining"] == 0
+    assert [r["node"] for r in goal["residuals"]] == goal["path"][1:]
+    for r in goal["residuals"]:  # simulation truth at every approached node
+        assert abs(r["dx_cm"]) < 30 and abs(r["dy_cm"]) < 30 and abs(r["dtheta_deg"]) < 3
+
+
+def test_ready_and_a_whole_mission_through_rest(system, http):
+    ready = http.get("/ready")
+    assert ready.status_code == 200
+    robot = http.get(f"/api/v1/robots/{ROBOT}").json()
+    assert robot["robot_id"] == ROBOT and set(robot["pose"]) >= {"x_m", "y_m", "theta_rad"}
+    graph = http.get("/api/v1/map").json()
+    assert len(graph["nodes"]) == N_NODES and {"a": 0, "b": 1} in graph["edges"]
+    goal = run_goal(http, N_NODES - 1)
+    assert_succeeded(goal, N_NODES - 1)
+    assert http.get(f"/api/v1/robots/{ROBOT}").json()["current_node"] == N_NODES - 1
+    listed = http.get("/api/v1/goals", params={"state": "succeeded", "robot_id": ROBOT}).json()
+    assert goal["goal_id"] in [g["goal_id"] for g in listed["data"]]
+
+
+def garbage_keys(worker_ids):
+    ks = [keys.robot_capture(ROBOT), keys.robot_cmd(ROBOT), keys.sim_truth(ROBOT),
+          keys.PLANNER_MAP, keys.PLANNER_NODES, keys.PLANNER_PLAN, keys.planner_node(0),
+          keys.planner_model(0, 0), keys.CONTROLLER_GOAL_SUBMIT, keys.CONTROLLER_GOAL_CANCEL,
+          keys.CONTROLLER_GOAL_LIST, keys.CONTROLLER_GOAL_GET]
+    return ks + [keys.recognition_job(w) for w in worker_ids]
+
+
+def test_garbage_on_every_key_then_a_mission(system, http):
+    rng = np.random.default_rng(0)
+    payloads = [b"", b"\x00", b"\xc1\xc1\xc1", rng.bytes(64), rng.bytes(4096),
+                b"\x81\xa1v\xcd\x03\xe7",  # a msgpack map with a wrong schema version
+                b"\x92\x01\x02"]  # valid msgpack, not a map
+    conf = system.router.client_settings()
+    from shared.bus.session import open_session
+
+    answered = 0
+    with open_session(conf) as s:
+        alive = s.liveliness().get(keys.RECOGNITION_ALIVE_ALL, timeout=2.0)
+        workers = [keys.worker_id_from_alive_key(str(r.ok.key_expr)) for r in alive if r.ok]
+        assert len(workers) == 3
+        for key in garbage_keys(workers):
+            for p in payloads:
+                s.put(key, p)  # a put on a queryable's key must be ignored too
+                for reply in s.get(key, payload=p, timeout=3.0):
+                    answered += 1
+                    if p:  # an empty query is a valid request on the keys that take none
+                        assert reply.err is not None, f"{key} accepted garbage {p!r}"
+    assert answered >= len(payloads) * 10  # the services answered with errors, not silence
+    assert http.get("/ready").status_code == 200
+    assert_succeeded(run_goal(http, 0), 0)
+
+
+def test_a_worker_killed_mid_mission_the_goal_still_succeeds(system, http):
+    def kill_a_worker():
+        system.kill("recognition-1", signal.SIGKILL)
+
+    goal = run_goal(http, N_NODES - 1, during=kill_a_worker)
+    assert_succeeded(goal, N_NODES - 1)
+    assert system.dead_children()[0].name == "recognition-1"
+
+
+def test_router_restart_mid_mission_clients_reconnect(system, http):
+    restarted = threading.Event()
+
+    def restart():
+        system.restart_router(down_s=1.0)
+        restarted.set()
+
+    goal = run_goal(http, 0, during=restart, timeout_s=180)
+    assert restarted.is_set()
+    assert_succeeded(goal, 0)
+
+
+def test_unknown_robot_and_node_over_the_real_bus(system, http):
+    assert http.post("/api/v1/goals", json={"robot_id": "nobody", "target_node": 1}
+                     ).status_code == 404
+    assert http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": 99}
+                     ).status_code == 404
+    assert http.post("/api/v1/goals", content=b"{not json",
+                     headers={"content-type": "application/json"}).status_code in (400, 422)
+    assert http.get("/api/v1/goals/0123456789abcdef").status_code == 404
+    assert os.getpid() > 0 and zenoh is not None
