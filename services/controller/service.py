@@ -264,7 +264,8 @@ class _Feedback:
         self._truth_warned = False
 
     def events(self) -> MissionEvents:
-        return MissionEvents(on_plan=self.on_plan, on_step=self.on_step,
+        return MissionEvents(on_plan=self.on_plan, on_node_start=self.on_node_start,
+                             on_step=self.on_step,
                              on_node_reached=self.on_node_reached,
                              should_cancel=self.should_cancel)
 
@@ -281,8 +282,14 @@ class _Feedback:
                      nodes_remaining=len(path) - 1,
                      distance_remaining_m=path_length_m(self._map, path), eta_s=None)
 
+    def on_node_start(self, node: int, view: int) -> None:
+        log.info("goal %s: approaching node %d on its model %d", self._goal_id, node, view)
+
     def on_step(self, node: int, step) -> None:
         self.steps += 1
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("goal %s: node %d step %d: %s", self._goal_id, node, self.steps,
+                      getattr(step, "info", {}))
 
     def on_node_reached(self, approach: NodeApproach) -> None:
         self.reached += 1
