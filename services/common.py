@@ -10,7 +10,8 @@ readiness token, and serving queries so that a bad payload never takes a service
   STEREONAV_PROFILE      perturbation profile: none | paper | double (default paper)
   STEREONAV_CLOCK        lockstep | realtime (default lockstep)
   STEREONAV_LOG_LEVEL    DEBUG | INFO | WARNING | ERROR | CRITICAL (default INFO)
-  STEREONAV_INSTANCE     this process's instance id (default ``<hostname>-<pid>``)
+  STEREONAV_INSTANCE     this process's instance id (default: the robot id for a base or a
+                         sensor, ``<hostname>-<pid>`` otherwise)
   STEREONAV_START_NODE   map node the simulated robot starts at, int >= 0 (default 0)
   STEREONAV_START_POSE   ``x,y,theta`` (m, m, rad): start pose overriding the start node
 
@@ -192,16 +193,21 @@ class ServiceSettings:
     @classmethod
     def from_env(cls, environ: Mapping[str, str], *, service: str) -> ServiceSettings:
         """Settings of ``service`` from ``STEREONAV_*`` variables; raises ConfigError."""
+        robot_id = env_id(environ, "STEREONAV_ROBOT_ID", "robot-1")
+        # a robot's base and sensor are named after the robot: the controller and the gateway
+        # find robots by the base's readiness token
+        per_robot = service in ("base", "sensor")
         return cls(
             service=service,
             bus=BusSettings.from_env(environ),
-            robot_id=env_id(environ, "STEREONAV_ROBOT_ID", "robot-1"),
+            robot_id=robot_id,
             map_path=_get(environ, "STEREONAV_MAP_PATH") or None,
             world_seed=env_int(environ, "STEREONAV_WORLD_SEED", 0),
             profile=env_choice(environ, "STEREONAV_PROFILE", PROFILES, "paper"),
             clock=env_choice(environ, "STEREONAV_CLOCK", CLOCKS, "lockstep"),
             log_level=env_choice(environ, "STEREONAV_LOG_LEVEL", LOG_LEVELS, "INFO", upper=True),
-            instance=env_id(environ, "STEREONAV_INSTANCE", default_instance(service)),
+            instance=env_id(environ, "STEREONAV_INSTANCE",
+                            robot_id if per_robot else default_instance(service)),
             start_node=env_int(environ, "STEREONAV_START_NODE", 0),
             start_pose=env_pose(environ, "STEREONAV_START_POSE"),
         )

@@ -170,8 +170,11 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
     c, s = math.cos(theta), math.sin(theta)
     d_robot = np.array([c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1]])
     dist = float(np.hypot(*d_robot))
-    # a standoff larger than the hop would mean driving backwards: stay and let vision work
-    if dist < 1e-3 or float(d_robot[0]) < 0.0:
+    # a hop shorter than the standoff: nothing to gain open loop, let vision work. Any other
+    # direction is fine: the base is holonomic and the reference view may point away from
+    # the travel direction (see `min_model_depth_m`)
+    hop_m = math.hypot(there.pose.x_m - here.pose.x_m, there.pose.y_m - here.pose.y_m)
+    if dist < 1e-3 or hop_m <= params.approach_standoff_m:
         return 0
     steps = math.ceil(dist / (params.approach_speed_mps * params.period_s))
     v = d_robot / (steps * params.period_s)

@@ -219,7 +219,7 @@ class StatusLog:
 
 FAST = ControllerParams(
     map_retry_s=0.1, sensor_timeout_s=2.0, base_timeout_s=2.0, truth_timeout_s=2.0,
-    job_timeout_s=5.0, worker_grace_s=0.5,
+    job_timeout_s=5.0, worker_grace_s=0.5, retry_window_s=1.0,
     navigation=NavigationParams(max_steps_per_node=8),
 )
 

@@ -256,3 +256,25 @@ def test_simulated_base_realtime_integration_with_a_fake_clock() -> None:
     assert sim.time_s == pytest.approx(1.45)
     assert np.isclose(sim.base.true_pose.x_m, 0.2)
 
+
+
+def test_a_resent_command_is_applied_once() -> None:
+    """The controller re-sends a command whose reply was lost (a bus outage): same seq and
+    stamp is the same command, and lockstep time must advance one period, not two."""
+    settings = ServiceSettings(service="base", clock="lockstep")
+    sim = base_service.SimulatedBase(settings, Pose2D(0.0, 0.0, 0.0),
+                                     params=BaseParams.noise_free())
+    first = cmd(1, 0.4)
+    sim.command(first)
+    sim.command(first)
+    assert sim.commands == 1 and sim.time_s == pytest.approx(0.1)
+    assert sim.base.odometry.x_m == pytest.approx(0.04)
+    sim.command(cmd(2, 0.4))
+    assert sim.commands == 2 and sim.base.odometry.x_m == pytest.approx(0.08)
+
+
+def test_a_robots_base_and_sensor_are_named_after_the_robot() -> None:
+    env = {"STEREONAV_ROBOT_ID": "r7"}
+    assert ServiceSettings.from_env(env, service="base").instance == "r7"
+    assert ServiceSettings.from_env(env, service="sensor").instance == "r7"
+    assert ServiceSettings.from_env(env, service="planner").instance != "r7"

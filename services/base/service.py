@@ -75,6 +75,7 @@ class SimulatedBase:
         self._cmd = (0.0, 0.0, 0.0)
         self._cmd_until = 0.0  # realtime: when the current command expires [s]
         self.cmd_seq: int | None = None
+        self._last_cmd_id: tuple[int | None, float] | None = None
         self.commands = 0
 
     @property
@@ -82,7 +83,13 @@ class SimulatedBase:
         return self.base.time_s
 
     def command(self, cmd: VelocityCommand) -> None:
-        """Apply a command: lockstep holds it one period, realtime makes it current."""
+        """Apply a command: lockstep holds it one period, realtime makes it current.
+
+        A command re-sent after a lost reply (the same seq and stamp as the last one) is not
+        applied again: the controller retries commands across a bus outage."""
+        if cmd.seq is not None and (cmd.seq, cmd.stamp_s) == self._last_cmd_id:
+            return
+        self._last_cmd_id = (cmd.seq, cmd.stamp_s)
         self.commands += 1
         self.cmd_seq = cmd.seq
         if not self.realtime:

@@ -84,6 +84,26 @@ def ask(session: zenoh.Session, what: str, key: str, msg, expected, timeout_s: f
         raise BadReply(f"{what} answered {e.code} on {key}: {e.message}") from None
 
 
+#: how long an idempotent request keeps being re-sent while its service is missing [s]. A
+#: router restart takes the clients a few seconds to reconnect and re-declare; a mission
+#: should ride that out, and fail with service_missing only when the service stays away.
+RETRY_WINDOW_S = 30.0
+
+
+def ask_retrying(session: zenoh.Session, what: str, key: str, msg, expected, timeout_s: float,
+                 window_s: float = RETRY_WINDOW_S):
+    """`ask`, re-sending the same message while the service is missing, up to `window_s`."""
+    deadline = time.monotonic() + window_s
+    while True:
+        try:
+            return ask(session, what, key, msg, expected, min(timeout_s, window_s))
+        except ServiceMissing as e:
+            if time.monotonic() >= deadline:
+                raise
+            log.warning("%s; retrying", e)
+            time.sleep(0.5)
+
+
 class BusSensor:
     """`Sensor` port: the sampled scene from the robot's sensor service."""
 
@@ -95,12 +115,13 @@ class BusSensor:
         self._key = keys.robot_capture(robot_id)
         self.counters = counters if counters is not None else BusCounters()
         self.last_scene_bytes = 0
+        self.retry_window_s = RETRY_WINDOW_S
 
     def capture(self) -> np.ndarray:
         t0 = time.perf_counter()
-        reply = ask(self._session, f"the sensor of {self.robot_id}", self._key,
-                     CaptureRequest(robot_id=self.robot_id, pan_rad=0.0), CaptureReply,
-                     self.timeout_s)
+        reply = ask_retrying(self._session, f"the sensor of {self.robot_id}", self._key,
+                             CaptureRequest(robot_id=self.robot_id, pan_rad=0.0), CaptureReply,
+                             self.timeout_s, self.retry_window_s)
         lines = reply.scene.lines_px
         self.last_scene_bytes = int(lines.nbytes)
         self.counters.add("capture", nbytes=lines.nbytes, seconds=time.perf_counter() - t0)
@@ -144,6 +165,7 @@ class BusBase:
         self._stop = stop
         self.counters = counters if counters is not None else BusCounters()
         self.last: BaseReading | None = None
+        self.retry_window_s = RETRY_WINDOW_S
 
     def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
         self._send(vx_mps, vy_mps, omega_radps)
@@ -170,8 +192,9 @@ class BusBase:
         t0 = time.perf_counter()
         cmd = VelocityCommand(vx_mps=float(vx), vy_mps=float(vy), omega_radps=float(omega),
                               stamp_s=time.time(), seq=next(self._seq))
-        odom = ask(self._session, f"the base of {self.robot_id}", self._key, cmd, Odometry,
-                    self.timeout_s)
+        # the base applies a command once: a re-sent one (same seq and stamp) is only answered
+        odom = ask_retrying(self._session, f"the base of {self.robot_id}", self._key, cmd,
+                            Odometry, self.timeout_s, self.retry_window_s)
         self.counters.add("cmd", seconds=time.perf_counter() - t0)
         self.last = reading_from_odometry(odom)
         return self.last

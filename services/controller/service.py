@@ -116,6 +116,9 @@ class ControllerParams:
     #: how long a step waits for some recognition worker before the goal fails
     worker_grace_s: float = 5.0
     period_s: float = 0.1  #: control period (realtime pacing)
+    #: a capture or a command is re-sent while its service is missing, for this long, before
+    #: the goal fails with service_missing (rides out a router restart) [s]
+    retry_window_s: float = 30.0
     navigation: NavigationParams = field(default_factory=NavigationParams)
     navigator: NavigatorParams = field(default_factory=NavigatorParams)
 
@@ -508,6 +511,7 @@ class Controller:
                        period_s=p.period_s, timeout_s=p.base_timeout_s, counters=counters,
                        stop=self._stop)
         sensor = BusSensor(self.session, robot, timeout_s=p.sensor_timeout_s, counters=counters)
+        base.retry_window_s = sensor.retry_window_s = p.retry_window_s
         truth = BusTruth(self.session, robot, timeout_s=p.truth_timeout_s)
         local = PoolLocalNavigator(self.pool, self._fetch_model, p.navigator,
                                    job_timeout_s=p.job_timeout_s, job_prefix=goal.goal_id[:24],
