@@ -99,7 +99,11 @@ def assert_succeeded(goal, target):
 def test_ready_and_a_whole_mission_through_rest(system, http):
     ready = http.get("/ready")
     assert ready.status_code == 200
+    deadline = time.monotonic() + 10.0
     robot = http.get(f"/api/v1/robots/{ROBOT}").json()
+    while robot["pose"] is None and time.monotonic() < deadline:  # the base's first heartbeat
+        time.sleep(0.1)
+        robot = http.get(f"/api/v1/robots/{ROBOT}").json()
     assert robot["robot_id"] == ROBOT and set(robot["pose"]) >= {"x_m", "y_m", "theta_rad"}
     graph = http.get("/api/v1/map").json()
     assert len(graph["nodes"]) == N_NODES and {"a": 0, "b": 1} in graph["edges"]
