@@ -132,6 +132,18 @@ class NavigatorParams:
     #: weak views of the generated world: σ 0.3 % scale, 1.5 px position, 0.2–0.5° angle)
     estimate_smoothing: float = 0.4
     reached_after: int = 2
+    #: Search. An untrusted best job `search_after` steps in a row creeps the robot forward at
+    #: `search_speed_mps`, at most `search_distance_m` per approach (one control period of
+    #: `period_s` per step), and otherwise holds it still. The approach by dead reckoning
+    #: stops 0.3 m short of the node, facing the reference, so the node lies ahead; and a view
+    #: that is untrusted there is most often one whose near side the robot has not reached
+    #: yet: world 2, node 52 (a wall end beside the node) keeps 250 scene lines at the node,
+    #: 164 at 0.3 m back and 105 at 0.45 m, the margin falls 0.76 → 0.14 → −0.09 and the
+    #: robot stood still 600 steps at 0.3 m. One bad draw (a single untrusted step) only holds.
+    search_after: int = 2
+    search_speed_mps: float = 0.1
+    search_distance_m: float = 0.3
+    period_s: float = 0.1
     #: gains from the model's centroid depth (rates below) instead of `gains`
     schedule_gains: bool = True
     rate_x: float = 1.0
@@ -156,6 +168,9 @@ class NavigatorState:
     reached_streak: int = 0
     #: (a_p − 1, out-of-plane deg, x_m − x_s px) smoothed over consecutive fine, trusted steps
     smoothed: tuple[float, float, float] | None = None
+    #: consecutive steps with an untrusted best job, and the distance crept forward searching
+    untrusted_steps: int = 0
+    searched_m: float = 0.0
 
     @staticmethod
     def initial(params: NavigatorParams) -> NavigatorState:
@@ -280,7 +295,9 @@ def combine(
     """The three jobs at (−a, 0, +a) → control signals, estimates and the next state.
 
     Position and scale come from the job with the best score (the rotated model that best
-    matches). An untrusted best job stops the robot and leaves the state as it was.
+    matches). An untrusted best job leaves the state as it was (but for the step and search
+    counters) and holds the robot still, or, `search_after` such steps in a row, creeps it
+    forward while the search distance lasts (see `NavigatorParams`).
     """
     if len(results) != 3:
         raise ValueError(f"need the results at (-a, 0, +a), got {len(results)}")
@@ -293,16 +310,17 @@ def combine(
         confidence *= float(np.clip(oop.curvature_per_deg2 / (2.0 * flat), 0.0, 1.0))
     est = Estimates(oop, float(best.scale), float(best.dx_px), float(best.angle_deg),
                     bool(best.trusted), confidence)
-    stepped = replace(next_state, steps=state.steps + 1)
     if not best.trusted or not math.isfinite(est.dx_px):
-        return ControlSignals.zero(), est, replace(state, steps=state.steps + 1)
+        sig, held = _search(state, params, gains)
+        return sig, est, held
+    stepped = replace(next_state, steps=state.steps + 1, untrusted_steps=0)
     # step: the heading loop always runs; the lateral loop waits for the heading (gate)
     u_theta = gains.nu_radps_per_px * est.dx_px
     u_x = gains.lambda_mps * est.scale_error
     gated = abs(est.dx_px) > params.heading_gate_px
     if gated:
         u_y = 0.0
-        stepped = replace(state, steps=state.steps + 1)  # freeze the level
+        stepped = replace(state, steps=state.steps + 1, untrusted_steps=0)  # freeze the level
     else:
         u_y = -gains.mu_mps_per_rad * math.radians(oop.angle_deg)
     sig = ControlSignals(
@@ -310,6 +328,21 @@ def combine(
         _clip(u_theta, gains.max_omega_radps),
     )
     return sig, est, stepped
+
+
+def _search(
+    state: NavigatorState, params: NavigatorParams, gains: ControlGains
+) -> tuple[ControlSignals, NavigatorState]:
+    """An untrusted step: hold still, or creep forward once untrusted `search_after` steps in
+    a row, while the search distance of this approach lasts. The rest of the state is kept."""
+    untrusted = state.untrusted_steps + 1
+    left = params.search_distance_m - state.searched_m
+    v = 0.0
+    if untrusted >= params.search_after and left > 1e-9:
+        v = min(params.search_speed_mps, gains.max_speed_mps, left / params.period_s)
+    held = replace(state, steps=state.steps + 1, untrusted_steps=untrusted,
+                   searched_m=state.searched_m + v * params.period_s)
+    return ControlSignals(v, 0.0, 0.0), held
 
 
 def node_reached(estimates: Estimates, thresholds: Thresholds) -> bool:
@@ -488,6 +521,7 @@ class LocalNavigator:
             "dx_px": est.dx_px,
             "trusted": est.trusted,
             "confidence": est.confidence,
+            "searched_m": new_state.searched_m,
         }
         if reached:
             sig = ControlSignals.zero()

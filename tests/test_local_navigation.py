@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -121,6 +122,28 @@ def test_untrusted_best_result_stops_and_keeps_the_state() -> None:
     sig, est, s2 = LN.combine(bad, s, PARAMS)
     assert sig == LN.ControlSignals.zero() and not est.trusted
     assert s2.a_deg == 1.5 and s2.steps == 1
+
+
+def test_untrusted_steps_in_a_row_creep_forward_within_the_search_distance() -> None:
+    p = LN.NavigatorParams(search_after=2, search_speed_mps=0.1, search_distance_m=0.025)
+    bad = [R.RecognitionResult(**{**fake(0.9).as_dict(), "trusted": False}) for _ in range(3)]
+    s = LN.NavigatorState(a_deg=1.5)
+    speeds = []
+    for _ in range(6):
+        sig, _, s = LN.combine(bad, s, p)
+        assert sig.u_y_mps == 0.0 and sig.u_theta_radps == 0.0
+        speeds.append(sig.u_x_mps)
+    # the first untrusted step holds; then 1 cm per period until 2.5 cm are used up
+    assert speeds == pytest.approx([0.0, 0.1, 0.1, 0.05, 0.0, 0.0])
+    assert s.searched_m == pytest.approx(0.025) and s.a_deg == 1.5 and s.steps == 6
+    # a trusted step resets the streak (not the distance): the next untrusted step holds
+    p2 = dataclasses.replace(p, search_distance_m=1.0)
+    _, _, s = LN.combine([fake(0.9)] * 3, s, p2)
+    assert s.untrusted_steps == 0
+    sig, _, s = LN.combine(bad, s, p2)
+    assert sig == LN.ControlSignals.zero()
+    sig, _, s = LN.combine(bad, s, p2)
+    assert sig.u_x_mps == pytest.approx(0.1)
 
 
 def test_combine_needs_three_results() -> None:
