@@ -1,0 +1,47 @@
+"""`stereonav eval`: figures from results, and (slow) the whole command on the default map."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from services.evaluate import write_figures, write_json
+from shared.evaluation import ExperimentResult
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_figures_and_json_from_results(map0, tmp_path):
+    path = map0.plan(0, 12)
+    traj = [[n.true_pose.x_m, n.true_pose.y_m, n.true_pose.theta_rad]
+            for n in (map0.node(k) for k in path)]
+    r = ExperimentResult(0, 12, path, True, len(path) - 1, 1.0, 0.5, 1.2, 0.4, 0.2, 0.1,
+                         300, approaches=[{"node": path[1], "view": 0, "steps": 20, "dx_cm": 1.0,
+                                           "dy_cm": 1.2, "dtheta_deg": 0.2}], trajectory=traj)
+    figs = write_figures(tmp_path / "figs", map0, 0, "paper", [r], seed=0)
+    assert [f.name for f in figs] == ["trajectories.png", "overlay.png"]
+    for f in figs:
+        assert f.read_bytes()[:8] == PNG and f.stat().st_size > 10_000
+    write_json(tmp_path / "e.json", [r], {"profile": "paper"})
+    back = json.loads((tmp_path / "e.json").read_text())
+    exp = back["experiments"][0]
+    for key in ("reached", "nodes_approached", "dx_cm_mean", "dx_cm_std", "dy_cm_mean",
+                "dy_cm_std", "dtheta_deg_mean", "dtheta_deg_std", "trajectory"):
+        assert key in exp
+    assert np.allclose(exp["trajectory"], traj)
+
+
+@pytest.mark.slow
+def test_eval_command_on_the_default_world(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "services.cli", "eval", "--world-seed", "0", "--experiments", "2",
+         "--profile", "paper", "--json", str(tmp_path / "e.json"), "--png", str(tmp_path)],
+        capture_output=True, text=True, timeout=1200)
+    data = json.loads((tmp_path / "e.json").read_text())
+    assert len(data["experiments"]) == 2
+    assert all(e["reached"] for e in data["experiments"]), out.stdout
+    assert out.returncode == 0 and "Table 1" in out.stdout
