@@ -154,11 +154,14 @@ def turn_to(base: Base, heading_rad: float, params: NavigationParams,
         base.command(0.0, 0.0, omega)
 
 
-def dead_reckon(base: Base, here: Node, there: Node, view: int, params: NavigationParams) -> int:
+def dead_reckon(base: Base, here: Node, there: Node, view: int, params: NavigationParams,
+                heading_offset_rad: float = 0.0) -> int:
     """Drive from node `here` towards `there`, stopping `approach_standoff_m` short of it.
 
     The displacement is taken between the map's believed node poses and expressed in the
-    robot frame by the compass; the robot keeps its heading. Returns the commands sent.
+    robot frame by the robot's heading in the map's frame: the compass less
+    `heading_offset_rad` (see :func:`run_mission`); the robot keeps its heading. Returns the
+    commands sent.
     """
     if params.approach_standoff_m is None:
         return 0
@@ -166,7 +169,7 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
     goal = np.array([there.pose.x_m - params.approach_standoff_m * math.cos(heading),
                      there.pose.y_m - params.approach_standoff_m * math.sin(heading)])
     d_world = goal - np.array([here.pose.x_m, here.pose.y_m])
-    theta = base.compass_rad()
+    theta = base.compass_rad() - heading_offset_rad
     c, s = math.cos(theta), math.sin(theta)
     d_robot = np.array([c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1]])
     dist = float(np.hypot(*d_robot))
@@ -206,14 +209,26 @@ def run_mission(
     if events.on_plan:
         events.on_plan(path)
     approaches: list[NodeApproach] = []
+    # The map's headings are the odometry's belief, rotated from the compass's by the drift
+    # of the exploration (world 2: -3.7 deg around nodes 50-54, whose believed poses are off
+    # by 0.4-0.6 m), so a turn to a map heading by compass ends that far off and the hop is
+    # driven that far askew. The drift is nearly the same at neighbouring nodes, so measure
+    # it where the robot's map heading is known: on the start node's pose, and at each node
+    # reached (the visual loops end facing the reference's view direction); turn and drive
+    # in the map's frame. Measured over both directions of every edge of the maps of worlds
+    # 0, 1, 2 (simulated base and compass, the robot on the previous node's view pose): mean
+    # |heading error| after the turn 0.50 / 1.63 / 2.05 deg -> 0.65 / 0.68 / 0.88 deg, mean
+    # |lateral error| after the hop 1.5 / 2.6 / 3.1 cm -> 1.6 / 1.6 / 1.9 cm (world 0 drifts
+    # little, and the one more compass reading costs it 0.15 deg).
+    offset = math.remainder(base.compass_rad() - tmap.node(start_node).pose.theta_rad, math.tau)
     for here, there in zip(path, path[1:], strict=False):
         a, b = tmap.node(here), tmap.node(there)
         # step 1: the reference is the next node's model best aligned with the travel direction
         travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
         view = b.best_aligned_view(travel, min_segments=params.min_model_segments,
                                    min_depth_m=params.min_model_depth_m)
-        turn_to(base, b.view_direction_rad(view), params)
-        dead_reckon(base, a, b, view, params)
+        turn_to(base, b.view_direction_rad(view) + offset, params)
+        dead_reckon(base, a, b, view, params, offset)
         local.begin(b, view)
         if events.on_node_start:
             events.on_node_start(there, view)
@@ -232,6 +247,7 @@ def run_mission(
                 f"node {there} not reached within {params.max_steps_per_node} control steps",
                 approaches,
             )
+        offset = math.remainder(base.compass_rad() - b.view_direction_rad(view), math.tau)
         approach = NodeApproach(there, view, steps)
         if truth is not None:
             dx, dy, dth = residual(truth(), b, view)

@@ -147,3 +147,39 @@ def test_dead_reckoning_stops_the_standoff_short_of_the_next_node():
     # a standoff beyond the hop never drives backwards, and None is the paper's pure servoing
     assert dead_reckon(robot, a, b, 0, NavigationParams(approach_standoff_m=2.0)) == 0
     assert dead_reckon(robot, a, b, 0, NavigationParams(approach_standoff_m=None)) == 0
+
+
+def rotated_map(drift_deg: float, n=3, spacing_m=1.2):
+    """A line map whose believed poses are the true ones turned by `drift_deg` about the
+    origin (the exploration's odometry drifted in heading)."""
+    empty = np.zeros((0, 2, 3), np.float32)
+    d = math.radians(drift_deg)
+    c, s = math.cos(d), math.sin(d)
+    nodes = tuple(
+        Node(k, Pose2D(c * k * spacing_m, s * k * spacing_m, d), Pose2D(k * spacing_m, 0.0, 0.0),
+             tuple(StereoModel(empty, v * math.pi / 6) for v in range(12)))
+        for k in range(n)
+    )
+    return TopologicalMap(nodes, tuple((k, k + 1) for k in range(n - 1)))
+
+
+@pytest.mark.parametrize("drift_deg", [0.0, 4.0, -6.0])
+def test_turn_and_hop_are_taken_in_the_frame_of_the_map(drift_deg: float) -> None:
+    """The compass reads true headings, the map holds drifted ones: the runner measures the
+    offset where the robot's map heading is known and turns and drives in the map's frame."""
+    tmap = rotated_map(drift_deg)
+    robot = Robot(tmap.node(0).true_pose)
+    starts = []
+
+    class Recorder(TruthServo):
+        def begin(self, node, view):
+            starts.append(relative_pose(Pose2D(node.true_pose.x_m, node.true_pose.y_m,
+                                               node.view_direction_rad(view, true=True)),
+                                        self.robot.base.true_pose))
+            super().begin(node, view)
+
+    run_mission(tmap, 0, 2, robot, robot, Recorder(robot),
+                params=NavigationParams(turn_tolerance_rad=math.radians(0.1)))
+    for rel in starts:  # 0.3 m short of each node, on its axis, facing along it
+        assert rel.x_m == pytest.approx(-0.3, abs=2e-3) and abs(rel.y_m) < 2e-3
+        assert abs(math.degrees(rel.theta_rad)) < 0.2
