@@ -177,3 +177,28 @@ def test_unknown_robot_and_node_over_the_real_bus(system, http):
                      headers={"content-type": "application/json"}).status_code in (400, 422)
     assert http.get("/api/v1/goals/0123456789abcdef").status_code == 404
     assert os.getpid() > 0 and zenoh is not None
+
+
+def test_two_robots_served_by_one_controller_planner_and_pool(corridor_map, tmp_path):
+    """Each robot is a sensor/base pair; one controller, planner and pool serve them all."""
+    config = SystemConfig(workers=2, robots=2, port=free_tcp_port(),
+                          zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
+                          map_path=str(corridor_map), log_dir=tmp_path, start_nodes=[0, 3],
+                          profile="none")
+    with LocalSystem(config, N_NODES) as sys2, httpx.Client(base_url=sys2.gateway_url,
+                                                            timeout=10.0) as http:
+        robots = http.get("/api/v1/robots").json()
+        assert robots["count"] == 2
+        assert {r["robot_id"] for r in robots["data"]} == {"robot-1", "robot-2"}
+        goals = [http.post("/api/v1/goals", json={"robot_id": rid, "target_node": t}).json()
+                 for rid, t in (("robot-1", 2), ("robot-2", 1))]
+        assert all(g["state"] in ("queued", "active") for g in goals)
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:
+            done = [http.get(f"/api/v1/goals/{g['goal_id']}").json() for g in goals]
+            if all(d["state"] in ("succeeded", "failed", "canceled") for d in done):
+                break
+            time.sleep(0.3)
+        for d, (start, target) in zip(done, ((0, 2), (3, 1)), strict=True):
+            assert d["state"] == "succeeded", d.get("error")
+            assert d["path"][0] == start and d["path"][-1] == target
