@@ -105,6 +105,7 @@ def test_ready_and_a_whole_mission_through_rest(system, http):
         time.sleep(0.1)
         robot = http.get(f"/api/v1/robots/{ROBOT}").json()
     assert robot["robot_id"] == ROBOT and set(robot["pose"]) >= {"x_m", "y_m", "theta_rad"}
+    assert robot["current_node"] == 0 and robot["state"] == "idle"  # nearest its start pose
     graph = http.get("/api/v1/map").json()
     assert len(graph["nodes"]) == N_NODES and {"a": 0, "b": 1} in graph["edges"]
     goal = run_goal(http, N_NODES - 1)

@@ -178,8 +178,21 @@ class ZenohBackend:
                 state = "idle"
             reached = [g for g in mine if g.current_node is not None]
             node = max(reached, key=lambda g: g.updated_at).current_node if reached else None
+            if node is None:  # before its first goal: the node nearest its pose, as the
+                node = self._nearest_node(poses.get(robot))  # controller will start from
             infos.append(RobotInfo(robot, state, node, poses.get(robot)))
         return infos
+
+    def _nearest_node(self, pose: Pose2D | None) -> int | None:
+        if pose is None:
+            return None
+        try:
+            nodes = self.map().nodes
+        except BackendUnavailable:
+            return None  # no planner yet: the robot's node is not known
+        if not nodes:
+            return None
+        return min(nodes, key=lambda n: (n.x_m - pose.x_m) ** 2 + (n.y_m - pose.y_m) ** 2).id
 
     def robots(self) -> list[RobotInfo]:
         return self._robot_infos(lambda r: True)
