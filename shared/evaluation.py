@@ -74,9 +74,9 @@ def summarise(approaches: list[NodeApproach]) -> dict[str, float]:
         nan = float("nan")
         return {k: nan for k in ("dx_cm_mean", "dx_cm_std", "dy_cm_mean", "dy_cm_std",
                                  "dtheta_deg_mean", "dtheta_deg_std")}
-    dx = np.abs([a.dx_m for a in approaches]) * 100.0
-    dy = np.abs([a.dy_m for a in approaches]) * 100.0
-    dth = np.degrees(np.abs([a.dtheta_rad for a in approaches]))
+    dx = np.abs(np.array([a.dx_m for a in approaches], dtype=float)) * 100.0
+    dy = np.abs(np.array([a.dy_m for a in approaches], dtype=float)) * 100.0
+    dth = np.degrees(np.abs(np.array([a.dtheta_rad for a in approaches], dtype=float)))
     return {
         "dx_cm_mean": float(dx.mean()), "dx_cm_std": float(dx.std()),
         "dy_cm_mean": float(dy.mean()), "dy_cm_std": float(dy.std()),

@@ -128,7 +128,7 @@ def save_map(tmap: TopologicalMap, path: str | Path) -> None:
     counts = np.array([m.n_segments for m in models], dtype=np.int64)
     header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "meta": tmap.meta,
               "models_per_node": tmap.models_per_node}
-    arrays = {
+    arrays: dict[str, np.ndarray] = {
         "header": np.frombuffer(json.dumps(header).encode(), dtype=np.uint8),
         "node_ids": np.array([n.id for n in tmap.nodes], dtype=np.int64),
         "node_pose": np.array([n.pose.as_array() for n in tmap.nodes]).reshape(-1, 3),
@@ -142,7 +142,7 @@ def save_map(tmap: TopologicalMap, path: str | Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # numpy stub: allow_pickle kw
     tmp.replace(path)
 
 
