@@ -139,7 +139,10 @@ class NavigatorParams:
     #: that is untrusted there is most often one whose near side the robot has not reached
     #: yet: world 2, node 52 (a wall end beside the node) keeps 250 scene lines at the node,
     #: 164 at 0.3 m back and 105 at 0.45 m, the margin falls 0.76 → 0.14 → −0.09 and the
-    #: robot stood still 600 steps at 0.3 m. One bad draw (a single untrusted step) only holds.
+    #: robot stood still 600 steps at 0.3 m. One bad draw (a single untrusted step) only holds,
+    #: and so does any untrusted step once the latest trusted one put the robot at or past the
+    #: node (its scale error within the threshold or negative): a view whose trust flickers
+    #: near the node (world 1, node 40, double noise) must not be crept past it.
     search_after: int = 2
     search_speed_mps: float = 0.1
     search_distance_m: float = 0.3
@@ -171,6 +174,8 @@ class NavigatorState:
     #: consecutive steps with an untrusted best job, and the distance crept forward searching
     untrusted_steps: int = 0
     searched_m: float = 0.0
+    #: a_p − 1 of the latest trusted step (None before the first)
+    last_scale_error: float | None = None
 
     @staticmethod
     def initial(params: NavigatorParams) -> NavigatorState:
@@ -313,14 +318,16 @@ def combine(
     if not best.trusted or not math.isfinite(est.dx_px):
         sig, held = _search(state, params, gains)
         return sig, est, held
-    stepped = replace(next_state, steps=state.steps + 1, untrusted_steps=0)
+    stepped = replace(next_state, steps=state.steps + 1, untrusted_steps=0,
+                      last_scale_error=est.scale_error)
     # step: the heading loop always runs; the lateral loop waits for the heading (gate)
     u_theta = gains.nu_radps_per_px * est.dx_px
     u_x = gains.lambda_mps * est.scale_error
     gated = abs(est.dx_px) > params.heading_gate_px
     if gated:
         u_y = 0.0
-        stepped = replace(state, steps=state.steps + 1, untrusted_steps=0)  # freeze the level
+        stepped = replace(state, steps=state.steps + 1, untrusted_steps=0,
+                          last_scale_error=est.scale_error)  # freeze the level
     else:
         u_y = -gains.mu_mps_per_rad * math.radians(oop.angle_deg)
     sig = ControlSignals(
@@ -334,11 +341,13 @@ def _search(
     state: NavigatorState, params: NavigatorParams, gains: ControlGains
 ) -> tuple[ControlSignals, NavigatorState]:
     """An untrusted step: hold still, or creep forward once untrusted `search_after` steps in
-    a row, while the search distance of this approach lasts. The rest of the state is kept."""
+    a row, while the search distance of this approach lasts and no trusted step has put the
+    robot at or past the node. The rest of the state is kept."""
     untrusted = state.untrusted_steps + 1
     left = params.search_distance_m - state.searched_m
+    behind = state.last_scale_error is None or state.last_scale_error > params.thresholds.scale
     v = 0.0
-    if untrusted >= params.search_after and left > 1e-9:
+    if untrusted >= params.search_after and left > 1e-9 and behind:
         v = min(params.search_speed_mps, gains.max_speed_mps, left / params.period_s)
     held = replace(state, steps=state.steps + 1, untrusted_steps=untrusted,
                    searched_m=state.searched_m + v * params.period_s)

@@ -136,14 +136,17 @@ def test_untrusted_steps_in_a_row_creep_forward_within_the_search_distance() -> 
     # the first untrusted step holds; then 1 cm per period until 2.5 cm are used up
     assert speeds == pytest.approx([0.0, 0.1, 0.1, 0.05, 0.0, 0.0])
     assert s.searched_m == pytest.approx(0.025) and s.a_deg == 1.5 and s.steps == 6
-    # a trusted step resets the streak (not the distance): the next untrusted step holds
+    # a trusted step resets the streak (not the distance): the next untrusted step holds;
+    # searching goes on only while the latest trusted step saw the node ahead (scale < 1)
     p2 = dataclasses.replace(p, search_distance_m=1.0)
-    _, _, s = LN.combine([fake(0.9)] * 3, s, p2)
-    assert s.untrusted_steps == 0
-    sig, _, s = LN.combine(bad, s, p2)
-    assert sig == LN.ControlSignals.zero()
-    sig, _, s = LN.combine(bad, s, p2)
-    assert sig.u_x_mps == pytest.approx(0.1)
+    behind = R.RecognitionResult(**{**fake(0.9).as_dict(), "scale": 0.95})
+    for trusted, creeps in ((behind, True), (fake(0.9), False)):  # 5 % behind, at the node
+        _, _, s = LN.combine([trusted] * 3, s, p2)
+        assert s.untrusted_steps == 0
+        sig, _, s = LN.combine(bad, s, p2)
+        assert sig == LN.ControlSignals.zero()
+        sig, _, s = LN.combine(bad, s, p2)
+        assert sig.u_x_mps == pytest.approx(0.1 if creeps else 0.0)
 
 
 def test_combine_needs_three_results() -> None:
