@@ -1,19 +1,23 @@
 """Building, caching and loading the default map: the one place that knows how.
 
 The planner service, the CLI and the evaluation all get their map through here, so the
-cache key (world seed, perturbation profile, map-format version) is defined once.
+cache key (world seed, a fingerprint of the world this code generates for it, perturbation
+profile, map-format version) is defined once.
 """
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing as mp
 import os
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from shared.exploration import exploration_path, explore
 from shared.perturbation import profile as perturbation_profile
-from shared.topomap import FORMAT_VERSION, TopologicalMap, load_map, save_map
+from shared.topomap import FORMAT_VERSION, MapFormatError, TopologicalMap, load_map, save_map
 from shared.world import generate_world
 
 
@@ -24,8 +28,20 @@ def cache_dir() -> Path:
     return Path(base)
 
 
+def world_digest(world_seed: int) -> str:
+    """A fingerprint of the world a seed generates *with this code*: a map cached for an
+    older world generator must never be served for the current one."""
+    world = generate_world(world_seed)
+    h = hashlib.sha256()
+    for a in (world.segments, world.faces):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:12]
+
+
 def cached_map_path(world_seed: int, profile: str) -> Path:
-    return cache_dir() / f"map-world{world_seed}-{profile}-v{FORMAT_VERSION}.snmap"
+    """Keyed by world seed, world fingerprint, perturbation profile and map-format version."""
+    return cache_dir() / (f"map-world{world_seed}-{world_digest(world_seed)}-{profile}"
+                          f"-v{FORMAT_VERSION}.snmap")
 
 
 def build_map(
@@ -36,6 +52,13 @@ def build_map(
     progress: Callable[[int, int], None] | None = None,
 ) -> TopologicalMap:
     """Explore the seeded world; the per-node model capture runs on `jobs` processes."""
+    tmap = _explore(world_seed, profile, jobs, progress)
+    tmap.meta["world_digest"] = world_digest(world_seed)
+    return tmap
+
+
+def _explore(world_seed: int, profile: str, jobs: int | None,
+             progress: Callable[[int, int], None] | None) -> TopologicalMap:
     world = generate_world(world_seed)
     prof = perturbation_profile(profile)
     jobs = jobs or min(2, os.cpu_count() or 1)
@@ -56,11 +79,31 @@ def _star(fn_args):
     return fn(*args)
 
 
+class WorldMismatchError(MapFormatError):
+    """A map file made for another world than the one the services simulate."""
+
+
+def check_world(tmap: TopologicalMap, world_seed: int) -> None:
+    """Refuse a map whose recorded world differs from the world of `world_seed` (its models
+    would be compared with scenes of another world: every recognition would be wrong)."""
+    seed = tmap.meta.get("world_seed")
+    digest = tmap.meta.get("world_digest")
+    if seed is not None and int(seed) != world_seed:
+        raise WorldMismatchError(f"the map was built for world seed {seed}, not {world_seed}")
+    if digest is not None and digest != world_digest(world_seed):
+        raise WorldMismatchError(
+            f"the map was built for another version of world {world_seed} "
+            f"(fingerprint {digest}, now {world_digest(world_seed)}): rebuild it with "
+            f"`stereonav map build --world-seed {world_seed}`")
+
+
 def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str | None = None,
                   progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
     """The map at `map_path`, or the cached default map (built and cached on first use)."""
     if map_path:
-        return load_map(map_path)
+        tmap = load_map(map_path)
+        check_world(tmap, world_seed)
+        return tmap
     path = cached_map_path(world_seed, profile)
     if path.exists():
         try:
