@@ -197,8 +197,12 @@ def run_mission(
     params: NavigationParams | None = None,
     truth: Callable[[], Pose2D] | None = None,
     events: MissionEvents | None = None,
+    start_view: int | None = None,
 ) -> list[NodeApproach]:
     """Drive from `start_node` to `target_node`; returns one NodeApproach per node reached.
+
+    `start_view`: the model of the start node the robot reached it on (it then faces that
+    model's view direction); None when the robot stands on the start node's own pose.
 
     Raises KeyError (unknown node), astar.NoPathError (unreachable), NodeNotReached or
     Canceled. `truth` (simulation only) adds residuals to the approaches.
@@ -220,7 +224,9 @@ def run_mission(
     # |heading error| after the turn 0.50 / 1.63 / 2.05 deg -> 0.65 / 0.68 / 0.88 deg, mean
     # |lateral error| after the hop 1.5 / 2.6 / 3.1 cm -> 1.6 / 1.6 / 1.9 cm (world 0 drifts
     # little, and the one more compass reading costs it 0.15 deg).
-    offset = math.remainder(base.compass_rad() - tmap.node(start_node).pose.theta_rad, math.tau)
+    start = tmap.node(start_node)
+    facing = start.pose.theta_rad if start_view is None else start.view_direction_rad(start_view)
+    offset = math.remainder(base.compass_rad() - facing, math.tau)
     for here, there in zip(path, path[1:], strict=False):
         a, b = tmap.node(here), tmap.node(there)
         # step 1: the reference is the next node's model best aligned with the travel direction

@@ -183,3 +183,24 @@ def test_turn_and_hop_are_taken_in_the_frame_of_the_map(drift_deg: float) -> Non
     for rel in starts:  # 0.3 m short of each node, on its axis, facing along it
         assert rel.x_m == pytest.approx(-0.3, abs=2e-3) and abs(rel.y_m) < 2e-3
         assert abs(math.degrees(rel.theta_rad)) < 0.2
+
+
+def test_a_second_mission_turns_from_the_view_the_first_one_ended_on():
+    """After reaching node 1 on its westward model, the robot faces west: the next mission's
+    compass-to-map offset must start from that view, not from the node's own heading."""
+    tmap = line_map()
+    robot = Robot(tmap.node(3).true_pose)
+
+    class Recorder(TruthServo):
+        def begin(self, node, view):
+            super().begin(node, view)
+            self.headings = getattr(self, "headings", [])
+            err = math.remainder(robot.base.true_pose.theta_rad - self.ref.theta_rad, math.tau)
+            self.headings.append(abs(err))
+
+    first = Recorder(robot)
+    out = run_mission(tmap, 3, 1, robot, robot, first)
+    assert out[-1].view == 6
+    second = Recorder(robot)
+    run_mission(tmap, 1, 3, robot, robot, second, start_view=out[-1].view)
+    assert max(second.headings) < math.radians(2.0)  # turned to face east before servoing

@@ -262,6 +262,8 @@ class _Feedback:
         self.path: list[int] = []
         self.reached = 0
         self.last_node: int | None = None
+        #: the model the last node was reached on (the robot then faces its view direction)
+        self.last_view: int | None = None
         self.steps = 0
         self._t0 = time.monotonic()
         self._truth_warned = False
@@ -296,7 +298,7 @@ class _Feedback:
 
     def on_node_reached(self, approach: NodeApproach) -> None:
         self.reached += 1
-        self.last_node = approach.node
+        self.last_node, self.last_view = approach.node, approach.view
         rest = self.path[self.reached:]
         per_node_s = (time.monotonic() - self._t0) / self.reached
         self._update(
@@ -351,7 +353,8 @@ class Controller:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._threads: dict[str, threading.Thread] = {}
-        self._last_node: dict[str, int] = {}
+        #: per robot: the last node reached and the model it was reached on
+        self._last_node: dict[str, tuple[int, int | None]] = {}
         self._models: dict[tuple[int, int], np.ndarray] = {}
         self._full_nodes: dict[int, Node] = {}
         self._models_lock = threading.Lock()  # mission threads of several robots share both
@@ -492,8 +495,9 @@ class Controller:
         except GoalFinalError:
             pass
 
-    def _start_node(self, robot_id: str, base: BusBase) -> int:
-        """The last node reached, or else the map node nearest to the odometry."""
+    def _start_node(self, robot_id: str, base: BusBase) -> tuple[int, int | None]:
+        """The last node reached and the model it was reached on, or else the map node
+        nearest to the odometry (the robot standing on that node's pose)."""
         reading = base.stop()  # a zero command: the robot stands, the reply holds its odometry
         with self._lock:
             last = self._last_node.get(robot_id)
@@ -502,7 +506,7 @@ class Controller:
         node = nearest_node(self.map, reading.odometry)
         log.info("robot %s starts at node %d (nearest to its odometry %.2f, %.2f)",
                  robot_id, node, reading.odometry.x_m, reading.odometry.y_m)
-        return node
+        return node, None
 
     def _run_goal(self, goal: Goal) -> None:
         p, robot = self.params, goal.robot_id
@@ -523,7 +527,8 @@ class Controller:
         try:
             if not self.robots.alive(robot):
                 raise ServiceMissing(f"the base of robot {robot!r} is not alive")
-            start = self._start_node(robot, base)
+            start, start_view = self._start_node(robot, base)
+            feedback.last_view = start_view
             try:
                 path = self.map.plan(start, goal.target_node)
             except (KeyError, NoPathError) as e:
@@ -535,7 +540,7 @@ class Controller:
             tmap = self._map_with_models(path)
             moved = True
             run_mission(tmap, start, goal.target_node, sensor, base, local,
-                        params=p.navigation, events=feedback.events())
+                        params=p.navigation, events=feedback.events(), start_view=start_view)
             outcome = None
         except Canceled:
             log.info("goal %s: mission stopped (%s)", goal.goal_id,
@@ -555,7 +560,7 @@ class Controller:
         finally:
             if feedback.last_node is not None:
                 with self._lock:
-                    self._last_node[robot] = feedback.last_node
+                    self._last_node[robot] = (feedback.last_node, feedback.last_view)
             if moved:  # the robot stands still before the goal's end is announced
                 self._stop_robot(base, goal.goal_id)
         if outcome is None:
