@@ -5,7 +5,7 @@ Tables (the layout's version is ``PRAGMA user_version``, :data:`SCHEMA_VERSION`)
   goals        seq (submission order), goal_id, robot_id, state, created_at, updated_at, and
                ``body``: the whole goal as JSON (`Goal.to_dict`: target, feedback, residuals,
                error). A new goal field (waypoints) or state (paused) needs no new column.
-  robots       per robot, the anchor its next mission starts from (`store.RobotAnchor`)
+  robots       per robot, the anchor its next mission starts from (`records.RobotAnchor`)
   idempotency  an ``Idempotency-Key``, the request it came with and the goal it created
 
 WAL journal and ``synchronous=FULL``: a transaction is on disk once committed. A lock file

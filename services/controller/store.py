@@ -5,7 +5,8 @@ the controller answers or publishes is on disk, and a SIGKILL loses nothing it s
 the state machine of :mod:`shared.missions`: at most one active goal per robot, later ones queued
 in submission order; the store never activates a goal by itself, the controller pulls the next
 one (`activate` / `wait_for_work`). Besides goals it keeps each robot's anchor (where its next
-mission starts) and the Idempotency-Keys of submissions; the file's layout: `statefile`.
+mission starts, `records.RobotAnchor`) and the Idempotency-Keys of submissions (`idempotency`);
+the file's layout: `statefile`.
 
 `open_store` refuses a file it cannot read or write (`StateError`, naming the path) and never
 resets one silently: with ``reset_corrupt`` a corrupt file is moved aside, named with the time,
@@ -22,11 +23,17 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
-from enum import StrEnum
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from services.controller import idempotency
+from services.controller.idempotency import (
+    IDEMPOTENCY_TTL_S,
+    IdempotencyConflict,
+    check_idempotency_key,
+)
+from services.controller.records import GoalPage, Order, RobotAnchor, parse_cursor
 from services.controller.statefile import (
     STATE_FILE,
     StateCorrupt,
@@ -40,7 +47,6 @@ from services.controller.statefile import (
     transaction,
 )
 from shared.bus.schemas import GOAL_PAGE_MAX
-from shared.geometry import Pose2D
 from shared.missions import (
     FINAL_STATES,
     Goal,
@@ -57,70 +63,18 @@ from shared.missions import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["STATE_FILE", "GoalPage", "GoalStore", "IdempotencyConflict", "Order", "RobotAnchor",
-           "StateCorrupt", "StateError", "StateUnwritable", "open_store"]
+# the records and the key's conflict are named here too: the store's callers meet them through it
+__all__ = ["IDEMPOTENCY_TTL_S", "KEEP_FINISHED", "STATE_FILE", "GoalPage", "GoalStore",
+           "IdempotencyConflict", "Order", "RobotAnchor", "StateCorrupt", "StateError",
+           "StateUnwritable", "open_store"]
 
 KEEP_FINISHED = 10_000  #: finished goals kept, newest first; older ones are deleted
-IDEMPOTENCY_TTL_S = 24 * 3600.0  #: how long an Idempotency-Key is remembered [s]
-IDEMPOTENCY_KEY_MAX_LEN = 255
 PAGE_LIMIT_MAX = GOAL_PAGE_MAX
 
 _FINAL = tuple(s.value for s in FINAL_STATES)
 _UNSET: Any = object()
 _UNENDED = {GoalState.QUEUED, GoalState.ACTIVE, GoalState.PAUSED}
 Listener = Callable[[Goal], None]
-
-
-class IdempotencyConflict(MissionError):
-    """The Idempotency-Key was used before with another request (the gateway answers 409)."""
-
-
-# --- records --------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class RobotAnchor:
-    """Where a robot's next mission starts: the node it stood on and what it read there.
-
-    ``view``: the model the node was reached on (the robot faces its view direction); None when
-    the robot stood on the node's own pose (its first mission). ``odometry`` and ``compass_rad``
-    are the base's readings at that moment, so a restarted controller can bring a robot that
-    moved on back to the node. ``map_fingerprint`` names the map the node belongs to.
-    """
-
-    node: int
-    view: int | None
-    odometry: Pose2D
-    compass_rad: float
-    map_fingerprint: str
-
-    def to_dict(self) -> dict[str, Any]:
-        o = self.odometry
-        return {"node": self.node, "view": self.view, "x_m": o.x_m, "y_m": o.y_m,
-                "theta_rad": o.theta_rad, "compass_rad": self.compass_rad,
-                "map_fingerprint": self.map_fingerprint}
-
-    @staticmethod
-    def from_dict(d: dict[str, Any]) -> RobotAnchor:
-        view = d.get("view")
-        return RobotAnchor(int(d["node"]), None if view is None else int(view),
-                           Pose2D(float(d["x_m"]), float(d["y_m"]), float(d["theta_rad"])),
-                           float(d["compass_rad"]), str(d["map_fingerprint"]))
-
-
-class Order(StrEnum):
-    NEWEST = "newest"  #: last submitted first
-    OLDEST = "oldest"  #: submission order
-
-
-@dataclass(frozen=True)
-class GoalPage:
-    """One page of a goal listing: ``total`` goals match the filters; ``next_cursor`` (None on
-    the last page) continues after this page's last goal, whatever was submitted meanwhile."""
-
-    goals: tuple[Goal, ...]
-    total: int
-    next_cursor: str | None
 
 
 # --- opening the file -----------------------------------------------------------------------
@@ -188,8 +142,7 @@ class GoalStore:
             try:
                 self._check_rows()
                 with self._tx():  # proves the file writable now, not at the first goal
-                    self._db.execute("DELETE FROM idempotency WHERE created_at <= ?",
-                                     (self._clock() - self.idempotency_ttl_s,))
+                    idempotency.expire(self._db, self._clock(), self.idempotency_ttl_s)
             except (StateError, sqlite3.Error) as e:
                 self.close()
                 raise e if isinstance(e, StateError) else classify(Path(self.path), e) from None
@@ -318,15 +271,13 @@ class GoalStore:
                 isinstance(n, bool) or not isinstance(n, int) or n < 0 for n in waypoints)):
             raise ValueError(f"waypoints must be ints >= 0 ending at target_node, got "
                              f"{waypoints!r}")
-        asked = {"robot_id": robot_id, "target_node": target_node}
-        if waypoints:  # a key from before waypoints existed still matches its request
-            asked["waypoints"] = list(waypoints)
-        request = json.dumps(asked, sort_keys=True)
+        request = idempotency.request_of(robot_id, target_node, waypoints)
         with self._lock:
             now = self._clock()
             with self._tx() as db:
                 if idempotency_key is not None:
-                    earlier = self._replay(idempotency_key, request, now)
+                    earlier = idempotency.replay(db, idempotency_key, request, now,
+                                                 self.idempotency_ttl_s, self._find)
                     if earlier is not None:
                         return earlier, False
                 goal_id = self._new_id()
@@ -339,27 +290,10 @@ class GoalStore:
                     " VALUES (?, ?, ?, ?, ?, ?)",
                     (goal_id, robot_id, goal.state.value, now, now, json.dumps(goal.to_dict())))
                 if idempotency_key is not None:
-                    db.execute("INSERT INTO idempotency (key, request, goal_id, created_at) "
-                               "VALUES (?, ?, ?, ?)", (idempotency_key, request, goal_id, now))
+                    idempotency.remember(db, idempotency_key, request, goal_id, now)
             self._changed.notify_all()
         self._notify([goal])
         return goal, True
-
-    def _replay(self, key: str, request: str, now: float) -> Goal | None:
-        self._db.execute("DELETE FROM idempotency WHERE created_at <= ?",
-                         (now - self.idempotency_ttl_s,))
-        row = self._db.execute("SELECT request, goal_id FROM idempotency WHERE key = ?",
-                               (key,)).fetchone()
-        if row is None:
-            return None
-        if row[0] != request:
-            raise IdempotencyConflict(
-                f"Idempotency-Key {key!r} was used with another request: {row[0]}")
-        goal = self._find(row[1])
-        if goal is None:  # deleted by retention meanwhile: a new goal would drive twice
-            raise IdempotencyConflict(
-                f"Idempotency-Key {key!r} created goal {row[1]}, which is no longer kept")
-        return goal
 
     def activate(self, robot_id: str) -> Goal | None:
         """Make the robot's oldest queued goal active; None when it has none queued.
@@ -619,19 +553,3 @@ class GoalStore:
             self._changed.wait_for(lambda: self._get(goal_id).is_final, timeout)
             return self._get(goal_id)
 
-
-def check_idempotency_key(key: str) -> str:
-    """1..255 printable ASCII characters; ValueError otherwise."""
-    if not isinstance(key, str) or not 1 <= len(key) <= IDEMPOTENCY_KEY_MAX_LEN or not all(
-            " " <= c <= "~" for c in key):
-        raise ValueError(f"an Idempotency-Key is 1..{IDEMPOTENCY_KEY_MAX_LEN} printable ASCII "
-                         "characters")
-    return key
-
-
-def parse_cursor(cursor: str) -> int:
-    """A page cursor (the decimal position of the page's last goal); ValueError otherwise."""
-    if not isinstance(cursor, str) or not 1 <= len(cursor) <= 18 or not all(
-            "0" <= c <= "9" for c in cursor):
-        raise ValueError(f"not a page cursor: {cursor!r}")
-    return int(cursor)
