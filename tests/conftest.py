@@ -41,7 +41,7 @@ def world0():
 @pytest.fixture(scope="session")
 def map0(tmp_path_factory):
     """The default map (world seed 0, `paper` profile), built through the CLI's own path."""
-    from services.cli.mapbuild import build_map
+    from shared.mapbuild import build_map
 
     return build_map(0, "paper", jobs=2)
 

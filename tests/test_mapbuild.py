@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.cli.mapbuild import (
+from shared.mapbuild import (
     WorldMismatchError,
     cached_map_path,
     check_world,

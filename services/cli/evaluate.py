@@ -60,7 +60,7 @@ def _init(config: EvalConfig, maps: dict[int, str | None], queue) -> None:
 def _world_and_map(world_seed: int) -> tuple:
     loaded = _STATE["loaded"]
     if world_seed not in loaded:
-        from services.cli.mapbuild import load_or_build
+        from shared.mapbuild import load_or_build
 
         if len(loaded) >= 2:  # tasks come world by world: keep the memory of two
             loaded.pop(next(iter(loaded)))
@@ -118,7 +118,7 @@ def _run(task: tuple[int, int, int, int]) -> dict:
 def load_maps(config: EvalConfig, map_path: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> dict[int, TopologicalMap]:
     """Every world's map (built and cached where missing); `map_path` only for one world."""
-    from services.cli.mapbuild import load_or_build
+    from shared.mapbuild import load_or_build
 
     if map_path is not None and len(config.world_seeds) != 1:
         raise ValueError("--map names one world's map: give one world seed with it")

@@ -27,7 +27,7 @@ def _progress_bar(desc: str, total: int | None = None):
 
 
 def cmd_map_build(args: argparse.Namespace) -> int:
-    from services.cli.mapbuild import build_map
+    from shared.mapbuild import build_map
     from shared.topomap import save_map
 
     bar, update = _progress_bar("exploring")

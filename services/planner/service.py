@@ -1,4 +1,4 @@
-"""The planner service: the map from ``services.cli.mapbuild.load_or_build``, served over the bus.
+"""The planner service: the map from ``shared.mapbuild.load_or_build``, served over the bus.
 
 The map is loaded (or built and cached, ~10 s the first time) before the Zenoh session is
 opened: the build forks worker processes, which must not inherit a live session. A map file
@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import threading
 
-from services.cli.mapbuild import load_or_build
 from services.common import (
     QueryServer,
     ServiceError,
@@ -32,6 +31,7 @@ from shared.bus.schemas import (
 )
 from shared.bus.session import open_session
 from shared.floorplan import floor_plan
+from shared.mapbuild import load_or_build
 from shared.topomap import MapFormatError, Node, TopologicalMap
 from shared.world import generate_world
 

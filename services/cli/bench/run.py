@@ -39,7 +39,7 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
     the temporal coherence (what the controller does per frame) and, on the same scene, a
     navigator without it (the full search), side by side; `recognition_job_ms`: one scene
     against the three view angles' databases, each located, at the full search."""
-    from services.cli.mapbuild import load_or_build
+    from shared.mapbuild import load_or_build
 
     tmap = load_or_build(world_seed, "paper")
     prof = perturbation_profile("paper")
@@ -107,7 +107,7 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
 
 
 def map_build_figures(world_seed: int) -> dict[str, float]:
-    from services.cli.mapbuild import build_map
+    from shared.mapbuild import build_map
 
     t = time.perf_counter()
     tmap = build_map(world_seed, "paper")

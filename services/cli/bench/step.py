@@ -16,12 +16,9 @@ import time
 
 import numpy as np
 
-try:
-    from services.cli.mapbuild import load_or_build
-except ImportError:  # an older checkout
-    from services.mapbuild import load_or_build  # type: ignore[no-redef]
 from shared.geometry import Pose2D
 from shared.local_navigation import LocalNavigator
+from shared.mapbuild import load_or_build
 from shared.perturbation import profile
 from shared.simulation import SimulatedRobot
 from shared.world import generate_world
