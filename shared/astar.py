@@ -4,6 +4,10 @@ A* with unit edge costs gives the path with the fewest nodes. The heuristic must
 admissible for unit costs, so metric positions are turned into a hop-count lower bound:
 h(n) = ceil(dist(n, goal) / longest_edge_m). With no positions it degrades to h = 0
 (Dijkstra / breadth-first order), which is still optimal.
+
+A query may name `blocked` edges (undirected pairs): a mission that could not drive an edge
+re-plans around it (recovery, DESIGN §8) without changing the map. The heuristic stays
+admissible (blocking only lengthens paths).
 """
 
 from __future__ import annotations
@@ -30,13 +34,21 @@ def adjacency(edges: Iterable[tuple[int, int]], nodes: Iterable[int] = ()) -> di
     return {n: sorted(v) for n, v in adj.items()}
 
 
+def edge_key(a: int, b: int) -> tuple[int, int]:
+    """An undirected edge as a sorted pair."""
+    a, b = int(a), int(b)
+    return (a, b) if a <= b else (b, a)
+
+
 def astar(
     adj: Mapping[int, Sequence[int]],
     start: int,
     goal: int,
     positions_m: Mapping[int, tuple[float, float]] | None = None,
+    blocked: Iterable[tuple[int, int]] = (),
 ) -> list[int]:
-    """The path with the fewest nodes from `start` to `goal`, both included.
+    """The path with the fewest nodes from `start` to `goal`, both included, using no edge
+    of `blocked` (in either direction).
 
     Raises KeyError for a node not in the graph and NoPathError when `goal` is unreachable.
     """
@@ -53,6 +65,7 @@ def astar(
         (ax, ay), (bx, by) = positions_m[n], positions_m[goal]
         return math.ceil(math.hypot(ax - bx, ay - by) / hop_m - 1e-9)
 
+    cut = {edge_key(a, b) for a, b in blocked}
     tie = itertools.count()  # FIFO among equal f, so equal-length paths resolve stably
     open_heap: list[tuple[int, int, int]] = [(h(start), next(tie), start)]
     g: dict[int, int] = {start: 0}
@@ -70,6 +83,8 @@ def astar(
             continue
         closed.add(n)
         for m in adj[n]:
+            if cut and edge_key(n, m) in cut:
+                continue
             cost = g[n] + 1
             if cost < g.get(m, math.inf):
                 g[m] = cost

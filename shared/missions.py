@@ -136,6 +136,10 @@ class Goal:
     distance_remaining_m: float | None = None
     eta_s: float | None = None
     residuals: tuple[Residual, ...] = ()
+    #: times the mission backed off and relocalised after a node it did not reach
+    recoveries: int = 0
+    #: edges given up on for this goal (sorted pairs), re-planned around
+    blocked_edges: tuple[tuple[int, int], ...] = ()
     error: GoalError | None = None
 
     @property
@@ -159,6 +163,7 @@ class Goal:
         d["path"] = list(self.path)
         d["waypoints"] = list(self.waypoints)
         d["residuals"] = [asdict(r) for r in self.residuals]
+        d["blocked_edges"] = [list(e) for e in self.blocked_edges]
         d["error"] = (
             None
             if self.error is None
@@ -192,6 +197,8 @@ class Goal:
                 )
                 for r in d.get("residuals", ())
             ),
+            recoveries=int(d.get("recoveries", 0)),
+            blocked_edges=tuple((int(a), int(b)) for a, b in d.get("blocked_edges", ())),
             error=None
             if err is None
             else GoalError(GoalErrorCode(err["code"]), str(err["message"])),

@@ -86,7 +86,15 @@ class NavigationError(RuntimeError):
 
 
 class NodeNotReached(NavigationError):
+    """`node`: the node not reached; `from_node`: the node the robot last stood on (None
+    where the caller does not know it)."""
+
     code = "node_not_reached"
+
+    def __init__(self, message: str, approaches: list[NodeApproach] | None = None, *,
+                 node: int | None = None, from_node: int | None = None) -> None:
+        super().__init__(message, approaches)
+        self.node, self.from_node = node, from_node
 
 
 class Canceled(NavigationError):
@@ -189,6 +197,29 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
     return steps
 
 
+def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavigator,
+             params: NavigationParams, events: MissionEvents,
+             approaches: list[NodeApproach] | None = None, from_node: int | None = None) -> int:
+    """The three visual loops onto model `view` of `node` until it is reached; returns the
+    control steps taken. Raises NodeNotReached after `max_steps_per_node`, Canceled when
+    `events.should_cancel` says so (both carry `approaches`, the nodes reached before)."""
+    local.begin(node, view)
+    if events.on_node_start:
+        events.on_node_start(node.id, view)
+    for steps in range(1, params.max_steps_per_node + 1):
+        if events.should_cancel and events.should_cancel():
+            raise Canceled(f"canceled on the way to node {node.id}", approaches)
+        out = local.step(sensor.capture())
+        if events.on_step:
+            events.on_step(node.id, out)
+        if out.reached:
+            return steps
+        base.command(out.vx_mps, out.vy_mps, out.omega_radps)
+    raise NodeNotReached(
+        f"node {node.id} not reached within {params.max_steps_per_node} control steps",
+        approaches, node=node.id, from_node=from_node)
+
+
 def run_mission(
     tmap: TopologicalMap,
     start_node: int,
@@ -201,18 +232,24 @@ def run_mission(
     truth: Callable[[], Pose2D] | None = None,
     events: MissionEvents | None = None,
     start_view: int | None = None,
+    path: list[int] | None = None,
 ) -> list[NodeApproach]:
     """Drive from `start_node` to `target_node`; returns one NodeApproach per node reached.
 
     `start_view`: the model of the start node the robot reached it on (it then faces that
     model's view direction); None when the robot stands on the start node's own pose.
+    `path`: the nodes to drive, `start_node` to `target_node` (a path already planned, e.g.
+    around blocked edges); None: A* on `tmap`.
 
     Raises KeyError (unknown node), astar.NoPathError (unreachable), NodeNotReached or
     Canceled. `truth` (simulation only) adds residuals to the approaches.
     """
     params = params or NavigationParams()
     events = events or MissionEvents()
-    path = tmap.plan(start_node, target_node)
+    if path is None:
+        path = tmap.plan(start_node, target_node)
+    elif not path or path[0] != start_node or path[-1] != target_node:
+        raise ValueError(f"path {path} does not run from node {start_node} to {target_node}")
     if events.on_plan:
         events.on_plan(path)
     approaches: list[NodeApproach] = []
@@ -240,24 +277,8 @@ def run_mission(
                                    min_depth_m=params.min_model_depth_m)
         turn_to(base, b.view_direction_rad(view) + offset, params)
         dead_reckon(base, a, b, view, params, offset)
-        local.begin(b, view)
-        if events.on_node_start:
-            events.on_node_start(there, view)
         # step 2: local navigation until the three constraints are met
-        for steps in range(1, params.max_steps_per_node + 1):  # noqa: B007 - used after
-            if events.should_cancel and events.should_cancel():
-                raise Canceled(f"canceled on the way to node {there}", approaches)
-            out = local.step(sensor.capture())
-            if events.on_step:
-                events.on_step(there, out)
-            if out.reached:
-                break
-            base.command(out.vx_mps, out.vy_mps, out.omega_radps)
-        else:
-            raise NodeNotReached(
-                f"node {there} not reached within {params.max_steps_per_node} control steps",
-                approaches,
-            )
+        steps = servo_to(b, view, sensor, base, local, params, events, approaches, here)
         if params.map_frame_turns:
             offset = math.remainder(base.compass_rad() - b.view_direction_rad(view), math.tau)
         approach = NodeApproach(there, view, steps)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,11 +102,13 @@ class TopologicalMap:
 
         return adjacency(self.edges, nodes=(n.id for n in self.nodes))
 
-    def plan(self, start: int, goal: int) -> list[int]:
-        """A* path with the fewest nodes (raises KeyError / astar.NoPathError)."""
+    def plan(self, start: int, goal: int,
+             blocked_edges: Iterable[tuple[int, int]] = ()) -> list[int]:
+        """A* path with the fewest nodes, around `blocked_edges` (raises KeyError /
+        astar.NoPathError)."""
         from shared.astar import astar
 
-        return astar(self.adjacency(), start, goal, self.positions_m())
+        return astar(self.adjacency(), start, goal, self.positions_m(), blocked_edges)
 
     def summary(self) -> dict:
         return {

@@ -56,12 +56,13 @@ OFFSET = Pose2D(0.05, -0.02, math.radians(0.3))
 # --- a small synthetic map: nodes 0-1-2 on a line, node 3 cut off --------------------------
 
 
-def synthetic_map() -> TopologicalMap:
+def synthetic_map(xy_m=((0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (9.0, 0.0)),
+                  edges=((0, 1), (1, 2))) -> TopologicalMap:
     rng = np.random.default_rng(3)
     nodes = []
-    for k, x in enumerate([0.0, 1.0, 2.0, 9.0]):
-        believed = Pose2D(x, 0.0, 0.0)
-        true = Pose2D(x + 0.03, -0.01, 0.004)
+    for k, (x, y) in enumerate(xy_m):
+        believed = Pose2D(x, y, 0.0)
+        true = Pose2D(x + 0.03, y - 0.01, 0.004)
         models = tuple(
             StereoModel(
                 np.concatenate([rng.uniform(-1.5, 1.5, (80, 2, 2)),
@@ -71,10 +72,13 @@ def synthetic_map() -> TopologicalMap:
             for v in range(12)
         )
         nodes.append(Node(k, believed, true, models))
-    return TopologicalMap(tuple(nodes), ((0, 1), (1, 2)), {"world_seed": 0})
+    return TopologicalMap(tuple(nodes), tuple(edges), {"world_seed": 0})
 
 
 MAP = synthetic_map()
+#: a loop for recovery: 0-1-2 along y = 0, and the detour 0-3-4-2 one metre north
+LOOP_MAP = synthetic_map(((0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (0.0, 1.0), (2.0, 1.0)),
+                         ((0, 1), (1, 2), (0, 3), (3, 4), (4, 2)))
 
 
 # --- scripted robot and workers -------------------------------------------------------------
@@ -85,7 +89,10 @@ class Script:
     """What the scripted services answer; shared by the robot and the workers."""
 
     scale: float = 1.0  # 1.0: every node is reached in 4 steps; else never
+    #: nodes never reached whatever `scale` says (an obstacle across the way to them)
+    unreachable: set[int] = field(default_factory=set)
     last_job: tuple[int, int] | None = None  # (node, view) of the latest recognition job
+    jobs: list[int] = field(default_factory=list)  # the node of every recognition job
     commands: list[VelocityCommand] = field(default_factory=list)
     cond: threading.Condition = field(default_factory=threading.Condition)
 
@@ -112,9 +119,10 @@ def recognition_result(angle_deg: float, scale: float) -> dict:
 class ScriptedRobot:
     """A robot's base (cmd, truth) and sensor (capture) as queryables of one session."""
 
-    def __init__(self, session: zenoh.Session, script: Script, *, sensor: bool = True) -> None:
+    def __init__(self, session: zenoh.Session, script: Script, *, sensor: bool = True,
+                 tmap: TopologicalMap = MAP) -> None:
         start = Pose2D(0.1, 0.05, 0.0)  # nearest to node 0
-        self.script, self.odom = script, start
+        self.script, self.odom, self.map = script, start, tmap
         self.compass = start.theta_rad
         self.stop = threading.Event()
         self.server = QueryServer(session)
@@ -132,14 +140,15 @@ class ScriptedRobot:
             self.script.commands.append(cmd)
             self.script.cond.notify_all()
         # the odometry believes the robot on the node it last recognised (the truth offsets it)
-        odom = self.odom if self.script.last_job is None else MAP.node(self.script.last_job[0]).pose
+        last = self.script.last_job
+        odom = self.odom if last is None else self.map.node(last[0]).pose
         return Odometry(x_m=odom.x_m, y_m=odom.y_m, theta_rad=self.compass,
                         stamp_s=0.1 * len(self.script.commands), cmd_seq=cmd.seq,
                         compass_theta_rad=self.compass)
 
     def on_truth(self, _: None, key: str) -> TruthPose:
         node_id, view = self.script.last_job or (0, 0)
-        node = MAP.node(node_id)
+        node = self.map.node(node_id)
         ref = Pose2D(node.true_pose.x_m, node.true_pose.y_m,
                      node.view_direction_rad(view, true=True))
         p = compose(ref, OFFSET)
@@ -164,7 +173,9 @@ class ScriptedWorker:
 
         def handler(job: RecognitionJob) -> list[dict]:  # one result per angle of the job
             script.last_job = (job.node_id, job.view)
-            return [recognition_result(math.degrees(a), script.scale)
+            script.jobs.append(job.node_id)
+            scale = 0.9 if job.node_id in script.unreachable else script.scale
+            return [recognition_result(math.degrees(a), scale)
                     for a in (job.angle_rad, *job.more_angles_rad)]
 
         self.thread = threading.Thread(target=serve_worker,
@@ -221,7 +232,7 @@ class System:
 
     def __init__(self, tmp_path: Path, *, workers: int = 2, sensor: bool = True,
                  params: ControllerParams = FAST, planner: bool = True,
-                 state_dir: Path | None = None) -> None:
+                 state_dir: Path | None = None, tmap: TopologicalMap = MAP) -> None:
         from services import planner as planner_service
 
         self.stack = ExitStack()
@@ -231,12 +242,12 @@ class System:
             open_session(self.router.client_settings()))
         self.script = Script()
         self.map_path = tmp_path / "synthetic.snmap"
-        save_map(MAP, self.map_path)
+        save_map(tmap, self.map_path)
         self.planner_settings = settings_for(self.router, "planner",
                                              map_path=str(self.map_path))
         if planner:
             self.start_planner(planner_service.run)
-        self.robot = ScriptedRobot(self.robot_session, self.script, sensor=sensor)
+        self.robot = ScriptedRobot(self.robot_session, self.script, sensor=sensor, tmap=tmap)
         self.stack.callback(self.robot.close)
         for k in range(workers):
             w = ScriptedWorker(self.router, f"w{k}", self.script)

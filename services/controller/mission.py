@@ -8,9 +8,13 @@ nearest its odometry. A goal a stopped or killed controller left active resumes 
 once its base is back (DESIGN §8), its path reading start to target across the restart; one
 that cannot (base gone, map changed, robot too far from its anchor) fails with
 ``controller_restarted``. Goals queued before the restart, too, give their base
-``resume_wait_s`` to come back before they fail. Other failures: ``unreachable`` (no path), ``node_not_reached`` (step
-budget spent), ``service_missing`` (base gone, sensor / base / planner / workers not answering)
-or ``internal``. A cancel (the goal became final in the store) stops the robot with a zero
+``resume_wait_s`` to come back before they fail. A node not reached within its step budget
+is recovered from (``shared.recovery``: back off to the node last reached, relocalise on it,
+try the edge once more, then block it for the goal and re-plan; the goal's feedback counts
+``recoveries`` and lists ``blocked_edges``). Other failures: ``unreachable`` (no path, or
+none left around the blocked edges), ``node_not_reached`` (the robot could not get back onto
+the node it came from, or the leg's recoveries are spent), ``service_missing`` (base gone,
+sensor / base / planner / workers not answering) or ``internal``. A cancel (the goal became final in the store) stops the robot with a zero
 command; a pause (the goal became paused) stops it the same way, and the goal's resume runs
 the mission again from the node last reached, keeping the path driven so far; a controller that
 stops leaves its goals active (or paused) for the next one.
@@ -53,7 +57,16 @@ from shared.missions import (
     GoalState,
     InvalidTransition,
 )
-from shared.navigation import Canceled, NavigationParams, NodeNotReached, run_mission, turn_to
+from shared.navigation import (
+    Canceled,
+    MissionEvents,
+    NavigationParams,
+    NodeNotReached,
+    run_mission,
+    servo_to,
+    turn_to,
+)
+from shared.recovery import RecoveryState, navigate_with_recovery
 from shared.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
@@ -315,24 +328,80 @@ class MissionRunner:
     def _leg(self, goal: Goal, target: int, anchor: RobotAnchor, prefix: tuple[int, ...],
              base: BusBase, sensor: BusSensor, truth: BusTruth,
              local: PoolLocalNavigator) -> tuple[int, ...]:
-        """Drive from ``anchor`` to ``target``; returns the path driven so far (the next
-        leg's prefix: every node but this leg's last)."""
+        """Drive from ``anchor`` to ``target``, recovering from nodes not reached
+        (`shared.recovery`); returns the path driven so far (the next leg's prefix: every
+        node but this leg's last)."""
+        known = self.store.get(goal.goal_id)  # an earlier leg's (or run's) recoveries count
+        recovery = RecoveryState(known.recoveries, list(known.blocked_edges))
+
+        def drive(path: list[int], view: int | None, driven: tuple[int, ...]) -> list:
+            feedback = MissionFeedback(
+                self.store, goal.goal_id, goal.robot_id, self.map, self.fingerprint,
+                reading=lambda: base.last, truth=truth.pose,
+                should_stop=self.stop_event.is_set, prefix=(*prefix, *driven))
+            events = self.step_reports.wrap(feedback.events(), goal.robot_id, goal.goal_id,
+                                            lambda: sensor.last_lines)
+            if self.step_times is not None:
+                events = timed_steps(events, self.step_times)
+            return run_mission(self.models.map_along(path), path[0], target, sensor, base,
+                               local, params=self.params.navigation, events=events,
+                               start_view=view, path=path)
+
+        def recover(node: int, view: int | None, failed: int) -> int | None:
+            return self._recover(goal, node, view, failed, base, sensor, local)
+
         try:
-            path = self.map.plan(anchor.node, target)
+            nodes, _ = navigate_with_recovery(
+                self.map, anchor.node, target, drive=drive, recover=recover,
+                params=self.params.recovery, state=recovery, start_view=anchor.view,
+                on_recovery=lambda st: self._record_recovery(goal.goal_id, st))
         except (KeyError, NoPathError) as e:
-            raise _Unreachable(f"node {target} is not reachable from node {anchor.node}: "
-                               f"{e}") from None
-        feedback = MissionFeedback(
-            self.store, goal.goal_id, goal.robot_id, self.map, self.fingerprint,
-            reading=lambda: base.last, truth=truth.pose,
-            should_stop=self.stop_event.is_set, prefix=prefix)
-        events = self.step_reports.wrap(feedback.events(), goal.robot_id, goal.goal_id,
-                                        lambda: sensor.last_lines)
-        if self.step_times is not None:
-            events = timed_steps(events, self.step_times)
-        run_mission(self.models.map_along(path), anchor.node, target, sensor, base, local,
-                    params=self.params.navigation, events=events, start_view=anchor.view)
-        return (*prefix, *path[:-1])
+            blocked = (f" (blocked for this goal: {recovery.blocked_edges})"
+                       if recovery.blocked_edges else "")
+            raise _Unreachable(f"node {target} is not reachable from node {anchor.node}"
+                               f"{blocked}: {e}") from None
+        return (*prefix, *nodes[:-1])
+
+    def _record_recovery(self, goal_id: str, state: RecoveryState) -> None:
+        with contextlib.suppress(InvalidTransition):  # canceled or paused: the mission
+            self.store.update_feedback(goal_id, recoveries=state.recoveries,  # sees it next
+                                       blocked_edges=state.blocked_edges)  # step
+
+    def _recover(self, goal: Goal, node: int, view: int | None, failed: int, base: BusBase,
+                 sensor: BusSensor, local: PoolLocalNavigator) -> int | None:
+        """Back off from the way to ``failed`` onto ``node`` (the robot's anchor, where it
+        last stood) by odometry, then relocalise there; returns the model the robot stands
+        on. Raises NodeNotReached when the robot does not get back onto ``node``."""
+        anchor = self.store.anchor(goal.robot_id)
+        reading = base.last or base.stop()
+        if anchor is not None and anchor.node == node:
+            back_m = return_to_anchor(base, anchor, reading, self.params.navigation)
+            log.info("goal %s: backed off %.2f m towards node %d", goal.goal_id, back_m, node)
+        return self._relocalise(goal, node, view, base, sensor, local)
+
+    def _relocalise(self, goal: Goal, node: int, view: int | None, base: BusBase,
+                    sensor: BusSensor, local: PoolLocalNavigator) -> int:
+        """Relocalise on ``node``, the node the robot backed off to: re-approach it with the
+        visual loops on the model it last reached it on (the best aligned with its heading
+        when it has none), so the retry or the re-planned path starts from a known pose."""
+        p = self.params.navigation
+        full = self.models.map_along([node, node]).node(node)  # map_along skips a path's start
+        if view is None:  # backed off onto a node it started on: face its best model
+            view = full.best_aligned_view(base.compass_rad(), min_segments=p.min_model_segments,
+                                          min_depth_m=p.min_model_depth_m)
+            turn_to(base, full.view_direction_rad(view), p)
+        # (else return_to_anchor turned it to the compass heading it had on the node, the
+        # view's direction as the compass reads it: no map-frame offset to guess)
+        servo_to(full, view, sensor, base, local, p,
+                 MissionEvents(should_cancel=lambda: self._stopped(goal.goal_id)))
+        reading = base.last or base.stop()
+        self.store.set_anchor(goal.robot_id, RobotAnchor(
+            node, view, reading.odometry, reading.compass_rad, self.fingerprint))
+        return view
+
+    def _stopped(self, goal_id: str) -> bool:
+        goal = self.store.find(goal_id)
+        return self.stop_event.is_set() or goal is None or goal.state is not GoalState.ACTIVE
 
     def _set_waypoint(self, goal_id: str, index: int) -> None:
         with contextlib.suppress(InvalidTransition):  # canceled or paused: the mission

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 from services.controller.store import IDEMPOTENCY_TTL_S, KEEP_FINISHED
 from shared.local_navigation import NavigatorParams
 from shared.navigation import NavigationParams
+from shared.recovery import RecoveryParams
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,8 @@ class ControllerParams:
     idempotency_ttl_s: float = IDEMPOTENCY_TTL_S
     navigation: NavigationParams = field(default_factory=NavigationParams)
     navigator: NavigatorParams = field(default_factory=NavigatorParams)
+    #: a node not reached: back off, relocalise, retry once, then block the edge (DESIGN §8)
+    recovery: RecoveryParams = field(default_factory=RecoveryParams)
 
     def for_clock(self, realtime: bool) -> ControllerParams:
         """These settings with the realtime clock's period wherever a period is used (the

@@ -349,6 +349,8 @@ class GoalStore:
         distance_remaining_m: float | None = _UNSET,
         eta_s: float | None = _UNSET,
         waypoint_index: int | None = _UNSET,
+        recoveries: int = _UNSET,
+        blocked_edges: Iterable[tuple[int, int]] = _UNSET,
         residual: Residual | None = None,
         anchor: RobotAnchor | None = None,
     ) -> Goal:
@@ -363,11 +365,13 @@ class GoalStore:
                 "current_node": current_node, "next_node": next_node,
                 "nodes_remaining": nodes_remaining,
                 "distance_remaining_m": distance_remaining_m, "eta_s": eta_s,
-                "waypoint_index": waypoint_index,
+                "waypoint_index": waypoint_index, "recoveries": recoveries,
             }.items() if v is not _UNSET
         }
         if path is not _UNSET:
             changes["path"] = tuple(int(n) for n in path)
+        if blocked_edges is not _UNSET:
+            changes["blocked_edges"] = tuple((int(a), int(b)) for a, b in blocked_edges)
         with self._lock:
             goal = self._get(goal_id)
             self._require(goal, frozenset({GoalState.ACTIVE}), "update feedback of")

@@ -30,6 +30,8 @@ def goal_to_wire(goal: Goal) -> GoalStatus:
             GoalResidual(node=r.node, dx_cm=r.dx_cm, dy_cm=r.dy_cm, dtheta_deg=r.dtheta_deg)
             for r in goal.residuals
         ),
+        recoveries=goal.recoveries,
+        blocked_edges=goal.blocked_edges,
         error=None
         if error is None
         else ErrorReply(code=error.code.value, message=error.message[:_MESSAGE_LIMIT]),
@@ -56,5 +58,7 @@ def goal_from_wire(msg: GoalStatus) -> Goal:
         distance_remaining_m=msg.distance_remaining_m,
         eta_s=msg.eta_s,
         residuals=tuple(Residual(r.node, r.dx_cm, r.dy_cm, r.dtheta_deg) for r in msg.residuals),
+        recoveries=msg.recoveries,
+        blocked_edges=tuple((int(e[0]), int(e[1])) for e in msg.blocked_edges),
         error=None if error is None else GoalError(GoalErrorCode(error.code), error.message),
     )

@@ -77,6 +77,11 @@ class GoalCreate(BaseModel):
         return self
 
 
+class EdgePublic(BaseModel):
+    a: int
+    b: int
+
+
 class ResidualPublic(_Public):
     node: int
     dx_cm: float
@@ -106,6 +111,11 @@ class GoalPublic(_Public):
     distance_remaining_m: float | None
     eta_s: float | None
     residuals: list[ResidualPublic] = Field(description="pose residual at each approached node")
+    recoveries: int = Field(0, description="times the robot backed off and relocalised after "
+                                           "a node it did not reach")
+    blocked_edges: list[EdgePublic] = Field(
+        default_factory=list,
+        description="edges the robot gave up on (tried twice) and re-planned around")
     error: GoalErrorPublic | None
     created_at: float = Field(description="unix time [s]")
     updated_at: float = Field(description="unix time [s]")
@@ -113,7 +123,9 @@ class GoalPublic(_Public):
 
     @classmethod
     def of(cls, goal: Goal) -> GoalPublic:
-        return cls.model_validate({**goal.to_dict(), "next_waypoint": goal.next_waypoint})
+        return cls.model_validate({**goal.to_dict(), "next_waypoint": goal.next_waypoint,
+                                   "blocked_edges": [{"a": a, "b": b}
+                                                     for a, b in goal.blocked_edges]})
 
 
 class GoalsPublic(BaseModel):
@@ -153,11 +165,6 @@ class NodePublic(_Public):
     id: int
     x_m: float
     y_m: float
-
-
-class EdgePublic(BaseModel):
-    a: int
-    b: int
 
 
 class MapPublic(BaseModel):

@@ -118,8 +118,13 @@ class Planner:
     def plan(self, req: PlanRequest) -> Plan:
         for n in (req.start_node, req.target_node):
             self._find(n)
+        edges = {tuple(sorted(e)) for e in self.map.edges}
+        for a, b in req.blocked_edges:
+            if tuple(sorted((a, b))) not in edges:
+                raise ServiceError(ErrorCode.BAD_REQUEST,
+                                   f"blocked edge ({a}, {b}) is not an edge of the map")
         try:
-            path = self.map.plan(req.start_node, req.target_node)
+            path = self.map.plan(req.start_node, req.target_node, req.blocked_edges)
         except NoPathError as e:
             raise ServiceError(ErrorCode.UNREACHABLE, str(e)) from None
         return Plan(start_node=req.start_node, target_node=req.target_node,

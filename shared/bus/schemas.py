@@ -199,9 +199,27 @@ class RecognitionReply(Message, tag="recognition_reply"):
 # --- planner --------------------------------------------------------------------------------
 
 
+BLOCKED_EDGES_MAX = 256  #: edges one plan request (or one goal) may leave out
+
+#: undirected edges (pairs of node ids) a plan must not use
+BlockedEdges = Annotated[tuple[tuple[NodeId, ...], ...], MaxLen(BLOCKED_EDGES_MAX)]
+
+
+def _check_pairs(name: str, edges: tuple[tuple[int, ...], ...]) -> None:
+    for e in edges:
+        if len(e) != 2 or e[0] == e[1]:
+            raise FieldError(f"{name}: {e} is not a pair of two node ids")
+
+
 class PlanRequest(Message, tag="plan_request"):
     start_node: NodeId
     target_node: NodeId
+    blocked_edges: BlockedEdges = ()
+    """Edges the path must not use, in either direction (a mission re-planning around an
+    edge it could not drive); each must be an edge of the map. Older requests omit it."""
+
+    def _check(self) -> None:
+        _check_pairs("plan_request.blocked_edges", self.blocked_edges)
 
 
 class Plan(Message, tag="plan"):
@@ -291,9 +309,16 @@ class GoalStatus(Message, tag="goal_status"):
     distance_remaining_m: Annotated[float, Range(0, None)] | None = None
     eta_s: Annotated[float, Range(0, None)] | None = None
     residuals: tuple[GoalResidual, ...] = ()
+    recoveries: Count = 0
+    """Times the mission backed off and relocalised after a node it did not reach."""
+    blocked_edges: BlockedEdges = ()
+    """Edges the mission gave up on (tried twice) and re-planned around, for this goal."""
     error: ErrorReply | None = None
     """Why it failed or was canceled: code unreachable | node_not_reached | service_missing
     | canceled | internal."""
+
+    def _check(self) -> None:
+        _check_pairs("goal_status.blocked_edges", self.blocked_edges)
 
 
 class GoalGetRequest(Message, tag="goal_get_request"):

@@ -1,0 +1,197 @@
+"""Recovery instead of failure (issue #10): back off, relocalise, retry once, block the edge
+and re-plan; the goal fails only when no path is left.
+
+The policy (`shared.recovery`) with scripted drive / recover ports; then through the real
+controller, planner and gateway against the scripted robot and workers of
+:mod:`tests.scripted_system` on `LOOP_MAP` (0-1-2, and the detour 0-3-4-2), where a node in
+``Script.unreachable`` is never reached — an obstacle across the edge to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import closing
+from pathlib import Path
+
+import pytest
+
+from services.common import ServiceError, request
+from services.gateway.zenoh_backend import ZenohBackend
+from shared.astar import NoPathError, astar
+from shared.bus import keys
+from shared.bus.codec import FieldError
+from shared.bus.schemas import ErrorCode, Plan, PlanRequest
+from shared.navigation import NodeApproach, NodeNotReached
+from shared.recovery import RecoveryParams, RecoveryState, navigate_with_recovery
+from tests.scripted_system import LOOP_MAP, System
+from tests.test_gateway import OPERATOR_TOKEN, client_of
+
+# --- the policy, with scripted ports ---------------------------------------------------------
+
+
+class Ports:
+    """drive / recover that fail at the nodes of `walls` (reached from any side), and log."""
+
+    def __init__(self, walls: set[int], recover_fails: bool = False) -> None:
+        self.walls, self.recover_fails = walls, recover_fails
+        self.log: list[tuple] = []
+
+    def drive(self, path, view, driven):
+        self.log.append(("drive", tuple(path), view, driven))
+        done = []
+        for here, there in zip(path, path[1:], strict=False):
+            if there in self.walls:
+                raise NodeNotReached(f"node {there}", done, node=there, from_node=here)
+            done.append(NodeApproach(there, there + 10, 4))
+        return done
+
+    def recover(self, node, view, failed):
+        self.log.append(("recover", node, view, failed))
+        if self.recover_fails:
+            raise NodeNotReached(f"node {node} not reached again", node=node)
+        return view
+
+
+def test_an_edge_is_retried_once_then_blocked_and_the_path_goes_around_it() -> None:
+    ports, seen = Ports({1}), []
+    nodes, approaches = navigate_with_recovery(
+        LOOP_MAP, 0, 2, drive=ports.drive, recover=ports.recover, start_view=5,
+        on_recovery=lambda st: seen.append((st.recoveries, list(st.blocked_edges))))
+    assert ports.log == [
+        ("drive", (0, 1, 2), 5, ()),
+        ("recover", 0, 5, 1),
+        ("drive", (0, 1, 2), 5, ()),  # the same edge once more
+        ("recover", 0, 5, 1),
+        ("drive", (0, 3, 4, 2), 5, ()),  # then around it
+    ]
+    assert seen == [(1, []), (2, [(0, 1)])]
+    assert nodes == [0, 3, 4, 2]
+    assert [a.node for a in approaches] == [3, 4, 2]
+
+
+def test_a_failure_after_nodes_reached_backs_off_to_the_last_of_them() -> None:
+    # 0-3-4-2 with node 2 walled from 4 only: the robot reached 3 and 4 before
+    ports = Ports(set())
+    walls = {(4, 2)}
+
+    def drive(path, view, driven):
+        ports.log.append(("drive", tuple(path), view, driven))
+        done = []
+        for here, there in zip(path, path[1:], strict=False):
+            if (here, there) in walls:
+                raise NodeNotReached("wall", done, node=there, from_node=here)
+            done.append(NodeApproach(there, there + 10, 4))
+        return done
+
+    state = RecoveryState(blocked_edges=[(0, 1)])  # a goal's earlier leg blocked (0, 1)
+    with pytest.raises(NoPathError):  # (1, 2) is left, but only through (0, 1) or (4, 2)
+        navigate_with_recovery(LOOP_MAP, 0, 2, drive=drive, recover=ports.recover,
+                               state=state)
+    assert ports.log == [
+        ("drive", (0, 3, 4, 2), None, ()),
+        ("recover", 4, 14, 2),  # back onto node 4, reached on its model 14
+        ("drive", (4, 2), 14, (0, 3)),  # the retry starts there; 0 and 3 were passed
+        ("recover", 4, 14, 2),
+    ]
+    assert state.recoveries == 2 and state.blocked_edges == [(0, 1), (2, 4)]
+
+
+def test_no_path_left_is_unreachable_with_the_recoveries_counted() -> None:
+    ports = Ports({1, 3})
+    state = RecoveryState()
+    with pytest.raises(NoPathError):
+        navigate_with_recovery(LOOP_MAP, 0, 2, drive=ports.drive, recover=ports.recover,
+                               state=state)
+    assert state.recoveries == 4 and state.blocked_edges == [(0, 1), (0, 3)]
+    assert [e[0] for e in ports.log].count("drive") == 4
+
+
+def test_a_robot_that_cannot_get_back_fails_node_not_reached_and_budgets_hold() -> None:
+    ports = Ports({1}, recover_fails=True)
+    with pytest.raises(NodeNotReached, match="node 0 not reached again"):
+        navigate_with_recovery(LOOP_MAP, 0, 2, drive=ports.drive, recover=ports.recover)
+    ports = Ports({1, 3})  # max_recoveries bounds the recoveries of a leg
+    with pytest.raises(NodeNotReached, match="after 1 recoveries"):
+        navigate_with_recovery(LOOP_MAP, 0, 2, drive=ports.drive, recover=ports.recover,
+                               params=RecoveryParams(max_recoveries=1))
+    with pytest.raises(ValueError):
+        RecoveryParams(attempts_per_edge=0)
+
+
+def test_astar_plans_around_blocked_edges_in_either_direction() -> None:
+    adj = LOOP_MAP.adjacency()
+    assert astar(adj, 0, 2) == [0, 1, 2]
+    assert astar(adj, 0, 2, blocked=[(1, 0)]) == [0, 3, 4, 2]
+    assert astar(adj, 2, 0, blocked=[(0, 1)]) == [2, 4, 3, 0]
+    with pytest.raises(NoPathError):
+        astar(adj, 0, 2, blocked=[(0, 1), (3, 4)])
+
+
+# --- through the controller, the planner and the gateway -------------------------------------
+
+
+@pytest.fixture
+def system(tmp_path: Path) -> Iterator[System]:
+    with closing(System(tmp_path, tmap=LOOP_MAP)) as s:
+        yield s
+
+
+def test_a_blocked_edge_is_recovered_from_and_the_goal_reaches_its_target_around_it(
+        system: System) -> None:
+    system.script.unreachable = {1}
+    backend = ZenohBackend(system.client, timeout_s=5.0)
+    try:
+        with client_of(backend) as client:
+            r = client.post("/api/v1/goals", json={"robot_id": "robot-1", "target_node": 2},
+                            headers={"Authorization": f"Bearer {OPERATOR_TOKEN}"})
+            assert r.status_code in (200, 201, 202), r.text
+            goal_id = r.json()["goal_id"]
+            done = system.status.wait(goal_id, "succeeded")
+            assert done.recoveries == 2 and done.blocked_edges == ((0, 1),)
+            assert done.path_nodes == (0, 3, 4, 2)
+            assert [res.node for res in done.residuals] == [3, 4, 2]
+            # each recovery was counted as it happened, before the detour was planned
+            counts = [(g.recoveries, g.blocked_edges) for g in system.status.history(goal_id)]
+            assert (1, ()) in counts and counts.index((1, ())) < counts.index((2, ((0, 1),)))
+            body = client.get(f"/api/v1/goals/{goal_id}").json()
+            assert body["recoveries"] == 2 and body["blocked_edges"] == [{"a": 0, "b": 1}]
+            schema = client.get("/openapi.json").json()["components"]["schemas"]["GoalPublic"]
+            assert {"recoveries", "blocked_edges"} <= set(schema["properties"])
+    finally:
+        backend.close()
+    # node 1 twice, each time backed off and relocalised on node 0, then the detour
+    servoed = [n for k, n in enumerate(system.script.jobs) if k == 0 or system.script.jobs[k - 1] != n]
+    assert servoed == [1, 0, 1, 0, 3, 4, 2]
+    # the next goal is not bound by this one's blocked edge (the obstacle may have gone)
+    system.script.unreachable = set()
+    back = system.submit(0)
+    after = system.status.wait(back.goal_id, "succeeded")
+    assert after.blocked_edges == () and after.recoveries == 0
+    assert after.path_nodes == (2, 1, 0)
+
+
+def test_no_path_left_around_the_blocked_edges_fails_unreachable(system: System) -> None:
+    system.script.unreachable = {1, 3}
+    goal = system.submit(2)
+    failed = system.status.wait(goal.goal_id, "failed")
+    assert failed.error.code == "unreachable"
+    assert "blocked for this goal" in failed.error.message
+    assert failed.recoveries == 4 and failed.blocked_edges == ((0, 1), (0, 3))
+
+
+def test_the_planner_takes_blocked_edges_and_refuses_bad_ones(system: System) -> None:
+    def plan(**kw):
+        return request(system.client, keys.PLANNER_PLAN, PlanRequest(**kw), Plan, timeout_s=5.0)
+
+    assert plan(start_node=0, target_node=2).path_nodes == (0, 1, 2)
+    assert plan(start_node=0, target_node=2, blocked_edges=((1, 0),)).path_nodes == (0, 3, 4, 2)
+    with pytest.raises(ServiceError) as e:
+        plan(start_node=0, target_node=2, blocked_edges=((0, 2),))
+    assert e.value.code == ErrorCode.BAD_REQUEST and "not an edge" in str(e.value)
+    with pytest.raises(ServiceError) as e:
+        plan(start_node=0, target_node=2, blocked_edges=((0, 1), (3, 4)))
+    assert e.value.code == ErrorCode.UNREACHABLE
+    with pytest.raises(FieldError):
+        PlanRequest(start_node=0, target_node=2, blocked_edges=((0, 1, 2),))
+    # the planner still answers after the refusals
+    assert plan(start_node=2, target_node=0).path_nodes == (2, 1, 0)
