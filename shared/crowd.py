@@ -21,7 +21,7 @@ from __future__ import annotations
 import bisect
 import heapq
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -63,9 +63,10 @@ class Solid:
         return len(self.segments)
 
 
-def _box(length_m: float, width_m: float, height_m: float, rings_m: Sequence[float],
-         leg_split_m: float | None) -> Solid:
-    """A box standing on the floor, centred on the origin, its length along +x."""
+def box(length_m: float, width_m: float, height_m: float, rings_m: Sequence[float] = (),
+        leg_split_m: float | None = None) -> Solid:
+    """A box standing on the floor, centred on the origin, its length along +x (people,
+    robots; an obstacle a test puts in the way)."""
     hx, hy = length_m / 2, width_m / 2
     corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
     verts = np.array([[x, y, z] for z in (0.0, height_m) for x, y in corners])
@@ -83,8 +84,8 @@ def _box(length_m: float, width_m: float, height_m: float, rings_m: Sequence[flo
     return Solid(segments, faces, normals, supporting_faces(segments, faces, normals))
 
 
-PERSON = _box(*PERSON_SIZE_M, rings_m=(0.85, 1.45), leg_split_m=0.85)
-ROBOT = _box(*ROBOT_SIZE_M, rings_m=(0.15,), leg_split_m=None)
+PERSON = box(*PERSON_SIZE_M, rings_m=(0.85, 1.45), leg_split_m=0.85)
+ROBOT = box(*ROBOT_SIZE_M, rings_m=(0.15,), leg_split_m=None)
 
 
 def place(template: Solid, poses: Sequence[Pose2D]) -> Solid:
@@ -103,6 +104,24 @@ def place(template: Solid, poses: Sequence[Pose2D]) -> Solid:
                            template.segment_faces + k * len(template.faces), -1))
     return Solid(np.concatenate(segs), np.concatenate(faces), np.concatenate(normals),
                  np.concatenate(sf).astype(np.int32))
+
+
+def bumps_into(obstacles: Sequence[Pose2D], size_m: tuple[float, float] = ROBOT_SIZE_M[:2],
+               robot_radius_m: float = 0.25) -> Callable[[Pose2D], bool]:
+    """For a base (`HolonomicBase.blocked`): whether a robot of `robot_radius_m` at a pose
+    touches one of the boxes of footprint `size_m` (length, width) standing at `obstacles`."""
+    half = np.array(size_m, np.float64) / 2.0
+
+    def hit(pose: Pose2D) -> bool:
+        for o in obstacles:
+            c, s = math.cos(o.theta_rad), math.sin(o.theta_rad)
+            dx, dy = pose.x_m - o.x_m, pose.y_m - o.y_m
+            local = np.abs([c * dx + s * dy, -s * dx + c * dy])  # in the box's frame
+            if np.hypot(*np.maximum(local - half, 0.0)) < robot_radius_m:
+                return True
+        return False
+
+    return hit
 
 
 def merge(*solids: Solid) -> Solid:

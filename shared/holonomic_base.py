@@ -33,6 +33,7 @@ Decisions:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -140,9 +141,14 @@ class HolonomicBase:
         pose: Pose2D | None = None,
         *,
         world_seed: int = 0,
+        blocked: Callable[[Pose2D], bool] | None = None,
     ) -> None:
-        """`world_seed` seeds the magnetic distortion (biased model): one world, one field."""
+        """`world_seed` seeds the magnetic distortion (biased model): one world, one field.
+        `blocked(true_pose)`: the robot would collide there (obstacles put in after the map
+        was taught); a command that would take it into one is not applied — the bumper
+        stops the base where it is, true pose and odometry alike."""
         self.params = params or BaseParams()
+        self.blocked = blocked
         self._rng = rng
         p = self.params
         self.biased = p.noise_model == "biased"
@@ -211,12 +217,16 @@ class HolonomicBase:
             raise ValueError(f"dt_s must be >= 0, got {dt_s}")
         cmd = self.saturate(vx_mps, vy_mps, omega_radps)
         if self.biased:
-            self._true = integrate_twist(self._true, self._actuate_biased(cmd), dt)
+            true = integrate_twist(self._true, self._actuate_biased(cmd), dt)
             if self.params.heading_walk_radps_per_sqrt_s > 0.0 and dt > 0.0:
                 self.drift_walk_radps += float(self._rng.normal(
                     0.0, self.params.heading_walk_radps_per_sqrt_s * math.sqrt(dt)))
         else:
-            self._true = integrate_twist(self._true, self._actuate(cmd), dt)
+            true = integrate_twist(self._true, self._actuate(cmd), dt)
+        if self.blocked is not None and self.blocked(true) and not self.blocked(self._true):
+            self._time_s += dt  # bumped: it stands (and may still back out of the way)
+            return Twist(0.0, 0.0, 0.0)
+        self._true = true
         self._odometry = integrate_twist(self._odometry, cmd, dt)
         self._time_s += dt
         return cmd

@@ -69,11 +69,12 @@ class SimulatedBase:
         params: BaseParams | None = None,
         clock: Callable[[], float] = time.monotonic,
         command_timeout_s: float = COMMAND_TIMEOUT_S,
+        blocked: Callable[[Pose2D], bool] | None = None,
     ) -> None:
         # the profile's noise (doubled under `double`); the compass field is the world's
         params = params or sim_profile(settings.profile).base_params(settings.base_noise)
         self.base = HolonomicBase(service_rng(settings, "base"), params, start,
-                                  world_seed=settings.world_seed)
+                                  world_seed=settings.world_seed, blocked=blocked)
         self.realtime = settings.clock == "realtime"
         self._clock = clock
         self._timeout_s = command_timeout_s
@@ -176,8 +177,11 @@ def start_pose(
 HEARTBEAT_PERIOD_S = 0.5
 
 
-def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
-    """Serve the simulated base of ``settings.robot_id`` until ``stop_event`` is set."""
+def run(settings: ServiceSettings, stop_event: threading.Event, *,
+        blocked: Callable[[Pose2D], bool] | None = None) -> None:
+    """Serve the simulated base of ``settings.robot_id`` until ``stop_event`` is set.
+    ``blocked``: where the robot would collide (tests: obstacles not in the map; see
+    ``HolonomicBase``)."""
     robot = settings.robot_id
     state_path = settings.sim_state_path
     kept = sim_state.load(state_path, robot) if state_path is not None else None
@@ -185,7 +189,7 @@ def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
         start = kept.true_pose if kept is not None else start_pose(session, settings, stop_event)
         if start is None:
             return
-        sim = SimulatedBase(settings, start)
+        sim = SimulatedBase(settings, start, blocked=blocked)
         if kept is not None:
             sim.restore(kept)
             log.info("resuming %s from %s: %s at %.1f s", robot, state_path, start, kept.time_s)
