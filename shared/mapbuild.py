@@ -7,6 +7,7 @@ profile, map-format version) is defined once.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import multiprocessing as mp
 import os
@@ -29,9 +30,12 @@ def cache_dir() -> Path:
     return Path(base)
 
 
+@functools.lru_cache(maxsize=256)
 def world_digest(world_seed: int) -> str:
     """A fingerprint of the world a seed generates *with this code*: a map cached for an
-    older world generator must never be served for the current one."""
+    older world generator must never be served for the current one. Memoised: generating a
+    world takes ~0.4 s, and an evaluation's processes (forked after its maps are loaded) ask
+    for every world's digest again."""
     world = generate_world(world_seed)
     h = hashlib.sha256()
     for a in (world.segments, world.faces):

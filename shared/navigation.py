@@ -120,6 +120,10 @@ class NavigationParams:
     #: turn and hop in the map's frame (the compass-minus-map offset measured at each node
     #: reached); False: turn to the map's headings by raw compass, as the paper does
     map_frame_turns: bool = True
+    #: after a dead-reckoned hop, a node declared reached while the visual loops' own
+    #: commands covered less than the standoff less this [m] is doubted once (see
+    #: `run_mission`); None: every declaration stands
+    doubt_short_m: float | None = 0.1
 
 
 @dataclass(frozen=True)
@@ -199,13 +203,27 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
 
 def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavigator,
              params: NavigationParams, events: MissionEvents,
-             approaches: list[NodeApproach] | None = None, from_node: int | None = None) -> int:
+             approaches: list[NodeApproach] | None = None, from_node: int | None = None,
+             *, hopped: bool = False) -> int:
     """The three visual loops onto model `view` of `node` until it is reached; returns the
     control steps taken. Raises NodeNotReached after `max_steps_per_node`, Canceled when
-    `events.should_cancel` says so (both carry `approaches`, the nodes reached before)."""
+    `events.should_cancel` says so (both carry `approaches`, the nodes reached before).
+
+    `hopped`: the robot was just dead-reckoned to `approach_standoff_m` short of the node.
+    That hop ends there to within a few cm (the map's neighbouring poses agree to mm, the
+    odometry over a metre to ~1 %), so loops that declare the node reached having driven much
+    less than the standoff are doubted: some views' scale reading follows the database entry
+    it was labelled at (world 104, node 18, view 8 reads 1.00 from 25 cm short, where the
+    entry below reads 0.93), and the loops stop there. A doubted node is driven open loop the
+    rest of the standoff and approached afresh, once: the next declaration stands, so a
+    previous node that ended well off (a hop that truly is short) costs steps, never the
+    mission."""
     local.begin(node, view)
     if events.on_node_start:
         events.on_node_start(node.id, view)
+    standoff_m = params.approach_standoff_m if hopped else None
+    doubt_m = params.doubt_short_m if standoff_m is not None else None
+    covered_m = 0.0
     for steps in range(1, params.max_steps_per_node + 1):
         if events.should_cancel and events.should_cancel():
             raise Canceled(f"canceled on the way to node {node.id}", approaches)
@@ -213,11 +231,27 @@ def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavi
         if events.on_step:
             events.on_step(node.id, out)
         if out.reached:
-            return steps
+            if doubt_m is None or standoff_m is None or standoff_m - covered_m <= doubt_m:
+                return steps
+            doubt_m = None
+            _creep(base, standoff_m - covered_m, params)
+            local.begin(node, view)
+            continue
+        # the loops keep the robot facing the reference (within a degree or so): its forward
+        # command is its progress along the view direction
+        covered_m += out.vx_mps * params.period_s
         base.command(out.vx_mps, out.vy_mps, out.omega_radps)
     raise NodeNotReached(
         f"node {node.id} not reached within {params.max_steps_per_node} control steps",
         approaches, node=node.id, from_node=from_node)
+
+
+def _creep(base: Base, distance_m: float, params: NavigationParams) -> None:
+    """Drive `distance_m` straight ahead open loop at the approach speed."""
+    steps = math.ceil(distance_m / (params.approach_speed_mps * params.period_s))
+    v = distance_m / (steps * params.period_s)
+    for _ in range(steps):
+        base.command(v, 0.0, 0.0)
 
 
 def run_mission(
@@ -276,9 +310,10 @@ def run_mission(
         view = b.best_aligned_view(travel, min_segments=params.min_model_segments,
                                    min_depth_m=params.min_model_depth_m)
         turn_to(base, b.view_direction_rad(view) + offset, params)
-        dead_reckon(base, a, b, view, params, offset)
+        hopped = dead_reckon(base, a, b, view, params, offset) > 0
         # step 2: local navigation until the three constraints are met
-        steps = servo_to(b, view, sensor, base, local, params, events, approaches, here)
+        steps = servo_to(b, view, sensor, base, local, params, events, approaches, here,
+                         hopped=hopped)
         if params.map_frame_turns:
             offset = math.remainder(base.compass_rad() - b.view_direction_rad(view), math.tau)
         approach = NodeApproach(there, view, steps)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,10 +145,18 @@ def save_map(tmap: TopologicalMap, path: str | Path) -> None:
         "edges": np.array(tmap.edges, dtype=np.int64).reshape(-1, 2),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # numpy stub: allow_pickle kw
-    tmp.replace(path)
+    # a temporary name of its own: two processes building the same cached map at once (two
+    # evaluations, a planner) must not write into one another's file
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # numpy stub: allow_pickle kw
+        os.chmod(tmp, 0o644)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def load_map(path: str | Path) -> TopologicalMap:

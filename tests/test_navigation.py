@@ -226,3 +226,53 @@ def test_a_second_mission_turns_from_the_view_the_first_one_ended_on():
     second = Recorder(robot)
     run_mission(tmap, 1, 3, robot, robot, second, start_view=out[-1].view)
     assert max(second.headings) < math.radians(2.0)  # turned to face east before servoing
+
+
+class StuckServo(TruthServo):
+    """A vision loop whose reading says "reached" from as far as `stuck_m` short (a scale
+    reading that follows its database entry, world 104 node 18), and servos on the truth
+    nearer than that."""
+
+    def __init__(self, robot, stuck_m):
+        super().__init__(robot)
+        self.stuck_m = stuck_m
+
+    def step(self, scene):
+        rel = relative_pose(self.robot.base.true_pose, self.ref)
+        out = super().step(scene)
+        if rel.x_m > self.stuck_m - 0.02:  # short by about stuck_m: reads as reached
+            return LocalStep(0.0, 0.0, 0.0, True)
+        return out
+
+
+def test_a_node_declared_reached_far_short_of_the_standoff_is_doubted_once():
+    tmap = line_map(3)
+    robot = Robot(tmap.node(0).true_pose)
+    servo = StuckServo(robot, stuck_m=0.28)  # "reached" right after the hop, 0.3 m short
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose)
+    # each node approached twice: the doubted declaration, then the one that stands
+    assert servo.begun == [(1, 0), (1, 0), (2, 0), (2, 0)]
+    for a in out:  # the rest of the standoff driven open loop, the truth servo finishing
+        assert abs(a.dx_m) < 0.01 and abs(a.dy_m) < 0.01
+    # without the doubt the mission ends each node where the reading stopped it
+    robot = Robot(tmap.node(0).true_pose)
+    servo = StuckServo(robot, stuck_m=0.28)
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose,
+                      params=NavigationParams(doubt_short_m=None))
+    assert servo.begun == [(1, 0), (2, 0)]
+    assert out[0].dx_m == pytest.approx(-0.3, abs=0.02)
+
+
+def test_a_truly_short_hop_costs_steps_not_the_mission():
+    """The previous node's true pose 0.2 m nearer than the map believes: the visual loop
+    rightly stops after 0.1 m, is doubted, driven 0.2 m past the node, and comes back."""
+    empty = np.zeros((0, 2, 3), np.float32)
+    models = tuple(StereoModel(empty, v * math.pi / 6) for v in range(12))
+    tmap = TopologicalMap((Node(0, Pose2D(0.0, 0.0, 0.0), Pose2D(0.0, 0.0, 0.0), models),
+                           Node(1, Pose2D(1.2, 0.0, 0.0), Pose2D(1.0, 0.0, 0.0), models)),
+                          ((0, 1),))
+    robot = Robot(tmap.node(0).true_pose)
+    servo = TruthServo(robot)
+    out = run_mission(tmap, 0, 1, robot, robot, servo, truth=lambda: robot.base.true_pose)
+    assert servo.begun == [(1, 0), (1, 0)]
+    assert abs(out[0].dx_m) < 0.01 and abs(out[0].dy_m) < 0.01

@@ -62,7 +62,7 @@ def _world_and_map(world_seed: int) -> tuple:
     if world_seed not in loaded:
         from shared.mapbuild import load_or_build
 
-        if len(loaded) >= 2:  # tasks come world by world: keep the memory of two
+        if len(loaded) >= 4:  # longest tasks first mixes the worlds: keep a few in memory
             loaded.pop(next(iter(loaded)))
         sim = sim_profile(_STATE["config"].profile)
         tmap = load_or_build(world_seed, sim.map_profile, map_path=_STATE["maps"][world_seed])
@@ -135,7 +135,12 @@ def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
     tasks = [(ws, k, s, t) for ws in config.world_seeds
              for k, (s, t) in enumerate(choose_experiments(maps[ws], config.experiments,
                                                            config.seed))]
-    total = sum(len(maps[ws].plan(s, t)) - 1 for ws, _, s, t in tasks)
+    hops = [len(maps[ws].plan(s, t)) - 1 for ws, _, s, t in tasks]
+    total = sum(hops)
+    # longest first (an experiment's time goes with its path): the pool's last tasks are
+    # then its shortest, and no process waits long on the other at the end. Each task draws
+    # from its own seeds, so the order changes no result; `raw` comes back in task order.
+    order = sorted(range(len(tasks)), key=lambda i: -hops[i])
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     queue = ctx.Queue()
     t0 = time.perf_counter()
@@ -156,11 +161,14 @@ def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
     try:
         with ctx.Pool(max(1, min(config.jobs, len(tasks))), initializer=_init,
                       initargs=(config, paths, queue)) as pool:
-            raw = pool.map(_run, tasks, chunksize=1)
+            done = pool.map(_run, [tasks[i] for i in order], chunksize=1)
     finally:
         stop.set()
         pumper.join()
         bar.close()
+    raw = [None] * len(tasks)
+    for i, r in zip(order, done, strict=True):
+        raw[i] = r
     return raw, time.perf_counter() - t0
 
 

@@ -84,11 +84,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
                         mcap_dir=args.mcap)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
+    from services.cli.mapbuild import cached_map_path
+
+    # how much of the wall time is building maps: a cold cache costs ~10 s a world
+    built = [] if args.map else [ws for ws in seeds
+                                 if not cached_map_path(ws, args.profile).exists()]
     load_before = os.getloadavg()
     t0 = time.perf_counter()
     bar, update = _progress_bar("maps (built once, then cached)")
     with bar:
         maps = load_maps(config, map_path=args.map, progress=update)
+    maps_s = time.perf_counter() - t0
     raw, _ = evaluate_worlds(config, maps, map_path=args.map)
     wall_s = time.perf_counter() - t0
     mode = ", paper mode" if args.paper_mode else ""
@@ -101,11 +107,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     stats = summary(results)
     label = f"{args.profile}{' paper-mode' if args.paper_mode else ''}"
     print(f"\n{len(seeds)} world(s), {len(results)} experiments, {wall_s:.0f} s wall "
-          f"(maps included), base noise {args.base_noise}, {args.jobs} jobs")
+          f"(maps included: {maps_s:.0f} s, {len(built)} built), base noise "
+          f"{args.base_noise}, {args.jobs} jobs")
     print(summary_table([(label, stats, wall_s)]))
     meta = {"world_seeds": seeds, "profile": args.profile, "paper_mode": args.paper_mode,
             "base_noise": args.base_noise, "seed": args.seed, "jobs": args.jobs,
-            "wall_s": wall_s, "load_avg_before": list(load_before),
+            "wall_s": wall_s, "maps_s": maps_s, "maps_built": built,
+            "load_avg_before": list(load_before),
             "load_avg_after": list(os.getloadavg()),
             "command": " ".join(["stereonav", *sys.argv[1:]])}
     if len(seeds) == 1:
