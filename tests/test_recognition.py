@@ -202,6 +202,30 @@ def test_prepared_scene_gives_the_same_result(db: R.ScaledModelDatabase, scene: 
         R.run_job(R.prepare_scene(scene, R.PGHParams(d_max_px=100.0)), db)
 
 
+def test_a_located_angle_made_unlocated_is_what_run_jobs_gives(world: np.ndarray) -> None:
+    """A pool locates one angle; when another scores best, the located one is turned into
+    run_jobs' unlocated result (as_unlocated), field for field; scores_only locates none."""
+    lines = view_lines(world, Pose2D(-0.3, 0.05, 0.02))
+    dbs = [R.build_database(rotate_model_view(world, a), angle_deg=a) for a in (-3.0, 0.0, 3.0)]
+    every = R.run_jobs(lines, dbs, locate_all=True)
+    usual = R.run_jobs(lines, dbs)
+    scored = R.run_jobs(lines, dbs, scores_only=True)
+    best = R.best_scoring(every)
+    assert [r.located for r in usual] == [k == best for k in range(3)]
+    assert not any(r.located for r in scored)
+    for k in range(3):
+        want = usual[k] if k != best else R.as_unlocated(usual[k])
+        for got in (R.as_unlocated(every[k]), scored[k]):
+            for name, value in want.as_dict().items():
+                np.testing.assert_array_equal(value, getattr(got, name), err_msg=name)
+    assert R.best_scoring([R.run_job(np.zeros((0, 4)), dbs[0]), every[1]]) == 1
+
+
+def rotate_model_view(world: np.ndarray, angle_deg: float) -> np.ndarray:
+    """The node's view as a camera turned by `angle_deg` sees it (a different model view)."""
+    return view_lines(world, Pose2D(0.0, 0.0, math.radians(angle_deg)))
+
+
 def test_result_round_trips_through_a_dict(db: R.ScaledModelDatabase, scene: np.ndarray) -> None:
     r = R.run_job(scene, db)
     back = R.RecognitionResult.from_dict(r.as_dict())

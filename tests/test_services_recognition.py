@@ -15,7 +15,13 @@ import zenoh
 from services import planner as planner_service
 from services import recognition as recognition_service
 from services.common import ServiceError
-from services.controller.adapters import PoolLocalNavigator, split_angles
+from services.controller.adapters import (
+    JobPlan,
+    PoolLocalNavigator,
+    plan_step,
+    predicted_best,
+    split_angles,
+)
 from services.recognition import RecognitionHandler, recognition_params
 from shared.bus import keys
 from shared.bus.codec import decode
@@ -216,10 +222,16 @@ def test_a_bad_scale_range_is_refused() -> None:
         dataclasses.replace(job(np.zeros((2, 4), np.float32), 0.0, "x"), scale_range=(2.0, 1.0))
 
 
+@pytest.mark.parametrize("predict", ["smoothed", "always wrong"])
 def test_two_workers_share_every_step_and_drive_as_in_process(
-        router: Router, session: zenoh.Session, worker: str, tmap: TopologicalMap, world0) -> None:
-    """Over the bus with 2 workers each step is two jobs (angles [−a, 0] and [+a]), one per
-    worker; the commands equal those of the in-process navigator on the same scenes."""
+        router: Router, session: zenoh.Session, worker: str, tmap: TopologicalMap, world0,
+        monkeypatch, predict: str) -> None:
+    """Over the bus with 2 workers each step is two jobs, one per worker: the angle predicted
+    to score best, located, and the other two scored only; a missed prediction adds a job
+    that locates the best. The commands equal those of the in-process navigator on the same
+    scenes either way (the second case predicts an angle that is never the best)."""
+    import services.controller.adapters as adapters
+
     node = tmap.nodes[NODE]
     p = profile("paper")
     rig = true_rig(StereoRig(), p)
@@ -238,16 +250,26 @@ def test_two_workers_share_every_step_and_drive_as_in_process(
         remote = PoolLocalNavigator(pool, lambda n, v: tmap.nodes[n].models[v].segments_cam_m)
         remote.begin(node, VIEW)
         for k, s in enumerate(scenes):
+            b = local.step(s.astype(np.float64))
+            best = [r.located for r in b.results].index(True)
+            if predict != "smoothed":
+                monkeypatch.setattr(adapters, "predicted_best", lambda _s, w=(best + 1) % 3: w)
             jobs = remote.jobs(s)
-            assert [1 + len(j.more_angles_rad) for j in jobs] == [2, 1]
+            assert [(1 + len(j.more_angles_rad), j.scores_only) for j in jobs] == [
+                (1, False), (2, True)]
             assert bool(jobs[0].scale_range) == (k > 0)  # narrowed after the first trusted step
             before = dict(pool.stats.per_worker)
+            again = remote.counters.queries.get("job_again", 0)
             a = remote.step(s)
-            b = local.step(s.astype(np.float64))
-            assert {w: n - before.get(w, 0) for w, n in pool.stats.per_worker.items()} == {
-                worker: 1, "w-second": 1}
+            served = {w: n - before.get(w, 0) for w, n in pool.stats.per_worker.items()}
+            missed = remote.counters.queries.get("job_again", 0) - again
+            if predict != "smoothed":
+                assert missed == 1
+            assert set(served) == {worker, "w-second"} and sum(served.values()) == 2 + missed
             assert (a.vx_mps, a.vy_mps, a.omega_radps, a.reached) == (
                 b.vx_mps, b.vy_mps, b.omega_radps, b.reached)
+            for ra, rb in zip(a.results, b.results, strict=True):
+                assert_same(ra, rb)
             assert a.estimates.trusted
 
 
@@ -257,3 +279,14 @@ def test_angles_split_over_the_workers() -> None:
     assert split_angles(angles, 2) == [[-3.0, 0.0], [3.0]]
     assert split_angles(angles, 3) == split_angles(angles, 5) == [[-3.0], [0.0], [3.0]]
     assert split_angles(angles, 0) == [[-3.0, 0.0, 3.0]]
+
+
+def test_a_step_locates_one_angle_whatever_the_workers() -> None:
+    """One job locates (the predicted angle, alone when there are other workers), the rest
+    only score; every angle is in exactly one job."""
+    assert plan_step(3, 1, 2) == [JobPlan((0, 1, 2), True)]
+    assert plan_step(3, 2, 1) == [JobPlan((1,), True), JobPlan((0, 2), False)]
+    assert plan_step(3, 2, 0) == [JobPlan((0,), True), JobPlan((1, 2), False)]
+    assert plan_step(3, 3, 2) == plan_step(3, 8, 2) == [
+        JobPlan((2,), True), JobPlan((0,), False), JobPlan((1,), False)]
+    assert predicted_best(None) == 1 and predicted_best((0.8, 0.7, 0.9)) == 2

@@ -6,9 +6,10 @@
   the odometry and compass after the command. With the ``realtime`` clock it paces the
   commands at the control period (10 Hz); in ``lockstep`` each reply is the next period.
 - :class:`PoolLocalNavigator` — `LocalNavigator`: the three view angles of a step go through
-  the worker pool at once (``WorkerPool.map``), split into one job per live worker (each job
-  carries the scene once for its angles), and their results are combined by the same code as
-  in process (`shared.local_navigation.LocalNavigator.finish`).
+  the worker pool at once (``WorkerPool.map``), one job per live worker (each job carries
+  the scene once for its angles; one locates the angle predicted to score best, the others
+  only score, :func:`plan_step`), and their results are combined by the same code as in
+  process (`shared.local_navigation.LocalNavigator.finish`).
 - :class:`BusTruth` — the simulation's true pose (``sim_truth``), for residuals only.
 
 A service that does not answer raises :class:`ServiceMissing` (the controller fails the goal
@@ -46,7 +47,7 @@ from shared.bus.schemas import (
 from shared.camera import StereoRig
 from shared.geometry import Pose2D
 from shared.local_navigation import LocalNavigator, NavigationStep, NavigatorParams
-from shared.recognition import RecognitionResult
+from shared.recognition import RecognitionResult, as_unlocated, best_scoring
 from shared.topomap import Node
 
 log = logging.getLogger(__name__)
@@ -355,40 +356,98 @@ class PoolLocalNavigator:
         self._ref = (node.id, view)
 
     def jobs(self, scene_lines_px: np.ndarray) -> list[RecognitionJob]:
-        """This step's jobs: the scene against the model at (−a, 0, +a), the angles split
-        over the live workers (one job per worker, at most one per angle), each job carrying
-        the scene once for its angles, the scale range of the temporal coherence, and asking
-        for position and scale at its best-scoring angle only (the best of all is among
-        them)."""
+        """This step's jobs (see :func:`plan_step`): the scene against the model at
+        (−a, 0, +a), one job per live worker (at most one per angle), each carrying the scene
+        once for its angles and the scale range of the temporal coherence."""
+        return self._planned(scene_lines_px)[0]
+
+    def _planned(self, scene_lines_px: np.ndarray) -> tuple[list[RecognitionJob], list[JobPlan]]:
         if self._ref is None:
             raise RuntimeError("no reference model: call begin() first")
-        node_id, view = self._ref
+        angles = self._nav.job_angles()
+        plans = plan_step(len(angles), len(self._pool.live_workers()),
+                          predicted_best(self._nav.state.scores))
         step = next(self._step_ids)
-        scale_range = self._nav.scale_range()
-        groups = split_angles(self._nav.job_angles(), len(self._pool.live_workers()))
-        return [
-            RecognitionJob(
-                job_id=f"{self._prefix}-{step}-{k}", scene_lines_px=scene_lines_px,
-                node_id=node_id, view=view, angle_rad=math.radians(group[0]),
-                params=self._job_params,
-                more_angles_rad=tuple(math.radians(a) for a in group[1:]),
-                scale_range=scale_range or (), locate_best_only=True,
-            )
-            for k, group in enumerate(groups)
-        ]
+        return [self._job(f"{step}-{k}", scene_lines_px, [angles[i] for i in plan.angles],
+                          scores_only=not plan.locate)
+                for k, plan in enumerate(plans)], plans
+
+    def _job(self, tag: str, scene_lines_px: np.ndarray, angles_deg: Sequence[float], *,
+             scores_only: bool = False) -> RecognitionJob:
+        node_id, view = self._ref  # type: ignore[misc]  # set by begin(), checked by _planned
+        return RecognitionJob(
+            job_id=f"{self._prefix}-{tag}", scene_lines_px=scene_lines_px,
+            node_id=node_id, view=view, angle_rad=math.radians(angles_deg[0]),
+            params=self._job_params,
+            more_angles_rad=tuple(math.radians(a) for a in angles_deg[1:]),
+            scale_range=self._nav.scale_range() or (), locate_best_only=True,
+            scores_only=scores_only,
+        )
 
     def step(self, scene_lines_px: np.ndarray) -> NavigationStep:
-        jobs = self.jobs(scene_lines_px)
+        jobs, plans = self._planned(scene_lines_px)
+        results = self._run(jobs, [p.angles for p in plans], "job")
+        best = best_scoring(results)
+        if not results[best].located:
+            # the prediction missed: one more job locates the best angle, and the located
+            # one is kept as in process, scores and labels only
+            results = [as_unlocated(r) if r.located else r for r in results]
+            angle = self._nav.job_angles()[best]
+            again = self._job(f"{next(self._step_ids)}-again", scene_lines_px, [angle])
+            results[best] = self._run([again], [(0,)], "job_again")[0]
+        return self._nav.finish(results)
+
+    def _run(self, jobs: list[RecognitionJob], angles: list[tuple[int, ...]],
+             kind: str) -> list[RecognitionResult]:
+        """The jobs through the pool; their results in the order of the angle indices."""
         t0 = time.perf_counter()
         replies = self._pool.map(jobs, self.job_timeout_s)
-        self.counters.add("job", n=len(jobs), nbytes=sum(j.scene_lines_px.nbytes for j in jobs),
+        self.counters.add(kind, n=len(jobs), nbytes=sum(j.scene_lines_px.nbytes for j in jobs),
                           seconds=time.perf_counter() - t0)
+        out: dict[int, RecognitionResult] = {}
         try:
-            results = [RecognitionResult.from_dict(d) for job, r in zip(jobs, replies, strict=True)
-                       for d in _results_of(job, r)]
+            for job, idx, r in zip(jobs, angles, replies, strict=True):
+                for k, d in zip(idx, _results_of(job, r), strict=True):
+                    out[k] = RecognitionResult.from_dict(d)
         except (KeyError, TypeError, ValueError) as e:
             raise BadReply(f"a recognition worker returned an unusable result: {e!r}") from None
-        return self._nav.finish(results)
+        return [out[k] for k in sorted(out)]
+
+
+@dataclass(frozen=True)
+class JobPlan:
+    """One job of a control step: the indices of the step's angles it carries, and whether
+    it locates (position and scale at its best-scoring angle) or only scores them."""
+
+    angles: tuple[int, ...]
+    locate: bool
+
+
+def plan_step(n_angles: int, workers: int, predicted: int) -> list[JobPlan]:
+    """How a step's angles go to the workers.
+
+    One worker: one job with every angle, locating the best. Two or more: the angle
+    predicted to score best alone, located, and the others split over the other workers,
+    scores only. A step then labels each angle once and runs one position/scale search, as
+    in process (when both workers located their own best angle, the second search and a
+    second labelling of the scene were work done twice: issue 11's 0.6× throughput on
+    2 workers); a missed prediction costs one more job (:meth:`PoolLocalNavigator.step`).
+    """
+    if workers <= 1 or n_angles <= 1:
+        return [JobPlan(tuple(range(n_angles)), True)]
+    predicted = min(max(predicted, 0), n_angles - 1)
+    rest = [k for k in range(n_angles) if k != predicted]
+    return [JobPlan((predicted,), True), *(JobPlan(tuple(g), False)
+                                           for g in split_angles(rest, workers - 1))]
+
+
+def predicted_best(scores: Sequence[float] | None) -> int:
+    """The angle index (−a, 0, +a) likely to score best this step: the best of the level's
+    smoothed scores, the centre on a new level (a level is left for a finer one when b0 was
+    on top)."""
+    if scores is None or not len(scores):
+        return 1
+    return int(np.argmax(scores))
 
 
 def split_angles(angles: Sequence[float], workers: int) -> list[list[float]]:

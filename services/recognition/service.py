@@ -130,7 +130,7 @@ class RecognitionHandler:
 
     def results(self, job: RecognitionJob) -> list[dict[str, Any]]:
         """The results at every angle of the job: the scene's PGHs built once for all of
-        them, position and scale for the best-scoring one only when the job asks."""
+        them, position and scale for the best-scoring one only (or none) when the job asks."""
         t0 = time.perf_counter()
         try:
             params = recognition_params(job.params)
@@ -139,7 +139,8 @@ class RecognitionHandler:
             scene = np.asarray(job.scene_lines_px, dtype=np.float64)
             scale_range = (job.scale_range[0], job.scale_range[1]) if job.scale_range else None
             return [r.as_dict() for r in run_jobs(scene, dbs, params, scale_range=scale_range,
-                                                  locate_all=not job.locate_best_only)]
+                                                  locate_all=not job.locate_best_only,
+                                                  scores_only=job.scores_only)]
         finally:
             self.job_times.observe(time.perf_counter() - t0)
 

@@ -177,6 +177,9 @@ class RecognitionJob(Message, tag="recognition_job"):
     empty: every entry."""
     locate_best_only: bool = False
     """Run position and scale only for the best-scoring of the job's angles."""
+    scores_only: bool = False
+    """Run position and scale for none of them: scores and labels only (the angles another
+    worker of the step does not locate)."""
 
     def _check(self) -> None:
         if len(self.scale_range) not in (0, 2) or (

@@ -28,6 +28,8 @@ The names the services and the navigator use are re-exported here.
 from shared.recognition.job import (
     PreparedScene,
     RecognitionResult,
+    as_unlocated,
+    best_scoring,
     prepare_scene,
     run_job,
     run_jobs,
@@ -49,6 +51,8 @@ __all__ = [
     "RecognitionParams",
     "RecognitionResult",
     "ScaledModelDatabase",
+    "as_unlocated",
+    "best_scoring",
     "build_database",
     "build_model_database",
     "clip_to_view",

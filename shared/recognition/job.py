@@ -16,7 +16,7 @@ nearer than the node. Pure: numpy in, frozen dataclasses out; randomness from
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -246,6 +246,23 @@ def locate(
     )
 
 
+def as_unlocated(result: RecognitionResult) -> RecognitionResult:
+    """`result` as :func:`run_jobs` gives a job whose steps 3-4 were left to a better-scoring
+    angle: its scores and labels, no position or scale (for a pool that located an angle
+    that turned out not to be the best)."""
+    return replace(
+        result, scale=result.initial_scale, position_px=np.array([np.nan, np.nan]),
+        n_position_votes=0, position_support=0.0, n_scale_votes=0, scale_support=0.0,
+        n_lines=0, confidence=0.0, trusted=False, located=False,
+    )
+
+
+def best_scoring(results: Sequence[RecognitionResult]) -> int:
+    """The index of the best-scoring result, as :func:`run_jobs` chooses the one it locates
+    (an empty scene or range scores below everything)."""
+    return int(np.argmax([r.score if len(r.model_lines) else -np.inf for r in results]))
+
+
 def _unlocated(
     labelling: Labelling, scene: PreparedScene, db: ScaledModelDatabase
 ) -> RecognitionResult:
@@ -302,12 +319,14 @@ def run_jobs(
     *,
     scale_range: tuple[float, float] | None = None,
     locate_all: bool = False,
+    scores_only: bool = False,
 ) -> list[RecognitionResult]:
     """The jobs of one scene against several databases (view angles), the scene's PGHs built
     once. Every database is labelled (step 1); steps 3-4 run only on the best-scoring one
     (its angle's position and scale are the ones the out-of-plane step uses) unless
-    `locate_all`. The best result equals :func:`run_job`'s on its database; the others are
-    `located=False` with the same scores and labels.
+    `locate_all`, or on none with `scores_only` (a pool's worker scoring the angles another
+    worker does not locate). The best result equals :func:`run_job`'s on its database; the
+    others are `located=False` with the same scores and labels.
     """
     params = params or RecognitionParams()
     if not databases:
@@ -320,7 +339,7 @@ def run_jobs(
     for k, (db, lab) in enumerate(zip(databases, labs, strict=True)):
         if lab is None:
             out.append(_empty_result(db, prepared))
-        elif locate_all or k == best:
+        elif not scores_only and (locate_all or k == best):
             out.append(locate(lab, prepared, db, params))
         else:
             out.append(_unlocated(lab, prepared, db))

@@ -2,8 +2,10 @@
 workers, side by side in one run (the services as processes on an embedded router).
 
 Each round is one control step as the controller sends it (`WorkerPool.map`): the three
-view angles split into one job per worker, each job carrying the scene once, position and
-scale at its best angle only, the scale entries of a coherent step. Throughput is control
+view angles in one job per worker, each job carrying the scene once, the angle predicted to
+score best located on one worker and the others only scored (`plan_step`), the scale
+entries of a coherent step. With 2 workers the same system also runs the prediction always
+missing, and the split before (each job locating its own best angle), side by side. Throughput is control
 steps per second over `--rounds` rounds after the model databases are warm on every worker,
 one step at a time (one robot: latency-bound) and two at a time (two robots).
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import tempfile
 import threading
 import time
@@ -21,7 +24,7 @@ import numpy as np
 
 from services.cli.bench import emit
 from services.cli.launcher import LocalSystem, SystemConfig
-from services.controller.adapters import split_angles
+from services.controller.adapters import plan_step, split_angles
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import RecognitionJob
 from shared.bus.session import free_tcp_port, open_session
@@ -29,7 +32,7 @@ from shared.camera import StereoRig
 from shared.exploration import ExplorationParams, explore
 from shared.geometry import Pose2D
 from shared.perturbation import profile, true_rig
-from shared.recognition import build_model_database, run_job
+from shared.recognition import RecognitionResult, best_scoring, build_model_database, run_job
 from shared.sensing import capture_scene
 from shared.topomap import save_map
 from shared.world import generate_world
@@ -57,7 +60,11 @@ def corridor_map(path: Path) -> tuple[Path, np.ndarray, tuple[float, float]]:
 def throughput(map_path: Path, scene: np.ndarray, workers: int, rounds: int,
                scale_range: tuple[float, float]) -> dict:
     """Control steps per second through the pool, one step at a time (one robot) and two at
-    a time (two robots), each step's angles split over the workers as the controller does."""
+    a time (two robots), each step's angles planned over the workers as the controller does
+    (`plan_step`: the predicted best angle located, the others scored only; the prediction is
+    the previous step's best, as the navigator's smoothed scores give it on a fixed scene).
+    With 2 or more workers, also in the same system: the prediction always missing (one more
+    job per step), and the split before issue 11's fix (every job locating its own best)."""
     scratch = Path(tempfile.mkdtemp(prefix="stereonav-bench-"))
     config = SystemConfig(workers=workers, port=free_tcp_port(),
                           zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}", map_path=str(map_path),
@@ -67,39 +74,66 @@ def throughput(map_path: Path, scene: np.ndarray, workers: int, rounds: int,
         pool.wait_for_workers(workers, timeout_s=30)
         angles = (-1.0, 0.0, 1.0)
 
-        def single(tag: str) -> list[RecognitionJob]:
-            return [RecognitionJob(job_id=f"{tag}-{k}", scene_lines_px=scene, node_id=1, view=0,
-                                   angle_rad=math.radians(a)) for k, a in enumerate(angles)]
+        def job(tag: str, group: list[float], **kw) -> RecognitionJob:
+            return RecognitionJob(job_id=tag, scene_lines_px=scene, node_id=1, view=0,
+                                  angle_rad=math.radians(group[0]),
+                                  more_angles_rad=tuple(math.radians(a) for a in group[1:]),
+                                  scale_range=scale_range, locate_best_only=True, **kw)
 
-        def step(tag: str) -> list[RecognitionJob]:
-            return [RecognitionJob(job_id=f"{tag}-{k}", scene_lines_px=scene, node_id=1, view=0,
-                                   angle_rad=math.radians(g[0]),
-                                   more_angles_rad=tuple(math.radians(a) for a in g[1:]),
-                                   scale_range=scale_range, locate_best_only=True)
-                    for k, g in enumerate(split_angles(angles, workers))]
+        def results(jobs: list[RecognitionJob], groups: list[tuple[int, ...]]) -> list:
+            out = {}
+            for r, g in zip(pool.map(jobs, timeout_s=60), groups, strict=True):
+                for k, d in zip(g, (r.result, *r.more_results), strict=True):
+                    out[k] = RecognitionResult.from_dict(d)
+            return [out[k] for k in sorted(out)]
+
+        def planned(tag: str, predicted: int) -> int:
+            """One step as PoolLocalNavigator.step runs it; returns its best angle."""
+            plans = plan_step(len(angles), workers, predicted)
+            got = results([job(f"{tag}-{k}", [angles[i] for i in p.angles],
+                               scores_only=not p.locate) for k, p in enumerate(plans)],
+                          [p.angles for p in plans])
+            best = best_scoring(got)
+            if not got[best].located:
+                results([job(f"{tag}-again", [angles[best]])], [(0,)])
+            return best
+
+        def halves(tag: str, predicted: int) -> int:
+            groups = [list(g) for g in split_angles(range(len(angles)), workers)]
+            got = results([job(f"{tag}-{k}", [angles[i] for i in g]) for k, g in enumerate(groups)],
+                          [tuple(g) for g in groups])
+            return best_scoring(got)
 
         for w in range(3 * workers):  # every worker builds its databases before timing
-            pool.map(single(f"warm{w}"), timeout_s=120)
-        t0 = time.perf_counter()
-        for r in range(rounds):
-            pool.map(step(f"r{r}"), timeout_s=60)
-        one_robot = time.perf_counter() - t0
+            pool.map([job(f"warm{w}-{k}", [a]) for k, a in enumerate(angles)], timeout_s=120)
+        best = planned("probe", 1)
+        arms = {"predicted": (planned, lambda: best)}
+        if workers > 1:
+            arms["predicted_missing"] = (planned, lambda: (best + 1) % len(angles))
+            arms["before"] = (halves, lambda: best)
+        out: dict = {"workers": workers, "steps": rounds}
+        for name, (run_step, predict) in arms.items():
+            t0 = time.perf_counter()
+            for r in range(rounds):
+                run_step(f"{name}-r{r}", predict())
+            one_robot = time.perf_counter() - t0
 
-        def robot(tag: str) -> None:
-            for r in range(rounds // 2):
-                pool.map(step(f"{tag}{r}"), timeout_s=60)
+            def robot(tag: str, run_step=run_step, predict=predict) -> None:
+                for r in range(rounds // 2):
+                    run_step(f"{tag}{r}", predict())
 
-        threads = [threading.Thread(target=robot, args=(t,)) for t in ("a", "b")]
-        t0 = time.perf_counter()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        two_robots = time.perf_counter() - t0
+            threads = [threading.Thread(target=robot, args=(f"{name}-{t}",)) for t in "ab"]
+            t0 = time.perf_counter()
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            two_robots = time.perf_counter() - t0
+            out[name] = {"steps_per_s": rounds / one_robot, "step_ms": 1e3 * one_robot / rounds,
+                         "steps_per_s_two_robots": 2 * (rounds // 2) / two_robots}
         pool.close()
-    return {"workers": workers, "steps": rounds,
-            "steps_per_s": rounds / one_robot, "step_ms": 1e3 * one_robot / rounds,
-            "steps_per_s_two_robots": 2 * (rounds // 2) / two_robots}
+    out.update(out["predicted"])  # the controller's plan: the headline figures
+    return out
 
 
 def main() -> None:
@@ -113,9 +147,13 @@ def main() -> None:
         two = throughput(path, scene, 2, args.rounds, scale_range)
     out = {"scene_lines": int(len(scene)), "scene_bytes": int(scene.nbytes),
            "scale_range": list(scale_range), "one_worker": one, "two_workers": two,
-           "throughput_ratio_2_vs_1": two["steps_per_s"] / one["steps_per_s"],
-           "throughput_ratio_2_vs_1_two_robots":
-               two["steps_per_s_two_robots"] / one["steps_per_s_two_robots"]}
+           "load_avg": list(os.getloadavg())}
+    for arm in ("predicted", "predicted_missing", "before"):
+        suffix = "" if arm == "predicted" else f"_{arm}"
+        out[f"throughput_ratio_2_vs_1{suffix}"] = (two[arm]["steps_per_s"]
+                                                  / one["predicted"]["steps_per_s"])
+        out[f"throughput_ratio_2_vs_1_two_robots{suffix}"] = (
+            two[arm]["steps_per_s_two_robots"] / one["predicted"]["steps_per_s_two_robots"])
     emit(out, args.json)
 
 
