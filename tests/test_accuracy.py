@@ -34,6 +34,35 @@ def test_a_short_path_under_paper_meets_the_bounds(map0, world0):
     assert s["dtheta_deg"]["mean"] <= PAPER_DTHETA_DEG, s
 
 
+# ~10 s to build world 104's map on an idle 2-core machine (cached after), ~2 s a run
+@pytest.mark.timeout(1200)
+def test_a_view_whose_scale_reading_sticks_is_not_declared_reached_short():
+    """World 104, node 18, view 8 (a never-tuned world): from the hop's end 0.3 m short the
+    scale labelled at the entry 1.00 reads 1.00 (the entry below reads 0.93), and the visual
+    loops used to declare the node reached 24-27 cm short. The runner doubts a declaration
+    made well inside the standoff and approaches again from nearer."""
+    from services.cli.mapbuild import load_or_build
+    from shared.navigation import NavigationParams
+    from shared.sim_profiles import sim_profile
+    from shared.world import generate_world
+
+    tmap, world = load_or_build(104, "paper"), generate_world(104)
+    sim = sim_profile("paper")
+
+    def approach(seed: int, params: NavigationParams | None = None):
+        nav = LocalNavigator(rng=np.random.default_rng([seed, 6, 0]), profile=sim.perturbation)
+        r = run_experiment(tmap, world, 19, 18, sim.perturbation, nav, seed=seed, params=params,
+                           base_params=sim.base_params("biased"))
+        assert r.reached, r.error
+        return r.approaches[-1]
+
+    for seed in (1, 3):
+        stuck = approach(seed, NavigationParams(doubt_short_m=None))
+        assert stuck["view"] == 8 and stuck["dx_cm"] < -20.0, stuck  # the failure, without
+        a = approach(seed)
+        assert a["view"] == 8 and abs(a["dx_cm"]) <= PAPER_DX_CM and abs(a["dy_cm"]) <= PAPER_DY_CM, a
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
 def test_several_worlds_under_paper_and_crowded_meet_the_bounds():
