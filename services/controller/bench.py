@@ -162,6 +162,9 @@ def _drive(session, steps: int, warmup: int, workers: int) -> dict[str, float]:
                                  ("total", t3 - t0)):
                     parts[name].append(dt)
         result = {name: _median_ms(v) for name, v in parts.items()}
+        # steps whose predicted best angle was not the best: one more job each (plan_step)
+        result["prediction_missed"] = float(nav.counters.queries.get("job_again", 0))
+        result["steps"] = float(steps)
         reply = request(session, keys.robot_capture(ROBOT),
                         CaptureRequest(robot_id=ROBOT, pan_rad=0.0), CaptureReply)
         lines = reply.scene.lines_px
@@ -282,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  workers behind a 2nd linked router: total {linked['total']:.1f} ms, ratio two "
               f"routers / one router {linked['total'] / bus['total']:.2f}")
     jobs = max(1, min(args.workers, 3))
+    print(f"  predicted best angle missed in {bus['prediction_missed']:.0f} of "
+          f"{bus['steps']:.0f} steps (one more job each)")
     print(f"  messages per control step: {2 + jobs} queries from the controller (capture, "
           f"{jobs} jobs, cmd) = {2 * (2 + jobs)} messages, + the sensor's truth query to the "
           f"base (2), + the base's odometry, compass and truth publications (3) = "
