@@ -41,7 +41,7 @@ def test_a_view_whose_scale_reading_sticks_is_not_declared_reached_short():
     scale labelled at the entry 1.00 reads 1.00 (the entry below reads 0.93), and the visual
     loops used to declare the node reached 24-27 cm short. The runner doubts a declaration
     made well inside the standoff and approaches again from nearer."""
-    from services.cli.mapbuild import load_or_build
+    from shared.mapbuild import load_or_build
     from shared.navigation import NavigationParams
     from shared.sim_profiles import sim_profile
     from shared.world import generate_world

@@ -84,7 +84,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                         mcap_dir=args.mcap)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
-    from services.cli.mapbuild import cached_map_path
+    from shared.mapbuild import cached_map_path
 
     # how much of the wall time is building maps: a cold cache costs ~10 s a world
     built = [] if args.map else [ws for ws in seeds
