@@ -124,13 +124,17 @@ def test_goal_runs_queued_active_succeeded_with_feedback_and_residuals(system: S
     eta_after_first = next(g.eta_s for g in history if g.current_node == 1)
     assert eta_after_first is not None and eta_after_first > 0
     # per hop: dead reckoning to the standoff, then four control steps (three commands, all
-    # zero with the scripted results: the robot is where the model says); a stop around it all
+    # zero with the scripted results: the robot is where the model says). Reached without
+    # moving, right after the hop, is doubted: the rest of the standoff open loop, and the
+    # four steps again, whose declaration stands. A stop around it all
     nav = NavigationParams()
-    reckon = math.ceil((1.0 - nav.approach_standoff_m) / (nav.approach_speed_mps
-                                                          * nav.period_s))
+    v = nav.approach_speed_mps * nav.period_s
+    reckon = math.ceil((1.0 - nav.approach_standoff_m) / v)
+    creep = math.ceil(nav.approach_standoff_m / v)
     cmds = [(c.vx_mps, c.vy_mps, c.omega_radps) for c in system.script.commands]
     zero = (0.0, 0.0, 0.0)
-    hop = [pytest.approx((0.7 / reckon / nav.period_s, 0.0, 0.0))] * reckon + [zero] * 3
+    hop = ([pytest.approx((0.7 / reckon / nav.period_s, 0.0, 0.0))] * reckon + [zero] * 3
+           + [pytest.approx((0.3 / creep / nav.period_s, 0.0, 0.0))] * creep + [zero] * 3)
     assert cmds == [zero, *hop, *hop, zero]
 
     got = system.ask(keys.CONTROLLER_GOAL_GET, GoalGetRequest(goal_id=goal.goal_id))
