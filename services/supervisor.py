@@ -4,7 +4,8 @@ The restart waits 0.5 s, doubling with each failure in a row up to 10 s; a child
 60 s starts counting afresh. A child that failed 5 times in a row within a minute is reported
 once (it is crash-looping: a person should look) and is retried at the slowest pace meanwhile.
 Nothing here stops because one child stopped: only `stop()` ends the children, each with
-SIGTERM and, after a grace period, SIGKILL.
+SIGTERM and, after a grace period, SIGKILL; a child marked ``stop_last`` (the router the others
+talk through) is stopped once the others are gone, so they can still say goodbye on the bus.
 
 The supervisor only polls (`poll()`, or `run()` in a loop) with an injectable clock, so the
 tests drive it with fake children and fake time.
@@ -65,6 +66,8 @@ class ChildSpec:
     name: str
     start: Callable[[], Process]
     tail: Callable[[], str] = field(default=lambda: "")
+    #: stopped after every other child (what the others need to stop cleanly: the router)
+    stop_last: bool = False
 
 
 @dataclass
@@ -201,22 +204,28 @@ class Supervisor:
         from now on. Returns each child's exit status (None: it was not running)."""
         with self._lock:
             self._stopping = True
-            live = [c for c in self.children.values() if c.running]
-            for c in live:
-                assert c.proc is not None
-                with contextlib.suppress(ProcessLookupError):
-                    c.proc.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + grace_s
-            for c in live:
-                assert c.proc is not None
-                try:
-                    c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    log.warning("%s did not stop within %.0f s: killing it", c.name, grace_s)
-                    c.proc.kill()
-                    c.proc.wait()
+            for last in (False, True):  # the stop_last ones once the others are gone
+                terminate([(c.name, c.proc) for c in self.children.values()
+                           if c.running and c.proc is not None and c.spec.stop_last == last],
+                          grace_s)
             return {c.name: (c.proc.returncode if c.proc is not None else None)
                     for c in self.children.values()}
+
+
+def terminate(live: Iterable[tuple[str, Process]], grace_s: float) -> None:
+    """SIGTERM each ``(name, process)``, SIGKILL those still running after ``grace_s``."""
+    live = list(live)
+    for _, proc in live:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for name, proc in live:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop within %.0f s: killing it", name, grace_s)
+            proc.kill()
+            proc.wait()
 
 
 def describe_exit(code: int | None) -> str:

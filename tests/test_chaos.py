@@ -4,12 +4,12 @@ gateway and the router. The supervisor brings each back, the goal succeeds, no g
 
 Slow (minutes). It prints the table the README shows: what was killed, the seconds until the
 system was ready again (`/ready` 200 with every expected instance, the killed child's pid
-new), and the goal's state then. STEREONAV_CHAOS_TABLE=path also writes it there.
+new), and the goal's state then. STEREONAV_CHAOS_TABLE=path also writes it there;
+STEREONAV_CHAOS_KILL=router,planner kills only those (a quicker run while working on one).
 """
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import time
@@ -25,8 +25,10 @@ from shared.bus.session import free_tcp_port
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 ROBOT = "robot-1"
-VICTIMS = ("recognition-2", "planner", f"sensor-{ROBOT}", f"base-{ROBOT}", "controller",
-           "gateway", "router")
+VICTIMS = tuple(
+    v for v in ("recognition-2", "planner", f"sensor-{ROBOT}", f"base-{ROBOT}", "controller",
+                "gateway", "router")
+    if v in (os.environ.get("STEREONAV_CHAOS_KILL") or v).split(","))
 MIN_HOPS = 8
 READY_TIMEOUT_S = 120.0
 FINAL_STATES = ("succeeded", "failed", "canceled")
@@ -84,10 +86,8 @@ def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
             goal = _goal(http, goal_id)
         assert len(goal["path"]) - 1 >= MIN_HOPS, goal["path"]
 
+        assert VICTIMS, "STEREONAV_CHAOS_KILL names no child"
         for name in VICTIMS:
-            if name not in {c.name for c in system.children}:  # the router: in the launcher
-                rows.append((name, float("nan"), "not killed: not a child process"))
-                continue
             goal = _goal(http, goal_id)
             assert goal["state"] == "active", f"the goal ended before {name} was killed: {goal}"
             pid = system.kill(name, signal.SIGKILL)
@@ -104,8 +104,7 @@ def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
         restarts = {c.name: system.restarts(c.name) for c in system.children if c.name in VICTIMS}
 
     table = ["| killed (SIGKILL) | ready again after (s) | goal then |", "|---|---:|---|"]
-    table += [f"| {name} | {'–' if math.isnan(back_s) else f'{back_s:.1f}'} | {state} |"
-              for name, back_s, state in rows]
+    table += [f"| {name} | {back_s:.1f} | {state} |" for name, back_s, state in rows]
     table.append(f"| (end) | | {goal['state']}, {len(goal['residuals'])} of "
                  f"{len(goal['path']) - 1} hops |")
     text = "\n".join(table)
@@ -116,4 +115,4 @@ def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
     assert goal["state"] == "succeeded", goal.get("error")
     assert goal["path"][-1] == target and goal["nodes_remaining"] == 0
     assert [g["goal_id"] for g in listed["data"]] == [goal_id]  # none lost, none invented
-    assert restarts and all(n >= 1 for n in restarts.values()), restarts
+    assert set(restarts) == set(VICTIMS) and all(n >= 1 for n in restarts.values()), restarts

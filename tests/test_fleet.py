@@ -21,7 +21,7 @@ import httpx
 import pytest
 
 from services.cli.launcher import LocalSystem, SystemConfig
-from shared.bus.session import BusUnavailableError, free_tcp_port, open_session
+from shared.bus.session import BusSettings, BusUnavailableError, free_tcp_port, open_session
 from tests.test_system import N_NODES, assert_succeeded, corridor_map, run_goal
 
 __all__ = ["corridor_map"]  # the fixture, shared with the system tests
@@ -101,13 +101,15 @@ def test_a_secure_bus_carries_a_mission(corridor_map, tmp_path):
                           map_path=str(corridor_map), start_nodes=[0], profile="none",
                           log_dir=tmp_path, state_dir=tmp_path / "state")
     with LocalSystem(config, N_NODES) as system:
-        assert system.router is not None
         assert set(system.credentials) >= {"planner", "base", "sensor", "recognition",
-                                           "controller", "gateway"}
+                                           "controller", "gateway", "observer"}
+        router_child = system.child("router")
+        assert "--users-file" in router_child.args and system.pid("router") is not None
         assert all(c.env["STEREONAV_ZENOH_USER"] in system.credentials
-                   for c in system.children)
+                   for c in system.children if c is not router_child)
         with pytest.raises(BusUnavailableError):  # no credentials: refused
-            open_session(system.router.client_settings(connect_timeout_s=1.0))
+            open_session(BusSettings(mode="client", connect=(config.zenoh_listen,),
+                                     connect_timeout_s=1.0))
         with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
                           timeout=10.0) as http:
             assert_succeeded(run_goal(http, 1, timeout_s=GOAL_TIMEOUT_S), 1)

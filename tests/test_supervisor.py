@@ -213,6 +213,31 @@ def test_stop_terminates_every_child_and_restarts_nothing() -> None:
     assert [len(v) for v in f.started.values()] == [1, 1, 1]
 
 
+def test_a_stop_last_child_is_stopped_once_the_others_have_exited() -> None:
+    order: list[str] = []
+
+    class Logged(FakeProcess):
+        def __init__(self, name: str) -> None:
+            super().__init__(ignores_sigterm=True)  # exits only when waited on: see wait()
+            self.name = name
+
+        def send_signal(self, sig: int) -> None:
+            order.append(f"term {self.name}")
+            super().send_signal(sig)
+
+        def wait(self, timeout: float | None = None) -> int:
+            if self.returncode is None:
+                order.append(f"exit {self.name}")
+                self.exit(0)
+            return super().wait(timeout)
+
+    sup = Supervisor([ChildSpec("router", lambda: Logged("router"), stop_last=True),
+                      ChildSpec("a", lambda: Logged("a")), ChildSpec("b", lambda: Logged("b"))])
+    sup.start_all()
+    assert sup.stop(grace_s=1.0) == {"router": 0, "a": 0, "b": 0}
+    assert order == ["term a", "term b", "exit a", "exit b", "term router", "exit router"]
+
+
 def test_start_all_can_start_some_first_and_starts_nobody_twice() -> None:
     f = Fakes("router", "a", "b")
     f.sup.start_all(only=["router"])

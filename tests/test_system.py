@@ -2,7 +2,7 @@
 
 One system serves the module's tests in order (each test leaves it working for the next):
 a whole mission through the gateway in lockstep; garbage on every key a service listens on,
-then a mission; a worker SIGKILLed during a mission; the router restarted during a mission.
+then a mission; a worker SIGKILLed during a mission; the router process SIGKILLed during a mission.
 The map is a short stretch of the default world's corridor, so missions take seconds, and
 the perturbation profile is `none`: these tests are about the plumbing (processes, bus,
 failures), and the vision's accuracy under noise has its own tests and the evaluation.
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
 import time
 
 import httpx
@@ -135,7 +134,7 @@ def test_garbage_on_every_key_then_a_mission(system, http):
     payloads = [b"", b"\x00", b"\xc1\xc1\xc1", rng.bytes(64), rng.bytes(4096),
                 b"\x81\xa1v\xcd\x03\xe7",  # a msgpack map with a wrong schema version
                 b"\x92\x01\x02"]  # valid msgpack, not a map
-    conf = system.router.client_settings()
+    conf = system.bus_settings()
     from shared.bus.session import open_session
 
     answered = 0
@@ -175,16 +174,31 @@ def test_a_worker_killed_mid_mission_the_goal_still_succeeds_and_it_comes_back(s
     assert "its last lines:" in caplog.text
 
 
-def test_router_restart_mid_mission_clients_reconnect(system, http):
-    restarted = threading.Event()
+def test_the_router_killed_mid_mission_is_restarted_and_every_client_reconnects(system, http,
+                                                                               caplog):
+    killed = []
 
-    def restart():
-        system.restart_router(down_s=1.0)
-        restarted.set()
+    def kill_the_router():
+        killed.append(system.kill("router", signal.SIGKILL))
 
-    goal = run_goal(http, 0, during=restart, timeout_s=180)
-    assert restarted.is_set()
-    assert_succeeded(goal, 0)
+    goal = run_goal(http, 0, during=kill_the_router, timeout_s=180)
+    assert_succeeded(goal, 0)  # its last hops went through the restarted router
+    assert killed and system.restarts("router") == 1
+    assert system.pid("router") not in (None, killed[0])
+    assert "router exited (killed by SIGKILL)" in caplog.text
+    deadline = time.monotonic() + 60.0  # every service's tokens are back on the new router
+    while time.monotonic() < deadline and http.get("/ready").status_code != 200:
+        time.sleep(0.2)
+    services = http.get("/ready").json()["services"]
+    assert services == {"planner": 1, "controller": 1, "sensor": 1, "base": 1,
+                        "recognition": 3}, services
+    from shared.bus.session import open_session
+
+    with open_session(system.bus_settings()) as s:  # the queryables were declared anew
+        replies = list(s.get(keys.PLANNER_NODES, timeout=5.0))
+        assert [r.ok is not None for r in replies] == [True], replies
+        workers = [r for r in s.liveliness().get(keys.RECOGNITION_ALIVE_ALL, timeout=2.0) if r.ok]
+        assert len(workers) == 3
 
 
 def test_unknown_robot_and_node_over_the_real_bus(system, http):

@@ -1,22 +1,26 @@
 """`stereonav up`: the whole system on this machine, every service a supervised child process.
 
-The launcher holds the router in its own process and starts every service as a child
-process, exactly as docker compose would start its containers: planner, one sensor and
-one base per robot, `workers` recognition workers, the controller and the gateway. A
-:class:`~services.supervisor.Supervisor` restarts any child that exits (the services' client
-sessions reconnect to a restarted router by themselves). It waits until the gateway's /ready
-answers 200, and on SIGTERM or Ctrl-C stops every child (SIGTERM, then SIGKILL after a grace
-period). Children also get SIGTERM from the kernel if the launcher itself dies
-(PR_SET_PDEATHSIG), so no process is left behind.
+The launcher starts the Zenoh router and every service as child processes, exactly as docker
+compose would start its containers: the router (``python -m services.router``) first, then
+planner, one sensor and one base per robot, `workers` recognition workers, the controller and
+the gateway. A :class:`~services.supervisor.Supervisor` restarts any child that exits, the
+router included: every service's session is a Zenoh client of it, and a client whose router
+went away keeps retrying its endpoint and, once connected again, declares its subscribers,
+queryables and liveliness tokens anew by itself (tests/test_system.py kills the router
+mid-mission). It waits until the gateway's /ready answers 200, and on SIGTERM or Ctrl-C stops
+every child (SIGTERM, then SIGKILL after a grace period; the router last, so the services can
+still leave the bus cleanly). Children also get SIGTERM from the kernel if the launcher itself
+dies (PR_SET_PDEATHSIG), so no process is left behind.
 
 The gateway's operator token is STEREONAV_API_TOKEN if set, else the one kept in the state
 folder (made there at first start): `api_token` holds it, for the demo and for printing.
 
 Across hosts (a fleet): with ``zenoh_connect`` the services join an existing router (``stereonav
 router``) instead of an embedded one, and ``workers_only`` starts recognition workers alone
-(``stereonav workers``), ready once their tokens are on the bus. With ``secure_bus`` the
-embedded router authenticates every session and applies the per-role access control of
-``shared.bus.acl``; each child gets its role's user and a password generated for this run.
+(``stereonav workers``), ready once their tokens are on the bus; neither starts a router. With
+``secure_bus`` the embedded router authenticates every session against a users file written for
+this run and applies the per-role access control of ``shared.bus.acl``; each child gets its
+role's user and a password generated for this run, the launcher's own session the observer's.
 """
 
 from __future__ import annotations
@@ -38,13 +42,14 @@ import httpx
 import zenoh
 
 from services.gateway.auth import ApiTokens, operator_token
-from services.supervisor import ChildSpec, Supervisor
+from services.supervisor import ChildSpec, Supervisor, terminate
 from shared.bus import acl, keys
-from shared.bus.session import BusSettings, Router, open_session, start_router
+from shared.bus.session import BusSettings, BusUnavailableError, open_session
 
 log = logging.getLogger(__name__)
 
 _PR_SET_PDEATHSIG = 1
+ROUTER = "router"  #: the embedded router's child
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -111,6 +116,7 @@ class Child:
     proc: subprocess.Popen | None = None  #: its current process
     log_path: Path | None = None
     supervised: bool = False  #: restarted when it exits (see start)
+    stop_last: bool = False  #: stopped after the others (the router they talk through)
 
 
 class LocalSystem:
@@ -133,7 +139,6 @@ class LocalSystem:
         # workers alone serve no REST API: no token to make
         self.api_token, self.token_path = (("", None) if config.workers_only
                                            else self._operator_token())
-        self.router: Router | None = None
         self.children: list[Child] = []
         self.supervisor: Supervisor | None = None
         self._loop: threading.Thread | None = None
@@ -160,9 +165,13 @@ class LocalSystem:
     def auth_headers(self) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.api_token}"}
 
-    def bus_settings(self) -> BusSettings:
-        """Settings of a client session of this system's router."""
-        return BusSettings(mode="client", connect=(self.config.bus_endpoint,))
+    def bus_settings(self, **overrides) -> BusSettings:
+        """Settings of a client session of this system's router (on a secure bus, as the
+        observer role: it may watch the services' tokens, nothing else)."""
+        creds = ({"user": "observer", "password": self.credentials["observer"]}
+                 if "observer" in self.credentials else {})
+        return BusSettings(mode="client", connect=(self.config.bus_endpoint,),
+                           **(creds | overrides))
 
     def _env(self, role: str, **extra: str) -> dict[str, str]:
         c = self.config
@@ -203,8 +212,9 @@ class LocalSystem:
                    for k, worker in enumerate(self.worker_ids())]
         if c.workers_only:
             return workers
-        kids = [self.viz_child(c.foxglove_port, c.record_path)] if (
-            c.foxglove_port is not None or c.record_path) else []
+        kids = [] if c.zenoh_connect else [self.router_child()]
+        if c.foxglove_port is not None or c.record_path:
+            kids.append(self.viz_child(c.foxglove_port, c.record_path))
         kids.append(Child("planner", py + ["services.planner"],
                           self._env("planner", STEREONAV_INSTANCE="planner")))
         starts = c.start_nodes or [k * self.n_nodes // c.robots for k in range(c.robots)]
@@ -230,6 +240,21 @@ class LocalSystem:
             **({"STEREONAV_VIEWER_TOKEN": viewer} if viewer else {}))
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
         return kids
+
+    def router_child(self) -> Child:
+        """The embedded router, ``python -m services.router`` on ``zenoh_listen``; on a secure
+        bus with this run's users file (0600, in the log folder) and the per-role ACL."""
+        c = self.config
+        args = [sys.executable, "-m", "services.router", "--listen", c.zenoh_listen]
+        if self.credentials:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            users = acl.write_users_file(self.log_dir / "zenoh-users", self.credentials)
+            args += ["--users-file", str(users)]
+        # not _env: its STEREONAV_ZENOH_CONNECT would make the router link to itself
+        env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
+        env.update(STEREONAV_INSTANCE=ROUTER, STEREONAV_LOG_LEVEL=c.log_level,
+                   PYTHONUNBUFFERED="1")
+        return Child(ROUTER, args, env, stop_last=True)
 
     def service_child(self, name: str, module: str, **env: str) -> Child:
         """`python -m module` as child `name`, with this system's environment and `env`."""
@@ -262,7 +287,8 @@ class LocalSystem:
     def _spec(self, child: Child) -> ChildSpec:
         """`child` as the supervisor restarts it (`child.proc` is its current process)."""
         child.supervised = True
-        return ChildSpec(child.name, lambda: self._popen(child), tail=lambda: self.tail(child))
+        return ChildSpec(child.name, lambda: self._popen(child), tail=lambda: self.tail(child),
+                         stop_last=child.stop_last)
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -271,8 +297,11 @@ class LocalSystem:
         self.children = self.plan_children()
         self.supervisor = Supervisor([self._spec(c) for c in self.children],
                                      on_report=self._report)
-        self.start_router()  # first: a service whose session finds no router exits
-        if self.children and self.children[0].name == "viz":  # recording from the first message
+        names = {c.name for c in self.children}
+        if ROUTER in names:  # first: a service whose session finds no router exits
+            self.supervisor.start_all(only=[ROUTER])
+            self.wait_token(ROUTER, ready_timeout_s)
+        if "viz" in names:  # recording from the first message
             self.supervisor.start_all(only=["viz"])
             self.wait_token("viz", ready_timeout_s)
         self.supervisor.start_all()
@@ -289,32 +318,17 @@ class LocalSystem:
     def _report(name: str, message: str) -> None:
         print(f"stereonav: {message}", file=sys.stderr, flush=True)
 
-    def start_router(self) -> None:
-        if self.config.zenoh_connect:
-            return  # the services join a router of their own
-        if not self.credentials:
-            self.router = start_router(self.config.zenoh_listen)
-            return
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        users = acl.write_users_file(self.log_dir / "zenoh-users", self.credentials)
-        self.router = start_router(self.config.zenoh_listen, users_file=users,
-                                   access_control=acl.access_control())
-
-    def restart_router(self, down_s: float = 1.0) -> None:
-        """Close the router and start it again on the same endpoint (clients reconnect)."""
-        if self.router is not None:
-            self.router.close()
-        time.sleep(down_s)  # a real outage: the clients must notice and retry
-        self.start_router()
+    def start_router(self, timeout_s: float = 60.0) -> None:
+        """The embedded router alone, unsupervised, once it serves (`stereonav replay`)."""
+        self.children.append(self.spawn(self.router_child()))
+        self.wait_token(ROUTER, timeout_s)
 
     def wait_workers(self, timeout_s: float) -> None:
         """Until every worker of this launcher has its liveliness token on the bus."""
-        from shared.bus.session import BusSettings
 
         want = {keys.recognition_alive(w) for w in self.worker_ids()}
         deadline = time.monotonic() + timeout_s
-        settings = BusSettings(mode="client", connect=(self.config.bus_endpoint,),
-                               connect_timeout_s=min(timeout_s, 30.0))
+        settings = self.bus_settings(connect_timeout_s=min(timeout_s, 30.0))
         seen: set[str] = set()
 
         def on_token(sample) -> None:
@@ -337,20 +351,29 @@ class LocalSystem:
                 sub.undeclare()
 
     def wait_token(self, service: str, timeout_s: float) -> None:
-        """Wait until `service` declared its readiness token (LaunchError if it died)."""
-        from shared.bus import keys
-
-        assert self.router is not None
+        """Wait until `service` declared its readiness token (LaunchError if it died); the
+        router's own token says it serves, so a session to it may have to wait for it."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self.raise_if_dead(f"before {service} was ready")
-            if self.supervisor is not None and self._loop is None:
-                self.supervisor.poll()  # the loop thread is not running yet
-            replies = self.router.session.liveliness().get(keys.service_alive_all(service),
-                                                           timeout=0.5)
-            if any(r.ok is not None for r in replies):
-                return
-            time.sleep(0.1)
+        session = None
+        try:
+            while time.monotonic() < deadline:
+                self.raise_if_dead(f"before {service} was ready")
+                if self.supervisor is not None and self._loop is None:
+                    self.supervisor.poll()  # the loop thread is not running yet
+                if session is None:
+                    try:
+                        session = open_session(self.bus_settings(connect_timeout_s=0.5))
+                    except BusUnavailableError:
+                        time.sleep(0.1)  # the router is not listening yet
+                        continue
+                replies = session.liveliness().get(keys.service_alive_all(service),
+                                                   timeout=0.5)
+                if any(r.ok is not None for r in replies):
+                    return
+                time.sleep(0.1)
+        finally:
+            if session is not None:
+                session.close()
         raise LaunchError(f"{service} not ready after {timeout_s:.0f} s")
 
     def dead_children(self) -> list[Child]:
@@ -426,25 +449,14 @@ class LocalSystem:
             self._loop = None
         codes = self.supervisor.stop(self.grace_s) if self.supervisor is not None else {}
         codes.update(self._stop_unsupervised())
-        if self.router is not None:
-            self.router.close()
-            self.router = None
         return codes
 
     def _stop_unsupervised(self) -> dict[str, int | None]:
         """SIGTERM, then SIGKILL after grace_s, the children `spawn` started."""
         own = [c for c in self.children if not c.supervised and c.proc is not None]
-        live = [c for c in own if c.proc.poll() is None]
-        for c in live:
-            c.proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + self.grace_s
-        for c in live:
-            try:
-                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.warning("%s did not stop within %.0f s: killing it", c.name, self.grace_s)
-                c.proc.kill()
-                c.proc.wait()
+        for last in (False, True):  # the router after the services that talk through it
+            terminate([(c.name, c.proc) for c in own
+                       if c.stop_last == last and c.proc.poll() is None], self.grace_s)
         return {c.name: c.proc.returncode for c in own}
 
     def __enter__(self) -> LocalSystem:

@@ -157,7 +157,7 @@ def _system_config(args: argparse.Namespace):
 
 
 def _start_system(args: argparse.Namespace):
-    from services.cli.launcher import LocalSystem, prepare_map
+    from services.cli.launcher import ROUTER, LocalSystem, prepare_map
 
     config = _system_config(args)
     if config.record_path and Path(config.record_path).exists():
@@ -169,7 +169,7 @@ def _start_system(args: argparse.Namespace):
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s stereonav %(levelname)s: %(message)s")
     system = LocalSystem(config, n_nodes)
-    kids = len(system.plan_children())
+    kids = sum(c.name != ROUTER for c in system.plan_children())  # the router is named apart
     bus = (f"joining the zenoh router at {config.zenoh_connect}" if config.zenoh_connect else
            f"starting a {'secure ' if config.secure_bus else ''}zenoh router on "
            f"{config.zenoh_listen}")

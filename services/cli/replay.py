@@ -33,8 +33,7 @@ def run_replay(path: Path, *, speed: float, config: SystemConfig, gateway: bool,
             system.children.append(system.spawn(system.service_child(
                 "gateway", "services.gateway", STEREONAV_HTTP_PORT=str(config.port),
                 STEREONAV_INSTANCE="gateway")))
-        assert system.router is not None
-        with open_session(system.router.client_settings()) as session:
+        with open_session(system.bus_settings()) as session:
             replay = Replay(session, path, speed=speed)
             replies = replay.serve_replies()
             print(f"replaying {n} bus messages of {path} at ×{speed:g} "

@@ -69,7 +69,7 @@ def throughput(map_path: Path, scene: np.ndarray, workers: int, rounds: int,
     config = SystemConfig(workers=workers, port=free_tcp_port(),
                           zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}", map_path=str(map_path),
                           log_dir=scratch, state_dir=scratch / "state")
-    with LocalSystem(config, 4) as system, open_session(system.router.client_settings()) as s:
+    with LocalSystem(config, 4) as system, open_session(system.bus_settings()) as s:
         pool = WorkerPool(s)
         pool.wait_for_workers(workers, timeout_s=30)
         angles = (-1.0, 0.0, 1.0)

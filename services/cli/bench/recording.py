@@ -102,7 +102,7 @@ def system_arms(map_path: Path, pairs: int, workers: int, rec_dir: Path) -> dict
                           log_dir=rec_dir / "logs", log_level="WARNING", start_nodes=[0],
                           state_dir=rec_dir / "state")
     runs: dict[str, list[dict]] = {"without": [], "with": []}
-    with LocalSystem(config, 4) as system, open_session(system.router.client_settings()) as s:
+    with LocalSystem(config, 4) as system, open_session(system.bus_settings()) as s:
         watch = _Watch(s)
         target = 1
         mission(s, watch, target, 300.0)  # warm-up: every worker builds its databases
