@@ -67,12 +67,10 @@ def _median_ms(xs: list[float]) -> float:
     return 1000.0 * statistics.median(xs) if xs else float("nan")
 
 
-def in_process(tmap, world, steps: int, warmup: int) -> dict[str, float]:
-    node = tmap.node(1)
-    robot = SimulatedRobot(world, tmap.node(0).true_pose, perturbation_profile("paper"),
-                           np.random.default_rng(0))
-    nav = LocalNavigator()
-    nav.begin(node, 0)
+def _time_steps(robot, nav, steps: int, warmup: int) -> dict[str, float]:
+    """Median ms of each part of a control step (capture, navigator step, command, all),
+    over ``steps`` steps after ``warmup``; ``robot``: a simulated robot or the bus's sensor
+    and base (``capture()`` and ``command(vx, vy, omega)``)."""
     parts: dict[str, list[float]] = {"capture": [], "step": [], "cmd": [], "total": []}
     for k in range(steps):
         t0 = time.perf_counter()
@@ -87,6 +85,23 @@ def in_process(tmap, world, steps: int, warmup: int) -> dict[str, float]:
                              ("total", t3 - t0)):
                 parts[name].append(dt)
     return {name: _median_ms(v) for name, v in parts.items()}
+
+
+class _BusRobot:
+    """The robot over the bus, as `_time_steps` drives it: its sensor and its base."""
+
+    def __init__(self, session, robot_id: str) -> None:
+        self.capture = BusSensor(session, robot_id).capture
+        self.command = BusBase(session, robot_id).command
+
+
+def in_process(tmap, world, steps: int, warmup: int) -> dict[str, float]:
+    node = tmap.node(1)
+    robot = SimulatedRobot(world, tmap.node(0).true_pose, perturbation_profile("paper"),
+                           np.random.default_rng(0))
+    nav = LocalNavigator()
+    nav.begin(node, 0)
+    return _time_steps(robot, nav, steps, warmup)
 
 
 @contextmanager
@@ -143,25 +158,11 @@ def over_the_bus(map_path: Path, steps: int, warmup: int, workers: int,
 
 def _drive(session, steps: int, warmup: int, workers: int) -> dict[str, float]:
     tmap = fetch_map(session)
-    sensor, base = BusSensor(session, ROBOT), BusBase(session, ROBOT)
     with WorkerPool(session, grace_s=30.0) as pool:
         pool.wait_for_workers(workers, timeout_s=60.0)
         nav = PoolLocalNavigator(pool, planner_model_fetcher(session), job_timeout_s=60.0)
         nav.begin(tmap.node(1), 0)
-        parts: dict[str, list[float]] = {"capture": [], "step": [], "cmd": [], "total": []}
-        for k in range(steps):
-            t0 = time.perf_counter()
-            scene = sensor.capture()
-            t1 = time.perf_counter()
-            out = nav.step(scene)
-            t2 = time.perf_counter()
-            base.command(out.vx_mps, out.vy_mps, out.omega_radps)
-            t3 = time.perf_counter()
-            if k >= warmup:
-                for name, dt in (("capture", t1 - t0), ("step", t2 - t1), ("cmd", t3 - t2),
-                                 ("total", t3 - t0)):
-                    parts[name].append(dt)
-        result = {name: _median_ms(v) for name, v in parts.items()}
+        result = _time_steps(_BusRobot(session, ROBOT), nav, steps, warmup)
         # steps whose predicted best angle was not the best: one more job each (plan_step)
         result["prediction_missed"] = float(nav.counters.queries.get("job_again", 0))
         result["steps"] = float(steps)
