@@ -120,14 +120,18 @@ PLANNER_NODE_ALL = f"{ROOT}/planner/node/*"
 """The planner's queryable for every node."""
 
 
+def _parse_indices(key: str, kind: str, count: int) -> tuple[int, ...]:
+    """The ``count`` decimal chunks after ``ROOT/planner/<kind>/`` in ``key``."""
+    parts = key.split("/")
+    if len(parts) != 3 + count or parts[:3] != [ROOT, "planner", kind] or not all(
+            p.isascii() and p.isdigit() for p in parts[3:]):
+        raise InvalidIdError(f"not a planner {kind} key: {key!r}")
+    return tuple(int(p) for p in parts[3:])
+
+
 def parse_planner_node(key: str) -> int:
     """Inverse of :func:`planner_node`."""
-    parts = key.split("/")
-    if len(parts) != 4 or parts[:3] != [ROOT, "planner", "node"]:
-        raise InvalidIdError(f"not a planner node key: {key!r}")
-    if not (parts[3].isascii() and parts[3].isdigit()):
-        raise InvalidIdError(f"not a planner node key: {key!r}")
-    return int(parts[3])
+    return _parse_indices(key, "node", 1)[0]
 
 
 def planner_model(node_id: int, view: int) -> str:
@@ -137,13 +141,8 @@ def planner_model(node_id: int, view: int) -> str:
 
 def parse_planner_model(key: str) -> tuple[int, int]:
     """Inverse of :func:`planner_model`: ``(node_id, view)``."""
-    parts = key.split("/")
-    if len(parts) != 5 or parts[:3] != [ROOT, "planner", "model"]:
-        raise InvalidIdError(f"not a planner model key: {key!r}")
-    node, view = parts[3], parts[4]
-    if not (node.isascii() and node.isdigit() and view.isascii() and view.isdigit()):
-        raise InvalidIdError(f"not a planner model key: {key!r}")
-    return int(node), int(view)
+    node, view = _parse_indices(key, "model", 2)
+    return node, view
 
 
 # --- controller (missions) ------------------------------------------------------------------
