@@ -81,16 +81,25 @@ def test_a_goal_whose_base_does_not_come_back_fails_controller_restarted(
     system.robot.token = declare_service_token(system.robot_session, "base", ROBOT)
 
 
+def _stop_and_move_anchor(system: System, tmp_path: Path, **changes) -> RobotAnchor:
+    """Stop the controller and change the robot's anchor in its store; the anchor it had."""
+    system.ctl.stop()
+    store = open_store(tmp_path / "state" / "goals.sqlite3")
+    try:
+        anchor = store.anchor(ROBOT)
+        assert anchor is not None
+        store.set_anchor(ROBOT, replace(anchor, **changes))
+    finally:
+        store.close()
+    return anchor
+
+
 def test_a_goal_whose_robot_stood_on_another_map_fails_controller_restarted(
     system: System, tmp_path: Path,
 ) -> None:
     first, second = _active_and_queued(system)
-    system.ctl.stop()
-    store = open_store(tmp_path / "state" / "goals.sqlite3")
-    anchor = store.anchor(ROBOT)
-    assert anchor is not None and anchor.node == 0
-    store.set_anchor(ROBOT, replace(anchor, map_fingerprint="another-map"))
-    store.close()
+    anchor = _stop_and_move_anchor(system, tmp_path, map_fingerprint="another-map")
+    assert anchor.node == 0
     system.script.scale = 1.0
     system.start_controller(FAST)
     failed = system.status.wait(first, "failed")
@@ -104,12 +113,8 @@ def test_a_goal_whose_robot_is_out_of_sight_of_its_anchor_fails_controller_resta
     system: System, tmp_path: Path,
 ) -> None:
     first, second = _active_and_queued(system)
-    system.ctl.stop()
-    store = open_store(tmp_path / "state" / "goals.sqlite3")
-    anchor = store.anchor(ROBOT)
     node2 = MAP.node(2).pose  # 1.9 m from the robot, but no line of sight from node 0
-    store.set_anchor(ROBOT, replace(anchor, node=2, view=0, odometry=node2))
-    store.close()
+    _stop_and_move_anchor(system, tmp_path, node=2, view=0, odometry=node2)
     system.script.scale, system.script.last_job = 1.0, None  # the odometry: near node 0
     n_cmds = len(system.script.commands)
     system.start_controller(FAST)
