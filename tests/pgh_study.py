@@ -14,24 +14,19 @@ Run: ``.venv/bin/python -m tests.pgh_study`` (prints a table); the slow test in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from services.cli.bench.pgh import indoor_like_lines
 from shared.pgh import bhattacharyya_from_sqrt, pairwise_histograms, sqrt_histograms
+from shared.recognition.model_database import PGHParams
+
+Setting = PGHParams  #: a setting of the study is the recognition's PGH settings
 
 
-@dataclass(frozen=True)
-class Setting:
-    angle_bins: int = 16
-    dist_bins: int = 32
-    d_max_px: float = 150.0
-    blur: tuple[float, float] | None = None
-
-    def label(self) -> str:
-        b = "" if self.blur is None else f" blur{self.blur}"
-        return f"{self.angle_bins}x{self.dist_bins} d{self.d_max_px:.0f}{b}"
+def label(setting: PGHParams) -> str:
+    b = "" if setting.blur is None else f" blur{setting.blur}"
+    return f"{setting.angle_bins}x{setting.dist_bins} d{setting.d_max_px:.0f}{b}"
 
 
 SETTINGS = (
@@ -97,7 +92,7 @@ def run_study(
             collinear = with_collinear_partners(model, rng)
             jitter = collinear + rng.normal(0, 1e-9, collinear.shape)
             figs["jit"].append(_scores(sq(collinear), sq(jitter))[0])
-        row: dict[str, float | str] = {"setting": setting.label()}
+        row: dict[str, float | str] = {"setting": label(setting)}
         for k, v in figs.items():
             row[k] = float(np.mean(v))
             row[k + "_std"] = float(np.std(v))
