@@ -66,21 +66,14 @@ def reply_error(query: zenoh.Query, code: str, message: str) -> None:
         log.warning("could not send an error reply: %s", e)
 
 
-def decode_or_reject(
-    payload: bytes | None,
-    expected: type[_M] | None,
-    *,
-    key: str,
-    counters: MessageCounters,
-    query: zenoh.Query | None = None,
-    max_bytes: int = MAX_PAYLOAD_BYTES,
-) -> _M | None:
+def decode_or_reject(payload: bytes | None, expected: type[_M] | None, **options: Any
+                     ) -> _M | None:
     """The decoded message, or None after logging, counting and (for a query) answering
     ``ErrorReply(bad_request)``. ``expected=None``: the key takes no payload (None is then
-    returned either way: use ``counters`` or :func:`accept_payload` to tell).
+    returned either way: use ``counters`` or :func:`accept_payload` to tell). ``options``:
+    those of :func:`accept_payload` (``key`` and ``counters`` are required).
     """
-    return accept_payload(payload, expected, key=key, counters=counters, query=query,
-                          max_bytes=max_bytes)[1]
+    return accept_payload(payload, expected, **options)[1]
 
 
 def accept_payload(
@@ -92,7 +85,8 @@ def accept_payload(
     query: zenoh.Query | None = None,
     max_bytes: int = MAX_PAYLOAD_BYTES,
 ) -> tuple[bool, _M | None]:
-    """``(accepted, message)``: like :func:`decode_or_reject`, with the verdict apart."""
+    """``(accepted, message)``: the verdict on ``payload`` (see :func:`decode_or_reject`) and
+    the message, decoded as ``expected`` (at most ``max_bytes``) on ``key``."""
     try:
         if expected is None:
             if payload:
