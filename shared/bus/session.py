@@ -11,9 +11,9 @@
   STEREONAV_ZENOH_PASSWORD           its password (``shared.bus.acl``: the roles and their keys)
 
 and ``open_session(settings)`` returns a ``zenoh.Session`` to use in a ``with`` block (a process
-that exits with an open session holding callbacks can hang). ``start_router`` runs an embedded
-Zenoh router in this process for the launcher and the tests; tests use loopback endpoints only
-and keep multicast scouting off. A router given a users file refuses sessions without a
+that exits with an open session holding callbacks can hang). ``start_router`` runs a Zenoh
+router in this process (the router service's, and the tests'); tests use loopback endpoints
+only and keep multicast scouting off. A router given a users file refuses sessions without a
 matching user and password, and applies the access control ``shared.bus.acl`` derives.
 """
 
