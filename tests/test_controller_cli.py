@@ -56,6 +56,8 @@ def test_up_passes_reset_state_and_the_state_dir_to_its_children(tmp_path: Path)
     kids = LocalSystem(config, 4).plan_children()
     controller = next(k for k in kids if k.name == "controller")
     assert controller.args[-2:] == ["services.controller", "--reset-state"]
-    assert {k.env["STEREONAV_STATE_DIR"] for k in kids} == {str(tmp_path / "st")}
+    # every service; the router keeps no state
+    assert {k.env["STEREONAV_STATE_DIR"] for k in kids if k.name != "router"} == {
+        str(tmp_path / "st")}
     plain = LocalSystem(SystemConfig(state_dir=tmp_path), 4).plan_children()
     assert next(k for k in plain if k.name == "controller").args[-1] == "services.controller"

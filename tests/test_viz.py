@@ -379,11 +379,12 @@ def test_up_plans_the_viz_service_first_when_asked() -> None:
     assert "viz" not in [c.name for c in plain]
     kids = LocalSystem(SystemConfig(foxglove_port=8781, record_path="r.mcap"),
                        n_nodes=8).plan_children()
-    assert kids[0].name == "viz" and kids[0].args[-1] == "services.viz"
-    assert kids[0].env["STEREONAV_FOXGLOVE_PORT"] == "8781"
-    assert kids[0].env["STEREONAV_RECORD_PATH"] == str(Path("r.mcap").resolve())
+    # right after the router it records through, before every other service
+    assert [k.name for k in kids[:2]] == ["router", "viz"] and kids[1].args[-1] == "services.viz"
+    assert kids[1].env["STEREONAV_FOXGLOVE_PORT"] == "8781"
+    assert kids[1].env["STEREONAV_RECORD_PATH"] == str(Path("r.mcap").resolve())
     recorder_only = LocalSystem(SystemConfig(record_path="r.mcap"), n_nodes=8).plan_children()
-    assert recorder_only[0].env["STEREONAV_FOXGLOVE_PORT"] == "off"
+    assert recorder_only[1].env["STEREONAV_FOXGLOVE_PORT"] == "off"
 
 
 def test_stereonav_replay_command(recorded_mission, capsys) -> None:
