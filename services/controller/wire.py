@@ -10,7 +10,8 @@ _MESSAGE_LIMIT = 2000  # schemas.Text
 
 #: Goal fields that travel under their own name, and those GoalStatus names otherwise
 _SAME = ("goal_id", "robot_id", "target_node", "revision", "waypoints", "waypoint_index",
-         "current_node", "next_node", "nodes_remaining", "distance_remaining_m", "eta_s")
+         "current_node", "next_node", "nodes_remaining", "distance_remaining_m", "eta_s",
+         "recoveries")
 _RENAMED = {"created_at": "created_at_s", "updated_at": "updated_at_s", "path": "path_nodes"}
 
 
@@ -24,7 +25,6 @@ def goal_to_wire(goal: Goal) -> GoalStatus:
             GoalResidual(node=r.node, dx_cm=r.dx_cm, dy_cm=r.dy_cm, dtheta_deg=r.dtheta_deg)
             for r in goal.residuals
         ),
-        recoveries=goal.recoveries,
         blocked_edges=goal.blocked_edges,
         error=None
         if error is None
@@ -40,7 +40,6 @@ def goal_from_wire(msg: GoalStatus) -> Goal:
         **{g: getattr(msg, w) for g, w in _RENAMED.items()},
         state=GoalState(msg.state),
         residuals=tuple(Residual(r.node, r.dx_cm, r.dy_cm, r.dtheta_deg) for r in msg.residuals),
-        recoveries=msg.recoveries,
         blocked_edges=tuple((int(e[0]), int(e[1])) for e in msg.blocked_edges),
         error=None if error is None else GoalError(GoalErrorCode(error.code), error.message),
     )
