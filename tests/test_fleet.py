@@ -132,3 +132,17 @@ def test_router_and_fleet_settings_refuse_bad_values(capsys):
         LocalSystem(SystemConfig(workers=2, workers_only=True), n_nodes=0)
     with pytest.raises(ValueError, match="secure bus"):
         LocalSystem(SystemConfig(secure_bus=True, zenoh_connect="tcp/127.0.0.1:7447"), 4)
+
+
+def test_up_plans_its_router_first_unless_it_joins_one(tmp_path):
+    listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+    kids = LocalSystem(SystemConfig(zenoh_listen=listen, state_dir=tmp_path), 4).plan_children()
+    router_child = kids[0]
+    assert router_child.name == "router" and router_child.stop_last
+    assert router_child.args[-3:] == ["services.router", "--listen", listen]
+    assert "STEREONAV_ZENOH_CONNECT" not in router_child.env  # it would link to itself
+    assert all(k.env["STEREONAV_ZENOH_CONNECT"] == listen for k in kids[1:])
+    joined = LocalSystem(SystemConfig(zenoh_connect="tcp/10.0.0.1:7447", state_dir=tmp_path),
+                         4).plan_children()
+    assert "router" not in [k.name for k in joined]
+    assert all(k.env["STEREONAV_ZENOH_CONNECT"] == "tcp/10.0.0.1:7447" for k in joined)
