@@ -334,3 +334,32 @@ def test_waypoint_goals_are_stored_with_their_index_and_keyed_by_their_route(
     store = open_store(path)
     assert store.get(goal.goal_id) == moved
     store.close()
+
+
+def test_listeners_hear_changes_in_the_order_they_were_committed() -> None:
+    # A listener still busy with revision r while another thread commits r + 1: were the
+    # listeners called outside the lock, r + 1 would be heard (and published) before r, and an
+    # event stream would end on the older state.
+    import threading
+
+    store = GoalStore()
+    goal = store.submit("r1", 3)
+    store.activate("r1")
+    heard: list[int] = []
+    other: list[threading.Thread] = []
+
+    def listener(g) -> None:
+        if not other:
+            t = threading.Thread(target=store.update_feedback, args=(goal.goal_id,),
+                                 kwargs={"current_node": 1})
+            other.append(t)
+            t.start()
+            t.join(timeout=0.5)  # with the lock held, it cannot commit until we return
+        heard.append(g.revision)
+
+    store.subscribe(listener)
+    store.update_feedback(goal.goal_id, current_node=0)
+    other[0].join(timeout=5)
+    assert not other[0].is_alive()
+    assert len(heard) == 2 and heard == sorted(heard)
+    assert store.get(goal.goal_id).revision == heard[-1]

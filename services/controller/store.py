@@ -189,8 +189,13 @@ class GoalStore:
         return unsubscribe
 
     def _notify(self, goals: Iterable[Goal]) -> None:
-        with self._lock:
-            listeners = list(self._listeners)
+        """Tell the listeners of committed changes; called with the lock held, so that they
+        hear the changes in the order they were committed (two threads that each changed a
+        goal and then notified outside the lock could publish revision 5 after revision 6,
+        and an event stream would show the older state last). Listeners must be quick and
+        must not wait on another thread that needs the store (the controller's only puts a
+        Zenoh sample)."""
+        listeners = list(self._listeners)
         for goal in goals:
             for listener in listeners:
                 try:
@@ -292,7 +297,7 @@ class GoalStore:
                 if idempotency_key is not None:
                     idempotency.remember(db, idempotency_key, request, goal_id, now)
             self._changed.notify_all()
-        self._notify([goal])
+            self._notify([goal])
         return goal, True
 
     def activate(self, robot_id: str) -> Goal | None:
@@ -302,8 +307,8 @@ class GoalStore:
         """
         with self._lock:
             goal = self._activate_locked(robot_id)
-        if goal is not None:
-            self._notify([goal])
+            if goal is not None:
+                self._notify([goal])
         return goal
 
     def _activate_locked(self, robot_id: str) -> Goal | None:
@@ -334,8 +339,8 @@ class GoalStore:
             if active is not None:
                 return active
             goal = self._activate_locked(robot_id)
-        assert goal is not None
-        self._notify([goal])
+            assert goal is not None
+            self._notify([goal])
         return goal
 
     def update_feedback(
@@ -382,7 +387,7 @@ class GoalStore:
                 if anchor is not None:
                     self._set_anchor(goal.robot_id, anchor)
             self._changed.notify_all()
-        self._notify([goal])
+            self._notify([goal])
         return goal
 
     def succeed(self, goal_id: str) -> Goal:
@@ -422,7 +427,7 @@ class GoalStore:
                 if prune:
                     self._prune()
             self._changed.notify_all()
-        self._notify([goal])
+            self._notify([goal])
         return goal
 
     def _finish(self, goal_id: str, allowed: set[GoalState], action: str, state: GoalState,
