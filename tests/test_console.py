@@ -145,8 +145,7 @@ def test_dashboard_drives_a_mission_and_a_cancel(browser, system, http) -> None:
         assert page.locator("#banner").is_hidden()  # the stream stayed up throughout
         assert errors == []
         # the event stream saw the first goal's whole life, in order
-        # (the controller may announce `active` before `queued`: its store notifies after
-        # releasing its lock; the gateway forwards only revisions newer than the last)
+        # (the gateway forwards only revisions newer than the last it forwarded)
         life = stream.goal_events(goal_id)
         states = [g["state"] for g in life]
         assert states[-1] == "succeeded" and "active" in states

@@ -52,6 +52,31 @@ def test_hub_numbers_events_and_replays_what_a_client_missed() -> None:
         loop.close()
 
 
+def test_hub_queues_events_in_id_order_when_producers_race() -> None:
+    # The bus's goal callback and the robot poller publish from two threads: a producer
+    # still fanning out event n while another numbers n + 1 must not get n + 1 queued first.
+    loop = asyncio.new_event_loop()
+    try:
+        hub = EventHub(first_id=1)
+        sub = hub.subscribe(loop)
+        push, racer = sub._push, []
+
+        def push_slowly(event) -> None:
+            if not racer:
+                racer.append(threading.Thread(target=hub.publish, args=("robot", "{}")))
+                racer[0].start()
+                racer[0].join(timeout=0.5)  # it cannot queue before we do
+            push(event)
+
+        sub._push = push_slowly
+        hub.publish("goal", "{}")
+        racer[0].join(timeout=5)
+        assert not racer[0].is_alive()
+        assert [e.id for e in drain(loop, sub)] == [1, 2]
+    finally:
+        loop.close()
+
+
 @pytest.mark.parametrize("last_id, reason", [(50, "older"), (93, "older"), (9999, "not from")])
 def test_hub_says_resync_when_it_cannot_replay(last_id: int, reason: str) -> None:
     loop = asyncio.new_event_loop()

@@ -134,17 +134,22 @@ class EventHub:
             return self._idle.wait_for(lambda: bool(self._subs), timeout_s)
 
     def publish(self, kind: str, data: str) -> Event:
-        """Number, keep and fan out one event; never blocks on a client."""
+        """Number, keep and fan out one event; never blocks on a client.
+
+        The fan-out happens under the hub's lock (a push only appends to a deque): numbered
+        under the lock but pushed after it, two producer threads (the bus's goal callback and
+        the robot poller) could queue event n + 1 before n, and a client would see ids go
+        backwards."""
         with self._lock:
             event = Event(self._next_id, kind, data)
             self._next_id += 1
             self._buffer.append(event)
-            subs = list(self._subs)
             self.published += 1
-        for sub in subs:
-            sub._push(event)
-            if sub.overflowed:
-                self._drop(sub)
+            for sub in self._subs:
+                sub._push(event)
+            slow = [sub for sub in self._subs if sub.overflowed]
+        for sub in slow:
+            self._drop(sub)
         return event
 
     def _drop(self, sub: Subscription) -> None:
