@@ -80,21 +80,47 @@ def test_goal_round_trips_through_the_wire_message() -> None:
     assert back == goal
 
 
-def test_realtime_base_paces_commands_at_the_control_period() -> None:
-    from services.controller.adapters import BusBase
+class SteppedClock:
+    """Stands in for the adapters' `time`: it moves only when slept on, so the pacing is
+    read off exactly (a wall-clock gap between stamps also holds the scheduler's jitter)."""
+
+    def __init__(self) -> None:
+        self.t_s, self.slept_s = 1000.0, []
+
+    def monotonic(self) -> float:
+        return self.t_s
+
+    time = monotonic
+
+    def perf_counter(self) -> float:
+        return self.t_s
+
+    def sleep(self, dt_s: float) -> None:
+        self.slept_s.append(dt_s)
+        self.t_s += dt_s
+
+
+def test_realtime_base_paces_commands_at_the_control_period(monkeypatch) -> None:
+    from services.controller import adapters
 
     script = Script()
+    clock = SteppedClock()
     with start_router() as router, open_session(router.client_settings()) as session:
         robot = ScriptedRobot(session, script)
         try:
-            base = BusBase(session, ROBOT, realtime=True, period_s=0.1)
+            monkeypatch.setattr(adapters, "time", clock)
+            base = adapters.BusBase(session, ROBOT, realtime=True, period_s=0.1)
             for k in range(4):
                 base.command(0.1 * k, 0.0, 0.0)
+                if k == 1:
+                    clock.t_s += 0.25  # a late caller: the next slot is not caught up
         finally:
+            monkeypatch.undo()
             robot.close()
-    stamps = [c.stamp_s for c in script.commands]  # wall clock at sending
+    stamps = [c.stamp_s for c in script.commands]  # the clock at sending
     assert [c.vx_mps for c in script.commands] == pytest.approx([0.0, 0.1, 0.2, 0.3])
-    assert min(np.diff(stamps)) >= 0.1 - 2e-3
+    assert np.diff(stamps) == pytest.approx([0.1, 0.25, 0.1])
+    assert clock.slept_s == pytest.approx([0.1, 0.1])  # waited for the slot, not after lateness
     assert base.compass_rad() == pytest.approx(0.0)
 
 
