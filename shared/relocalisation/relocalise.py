@@ -1,0 +1,337 @@
+"""Relocalisation of a robot whose place is unknown (DESIGN §8; issue 10 "the kidnapped robot").
+
+1. **Turn and capture** (:func:`capture_turn`): the robot turns on the spot by compass in
+   `views` steps (24 of 15°: DESIGN §8 measured recall@5 0.80 → 0.95 against 12 of 30°) and
+   captures a scene at each, keeping the compass heading of each.
+2. **Shortlist** (:mod:`shared.relocalisation.shortlist`): every model of the map ranked by
+   tf-idf over bags of PGH words; the nodes by voting over the views with one view offset.
+3. **Confirm** (:func:`confirm_jobs`, :func:`decide`): the best `shortlist` nodes (5) with the
+   full recognition (paper §3.2, ``run_job``) on every model of theirs with at least
+   `min_model_lines` lines, each against the turn's view that looked the same way. "Some view
+   trusted" is no evidence on its own (DESIGN §8: 14 % of jobs against far-away nodes came back
+   trusted), so a candidate scores the sum of its trusted views' margins over the trust
+   threshold; the robot's position is estimated from the trusted views' scales (the robot is
+   ``depth · (1 − 1/scale)`` ahead of the node along each view direction, least squares), and
+   the answer is the node nearest that estimate. Below `lost_margin` the answer is **lost**:
+   never a guessed node.
+4. **Approach** (:func:`approach`): turn to the chosen view of the answer, drive open loop to
+   the approach standoff from the estimated position, and servo onto the node with the
+   visual loops (:func:`shared.navigation.servo_to`).
+
+Pure but for the ports: the confirmation runs through a callable (in process:
+:class:`InProcessConfirmer`; the controller sends the jobs to its worker pool).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shared.camera import StereoRig
+from shared.geometry import Pose2D
+from shared.local_navigation import DatabaseCache
+from shared.navigation import (
+    Base,
+    LocalNavigator,
+    MissionEvents,
+    NavigationParams,
+    NodeApproach,
+    Sensor,
+    dead_reckon,
+    servo_to,
+    turn_to,
+)
+from shared.recognition import (
+    DatabaseParams,
+    PGHParams,
+    RecognitionParams,
+    RecognitionResult,
+    build_model_database,
+    run_job,
+)
+from shared.relocalisation.shortlist import (
+    ModelIndex,
+    NodeScore,
+    matching_views,
+    rank_nodes,
+    scene_vectors,
+    similarities,
+)
+from shared.topomap import Node, TopologicalMap
+
+
+@dataclass(frozen=True)
+class RelocalisationParams:
+    """DESIGN §8's recipe, in numbers."""
+
+    #: views of the turn on the spot (24: every 15°)
+    views: int = 24
+    #: nodes of the shortlist confirmed with the full recognition
+    shortlist: int = 5
+    #: view offsets (in turn steps) the shortlist searches: the compass error and the map's
+    #: heading drift are a few degrees, under half a step
+    offsets: tuple[int, ...] = (-1, 0, 1)
+    #: models with fewer lines are neither voted with nor confirmed
+    min_model_lines: int = 25
+    #: models confirmed per candidate: those the shortlist scored best (a database build and
+    #: a job each, ~0.1 s on an idle core)
+    confirm_views: int = 6
+    #: the best candidate's summed trust margins below this: lost
+    lost_margin: float = 0.6
+    #: the scale range searched by the confirming jobs: a robot within ~1.2 m of a node
+    #: (scale = scene size / model size)
+    scale_range: tuple[float, float] = (0.6, 1.7)
+    max_scene_lines: int = 300
+
+
+@dataclass(frozen=True)
+class TurnViews:
+    """The turn's scenes (V lines arrays (K, 4) px) and the compass heading of each (V,)."""
+
+    headings_rad: np.ndarray
+    scenes_px: tuple[np.ndarray, ...]
+
+
+def capture_turn(sensor: Sensor, base: Base, params: RelocalisationParams | None = None,
+                 nav_params: NavigationParams | None = None) -> TurnViews:
+    """Turn on the spot by compass through `params.views` even steps from the heading the
+    robot has, capturing a scene after each turn (the first where it stands)."""
+    params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
+    start = base.compass_rad()
+    step = math.tau / params.views
+    headings, scenes = [], []
+    for k in range(params.views):
+        if k:
+            turn_to(base, start + k * step, nav_params)
+        headings.append(base.compass_rad())
+        scenes.append(np.asarray(sensor.capture(), dtype=np.float64).reshape(-1, 4))
+    return TurnViews(np.array(headings), tuple(scenes))
+
+
+def shortlist(turn: TurnViews, index: ModelIndex, pgh: PGHParams,
+              params: RelocalisationParams) -> tuple[list[NodeScore], np.ndarray]:
+    """The `params.shortlist` best nodes of the tf-idf ranking (DESIGN §8), and the
+    similarities (V, M) of every view against every model."""
+    sims = similarities(scene_vectors(turn.scenes_px, index, pgh, params.max_scene_lines), index)
+    return rank_nodes(sims, turn.headings_rad, index, offsets=params.offsets,
+                      min_model_lines=params.min_model_lines)[:params.shortlist], sims
+
+
+@dataclass(frozen=True)
+class ConfirmJob:
+    """One confirming recognition: the turn's view `scene` against model (node, view)."""
+
+    node: int
+    view: int
+    scene: int
+
+
+def confirm_jobs(candidates: Sequence[NodeScore], turn: TurnViews, index: ModelIndex,
+                 params: RelocalisationParams, sims: np.ndarray | None = None) -> list[ConfirmJob]:
+    """The models with enough lines of the candidate nodes, each against the turn's view that
+    looked its way (shifted by the candidate's view offset): the `confirm_views` of each node
+    that scored best in the shortlist (`sims` (V, M); all of them without)."""
+    v = len(turn.headings_rad)
+    match = matching_views(turn.headings_rad, index.directions_rad)
+    jobs = []
+    for c in candidates:
+        rows = [m for m in np.flatnonzero(index.node_ids == c.node)
+                if index.n_lines[m] >= params.min_model_lines]
+        scene = {m: int((match[m] + c.offset) % v) for m in rows}
+        if sims is not None:
+            rows = sorted(rows, key=lambda m: -sims[scene[m], m])[:params.confirm_views]
+        jobs += [ConfirmJob(c.node, int(index.views[m]), scene[m]) for m in sorted(rows)]
+    return jobs
+
+
+Confirm = Callable[[TurnViews, Sequence[ConfirmJob]], Sequence[RecognitionResult]]
+"""Runs the confirming jobs (in process or on a worker pool), one result per job, in order."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A confirmed candidate: its shortlist score, summed trust margins and trusted views."""
+
+    node: int
+    shortlist_score: float
+    margin_sum: float
+    trusted_views: tuple[int, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"node": self.node, "shortlist_score": round(self.shortlist_score, 4),
+                "margin_sum": round(self.margin_sum, 4), "trusted_views": list(self.trusted_views)}
+
+
+@dataclass(frozen=True)
+class Localisation:
+    """Where relocalisation put the robot: `node` and the `view` to approach it on with
+    `confidence` ∈ [0, 1]; or `lost` (node and view None) with the reason in `message`.
+    `position_m` is the estimated robot position in the map's frame; `candidates` the
+    confirmed shortlist, best first."""
+
+    node: int | None
+    view: int | None
+    confidence: float
+    lost: bool
+    position_m: tuple[float, float] | None = None
+    candidates: tuple[Candidate, ...] = ()
+    message: str = ""
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"node": self.node, "view": self.view, "confidence": round(self.confidence, 4),
+                "lost": self.lost,
+                "position_m": None if self.position_m is None else
+                [round(v, 4) for v in self.position_m],
+                "candidates": [c.as_dict() for c in self.candidates], "message": self.message}
+
+
+def trust_margin(result: RecognitionResult, recognition: RecognitionParams) -> float:
+    """A trusted job's margin over the trust threshold (0 for an untrusted one)."""
+    if not result.trusted:
+        return 0.0
+    return max(0.0, result.margin - recognition.min_margin)
+
+
+def estimate_offset_m(directions_rad: np.ndarray, forward_m: np.ndarray,
+                      weights: np.ndarray) -> np.ndarray:
+    """The robot's offset (2,) from a node, from how far ahead of it (`forward_m`) each view
+    (direction `directions_rad`) puts the robot: weighted least squares, the minimum-norm
+    solution when the views span one direction only."""
+    a = np.stack([np.cos(directions_rad), np.sin(directions_rad)], axis=1)
+    w = np.sqrt(np.maximum(weights, 0.0))
+    sol, *_ = np.linalg.lstsq(a * w[:, None], forward_m * w, rcond=1e-3)
+    return sol
+
+
+def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeScore],
+           jobs: Sequence[ConfirmJob], results: Sequence[RecognitionResult],
+           params: RelocalisationParams, recognition: RecognitionParams | None = None,
+           nav_params: NavigationParams | None = None) -> Localisation:
+    """The answer from the confirming jobs' results (see the module's step 3)."""
+    recognition, nav_params = recognition or RecognitionParams(), nav_params or NavigationParams()
+    by_node: dict[int, list[tuple[ConfirmJob, RecognitionResult]]] = {}
+    for job, res in zip(jobs, results, strict=True):
+        by_node.setdefault(job.node, []).append((job, res))
+    confirmed = []
+    for c in candidates:
+        pairs = by_node.get(c.node, [])
+        trusted = [(j, r) for j, r in pairs if trust_margin(r, recognition) > 0]
+        confirmed.append(Candidate(c.node, c.score,
+                                   float(sum(trust_margin(r, recognition) for _, r in trusted)),
+                                   tuple(j.view for j, _ in trusted)))
+    confirmed.sort(key=lambda c: (-c.margin_sum, -c.shortlist_score))
+    if not confirmed or confirmed[0].margin_sum < params.lost_margin:
+        best = confirmed[0].margin_sum if confirmed else 0.0
+        return Localisation(None, None, _confidence(best, params), True, None, tuple(confirmed),
+                            f"lost: the best candidate's summed trust margin {best:.2f} is "
+                            f"below {params.lost_margin:g}")
+    win = confirmed[0]
+    node = tmap.node(win.node)
+    pairs = [(j, r) for j, r in by_node[win.node] if trust_margin(r, recognition) > 0]
+    m_rows = [index.row(win.node, j.view) for j, _ in pairs]
+    forward = np.array([index.depth_m[m] * (1.0 - 1.0 / r.scale) for m, (_, r) in
+                        zip(m_rows, pairs, strict=True)])
+    offset = estimate_offset_m(index.directions_rad[m_rows], forward,
+                               np.array([trust_margin(r, recognition) for _, r in pairs]))
+    position = np.array([node.pose.x_m, node.pose.y_m]) + offset
+    answer = tmap.node(nearest_node_id(tmap, position))
+    best_view_dir = node.view_direction_rad(max(pairs, key=lambda p: p[1].margin)[0].view)
+    view = approach_view(answer, position, best_view_dir, index, nav_params)
+    return Localisation(answer.id, view, _confidence(win.margin_sum, params), False,
+                        (float(position[0]), float(position[1])), tuple(confirmed),
+                        f"node {answer.id} (candidate {win.node}, summed trust margin "
+                        f"{win.margin_sum:.2f})")
+
+
+def _confidence(margin_sum: float, params: RelocalisationParams) -> float:
+    """Summed margin → [0, 1], 0.5 at the lost threshold."""
+    return float(np.clip(margin_sum / (2.0 * params.lost_margin), 0.0, 1.0))
+
+
+def nearest_node_id(tmap: TopologicalMap, xy_m: np.ndarray) -> int:
+    xy = np.array([[n.pose.x_m, n.pose.y_m] for n in tmap.nodes])
+    return int(tmap.nodes[int(np.argmin(np.hypot(*(xy - np.asarray(xy_m)).T)))].id)
+
+
+def approach_view(node: Node, position_m: np.ndarray, fallback_rad: float, index: ModelIndex,
+                  nav_params: NavigationParams) -> int:
+    """The model of `node` to approach it on: best aligned with the way from the estimated
+    position to the node (the robot comes from behind it, as between nodes), or with
+    `fallback_rad` when the robot is about on it; among the models rich and deep enough to
+    servo on (`NavigationParams.min_model_segments`, `min_model_depth_m`)."""
+    d = np.array([node.pose.x_m, node.pose.y_m]) - np.asarray(position_m)
+    standoff = nav_params.approach_standoff_m or 0.0
+    direction = math.atan2(d[1], d[0]) if np.hypot(*d) > max(standoff, 0.15) else fallback_rad
+    rows = np.flatnonzero(index.node_ids == node.id)
+    ok = [m for m in rows if index.n_lines[m] >= nav_params.min_model_segments
+          and index.depth_m[m] >= nav_params.min_model_depth_m] or list(rows)
+    diff = [abs(math.remainder(index.directions_rad[m] - direction, math.tau)) for m in ok]
+    return int(index.views[ok[int(np.argmin(diff))]])
+
+
+def relocalise(turn: TurnViews, tmap: TopologicalMap, index: ModelIndex, confirm: Confirm,
+               params: RelocalisationParams | None = None, *, pgh: PGHParams | None = None,
+               recognition: RecognitionParams | None = None,
+               nav_params: NavigationParams | None = None,
+               clock: Callable[[], float] | None = None) -> Localisation:
+    """Steps 2 and 3 of the module: shortlist, confirm, decide."""
+    import time
+
+    clock = clock or time.perf_counter
+    params = params or RelocalisationParams()
+    t0 = clock()
+    cands, sims = shortlist(turn, index, pgh or PGHParams(), params)
+    t1 = clock()
+    jobs = confirm_jobs(cands, turn, index, params, sims)
+    results = list(confirm(turn, jobs))
+    t2 = clock()
+    loc = decide(tmap, index, cands, jobs, results, params, recognition, nav_params)
+    timings = {"shortlist_s": t1 - t0, "confirm_s": t2 - t1, "jobs": float(len(jobs))}
+    return Localisation(loc.node, loc.view, loc.confidence, loc.lost, loc.position_m,
+                        loc.candidates, loc.message, timings)
+
+
+class InProcessConfirmer:
+    """:data:`Confirm` in this process: ``run_job`` at view angle 0 on each model's scaled
+    database (built as the recognition workers build them, cached)."""
+
+    def __init__(self, tmap: TopologicalMap, *, rig: StereoRig | None = None,
+                 database_params: DatabaseParams | None = None,
+                 recognition: RecognitionParams | None = None,
+                 params: RelocalisationParams | None = None, cache_size: int = 96) -> None:
+        self.map, self.rig = tmap, rig or StereoRig()
+        self.database_params = database_params or DatabaseParams()
+        self.recognition = recognition or RecognitionParams()
+        self.params = params or RelocalisationParams()
+        self.cache = DatabaseCache(cache_size)
+
+    def database(self, node: int, view: int):
+        seg = self.map.node(node).models[view].segments_cam_m
+        return self.cache.get((node, view), 0.0, lambda: build_model_database(
+            seg, 0.0, self.database_params, rig=self.rig))
+
+    def __call__(self, turn: TurnViews, jobs: Sequence[ConfirmJob]) -> list[RecognitionResult]:
+        return [run_job(turn.scenes_px[j.scene], self.database(j.node, j.view), self.recognition,
+                        scale_range=self.params.scale_range) for j in jobs]
+
+
+def approach(loc: Localisation, tmap: TopologicalMap, sensor: Sensor, base: Base,
+             local: LocalNavigator, nav_params: NavigationParams | None = None,
+             events: MissionEvents | None = None) -> NodeApproach:
+    """Step 4: onto the node `loc` named, with the visual loops. `tmap`'s node must carry its
+    models (the navigator's reference). Raises NodeNotReached / Canceled like a mission."""
+    if loc.lost or loc.node is None or loc.view is None or loc.position_m is None:
+        raise ValueError("a lost robot has no node to approach")
+    nav_params = nav_params or NavigationParams()
+    there = tmap.node(loc.node)
+    turn_to(base, there.view_direction_rad(loc.view), nav_params)
+    here = Node(-1, Pose2D(loc.position_m[0], loc.position_m[1], 0.0),
+                Pose2D(loc.position_m[0], loc.position_m[1], 0.0), ())
+    dead_reckon(base, here, there, loc.view, nav_params)
+    steps = servo_to(there, loc.view, sensor, base, local, nav_params, events or MissionEvents())
+    return NodeApproach(there.id, loc.view, steps)

@@ -1,0 +1,164 @@
+"""Kidnapped-robot trials (issue 10, `stereonav localize-eval`): a simulated robot put at a
+random free pose within 1 m of a random node with a random heading relocalises and approaches
+the node it names; the trial is judged on the ground truth.
+
+Outcomes (DESIGN §8: "correct = after relocalising and servoing onto the node it named, the
+robot is on that node"): **correct** when the node it ends on is the true nearest node of the
+map to where it ends (true capture poses) — a robot that servoed onto the node it named is on
+it, one that named a node it could not reach stops elsewhere; **wrong** when it named a node
+and is not on it (or its approach failed); **lost** when it said it did not know.
+`start_nearest` says, for comparison, whether the named node was the true nearest to the
+start (ill-posed where nodes lie 0.4 m apart: DESIGN §8).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from shared.geometry import Pose2D
+from shared.local_navigation import LocalNavigator
+from shared.navigation import NavigationError, NavigationParams
+from shared.perturbation import PerturbationProfile
+from shared.relocalisation.relocalise import (
+    InProcessConfirmer,
+    RelocalisationParams,
+    approach,
+    capture_turn,
+    relocalise,
+)
+from shared.relocalisation.shortlist import ModelIndex
+from shared.simulation import SimulatedRobot
+from shared.topomap import TopologicalMap
+from shared.world import World
+
+#: a start keeps this far from anything blocked (the robot's footprint) [m]
+START_CLEARANCE_M = 0.3
+
+
+def draw_starts(world: World, tmap: TopologicalMap, n: int, seed: int,
+                radius_m: float = 1.0) -> list[tuple[int, Pose2D]]:
+    """`n` (node, start pose): a random node, a free point uniform over the disc of
+    `radius_m` about its true position in line of sight of it, a random heading."""
+    rng = np.random.default_rng([seed, 10])
+    out: list[tuple[int, Pose2D]] = []
+    for _ in range(n * 1000):
+        if len(out) == n:
+            break
+        node = tmap.nodes[int(rng.integers(len(tmap.nodes)))]
+        r, a = radius_m * math.sqrt(rng.uniform()), rng.uniform(0.0, math.tau)
+        xy = np.array([node.true_pose.x_m + r * math.cos(a), node.true_pose.y_m + r * math.sin(a)])
+        if world.is_free(xy, START_CLEARANCE_M) and world.line_of_sight(
+                xy, (node.true_pose.x_m, node.true_pose.y_m)):
+            out.append((node.id, Pose2D(float(xy[0]), float(xy[1]),
+                                        float(rng.uniform(-math.pi, math.pi)))))
+    if len(out) < n:
+        raise ValueError(f"found only {len(out)} free starts near the map's nodes")
+    return out
+
+
+def true_nearest(tmap: TopologicalMap, pose: Pose2D) -> tuple[int, float]:
+    """The node whose true capture position is nearest `pose`, and its distance [m]."""
+    xy = np.array([[n.true_pose.x_m, n.true_pose.y_m] for n in tmap.nodes])
+    d = np.hypot(xy[:, 0] - pose.x_m, xy[:, 1] - pose.y_m)
+    k = int(np.argmin(d))
+    return tmap.nodes[k].id, float(d[k])
+
+
+@dataclass
+class TrialResult:
+    start_node: int
+    start: list[float]
+    outcome: str  # correct | wrong | lost
+    node: int | None
+    view: int | None
+    confidence: float
+    start_nearest: bool
+    end_nearest: int | None
+    end_distance_m: float | None
+    compute_s: float  #: relocalisation (shortlist + confirm), the renders excluded
+    approach_s: float  #: the approach's wall time, the renders excluded
+    shortlist: list[int]
+    message: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class _TimedCaptures:
+    """The robot's captures, with the time spent rendering them (the simulation's, not the
+    method's)."""
+
+    def __init__(self, robot: SimulatedRobot) -> None:
+        self.robot, self.render_s = robot, 0.0
+
+    def capture(self) -> np.ndarray:
+        t0 = time.perf_counter()
+        try:
+            return self.robot.capture()
+        finally:
+            self.render_s += time.perf_counter() - t0
+
+
+def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
+              confirmer: InProcessConfirmer, start_node: int, start: Pose2D,
+              profile: PerturbationProfile, *, seed: int,
+              params: RelocalisationParams | None = None,
+              nav_params: NavigationParams | None = None,
+              approach_node: bool = True) -> TrialResult:
+    """One kidnapped-robot trial (see the module)."""
+    params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
+    robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
+    sensor = _TimedCaptures(robot)
+    t0 = time.perf_counter()
+    turn = capture_turn(sensor, robot.base, params, nav_params)
+    loc = relocalise(turn, tmap, index, confirmer, params, nav_params=nav_params)
+    compute_s = time.perf_counter() - t0 - sensor.render_s
+    short = [c.node for c in loc.candidates]
+    if loc.lost or loc.node is None:
+        return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad], "lost", None,
+                           None, loc.confidence, False, None, None, compute_s, 0.0, short,
+                           loc.message)
+    start_nearest = true_nearest(tmap, start)[0] == loc.node
+    rendered = sensor.render_s
+    t1 = time.perf_counter()
+    message = loc.message
+    if approach_node:
+        local = LocalNavigator(rng=np.random.default_rng([seed, 12, start_node]),
+                               profile=profile)
+        try:
+            approach(loc, tmap, sensor, robot.base, local, nav_params)
+        except NavigationError as e:
+            message = f"{message}; approach failed: {e}"
+    approach_s = time.perf_counter() - t1 - (sensor.render_s - rendered)
+    end = robot.truth()
+    end_node, end_m = true_nearest(tmap, end)
+    ok = end_node == loc.node if approach_node else start_nearest
+    return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad],
+                       "correct" if ok else "wrong", loc.node, loc.view, loc.confidence,
+                       start_nearest, end_node, end_m, compute_s, approach_s, short, message)
+
+
+def summary(results: list[TrialResult]) -> dict:
+    """The rates of `localize-eval`'s JSON over the trials."""
+    n = len(results)
+
+    def rate(outcome: str) -> float:
+        return float(sum(r.outcome == outcome for r in results) / n) if n else float("nan")
+
+    compute = np.array([r.compute_s for r in results])
+    return {
+        "trials": n,
+        "correct_rate": rate("correct"),
+        "lost_rate": rate("lost"),
+        "wrong_rate": rate("wrong"),
+        "median_s": float(np.median(compute)) if n else float("nan"),
+        "p95_s": float(np.percentile(compute, 95)) if n else float("nan"),
+        "start_nearest_rate": float(np.mean([r.start_nearest for r in results])) if n else
+        float("nan"),
+        "median_approach_s": float(np.median([r.approach_s for r in results if r.node is not None]
+                                             or [float("nan")])),
+    }

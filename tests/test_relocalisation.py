@@ -1,0 +1,214 @@
+"""Relocalisation (issue 10, DESIGN §8): the bag of PGH words, the tf-idf shortlist, the
+decision, the index cache, and the kidnapped robot on a part of the default world's map.
+
+The vectorised ranking is checked against its plain-loop oracle; the word assignment against
+a brute-force nearest centre."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from shared.relocalisation import (
+    ConfirmJob,
+    InProcessConfirmer,
+    RelocalisationParams,
+    decide,
+    load_or_build_index,
+)
+from shared.relocalisation.relocalise import estimate_offset_m
+from shared.relocalisation.shortlist import (
+    ModelIndex,
+    NodeScore,
+    rank_nodes,
+    rank_nodes_reference,
+    tfidf_vectors,
+)
+from shared.relocalisation.trial import draw_starts, run_trial
+from shared.relocalisation.vocabulary import assign_words, kmeans
+from shared.topomap import TopologicalMap
+
+# --- the words ------------------------------------------------------------------------------
+
+
+def test_kmeans_finds_well_separated_clusters():
+    rng = np.random.default_rng(0)
+    true = rng.normal(size=(4, 8)) * 10
+    x = np.concatenate([c + rng.normal(scale=0.1, size=(200, 8)) for c in true])
+    centres = kmeans(x, 4, 20, np.random.default_rng(1), seeding_rows=400)
+    # every true centre has a found centre within the noise, and vice versa
+    d = np.linalg.norm(true[:, None] - centres[None], axis=2)
+    assert d.min(axis=1).max() < 0.1 and d.min(axis=0).max() < 0.1
+
+
+def test_kmeans_keeps_every_word_in_use():
+    x = np.repeat(np.eye(3, dtype=np.float32), 50, axis=0)  # 3 distinct points, 5 words
+    labels = assign_words(x, kmeans(x, 5, 5, np.random.default_rng(0)))
+    assert len(np.unique(labels)) == 3  # the 3 points, never merged by an empty word
+
+
+def test_assign_words_is_the_nearest_centre():
+    rng = np.random.default_rng(2)
+    words = rng.random((16, 12)).astype(np.float32)
+    x = rng.random((40, 12)).astype(np.float32)
+    brute = np.argmin(((x[:, None] - words[None]) ** 2).sum(axis=2), axis=1)
+    assert np.array_equal(assign_words(x, words), brute)
+
+
+def test_tfidf_weighs_down_a_word_every_model_holds():
+    counts = np.zeros((3, 1, 4), np.float32)
+    counts[:, 0, 0] = 5  # word 0 in every model
+    counts[0, 0, 1] = counts[1, 0, 2] = counts[2, 0, 3] = 5
+    idf, vec = tfidf_vectors(counts)
+    assert idf[0] < idf[1] == idf[2] == idf[3]
+    assert np.allclose(np.linalg.norm(vec, axis=-1), 1.0)
+    assert vec[0, 0, 1] > vec[0, 0, 0]
+
+
+# --- the shortlist's vote -------------------------------------------------------------------
+
+
+def fake_index(n_nodes: int, views: int, rng: np.random.Generator) -> ModelIndex:
+    m = n_nodes * views
+    counts = rng.integers(0, 4, size=(m, 2, 8)).astype(np.float32)
+    idf, tfidf = tfidf_vectors(counts)
+    return ModelIndex(
+        words=np.zeros((8, 4), np.float32), scales=np.array([0.8, 1.0]), counts=counts,
+        idf=idf, tfidf=tfidf, node_ids=np.repeat(np.arange(n_nodes), views),
+        views=np.tile(np.arange(views), n_nodes),
+        directions_rad=np.tile(np.arange(views) * math.tau / views, n_nodes)
+        + rng.normal(scale=0.05, size=m),
+        n_lines=rng.integers(10, 200, size=m), depth_m=rng.uniform(2, 6, size=m))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rank_nodes_matches_its_plain_loop_oracle(seed):
+    rng = np.random.default_rng(seed)
+    index = fake_index(7, 12, rng)
+    headings = rng.uniform(-math.pi, math.pi) + np.arange(24) * math.tau / 24
+    sims = rng.random((24, len(index.node_ids)))
+    fast = rank_nodes(sims, headings, index, offsets=(-1, 0, 1), min_model_lines=25)
+    slow = rank_nodes_reference(sims, list(headings), index, offsets=(-1, 0, 1),
+                                min_model_lines=25)
+    assert [(s.node, s.offset) for s in fast] == [(s.node, s.offset) for s in slow]
+    assert np.allclose([s.score for s in fast], [s.score for s in slow])
+
+
+def test_rank_nodes_finds_the_node_whose_views_match_at_one_offset():
+    rng = np.random.default_rng(5)
+    index = replace(fake_index(5, 12, rng), n_lines=np.full(60, 100))
+    headings = np.arange(24) * math.tau / 24
+    sims = rng.random((24, 60)) * 0.2
+    rows = np.flatnonzero(index.node_ids == 3)
+    match = np.array([np.argmin(np.abs(np.angle(np.exp(1j * (index.directions_rad[m]
+                                                              - headings))))) for m in rows])
+    sims[(match + 1) % 24, rows] = 1.0  # node 3's views, seen one step further round
+    best = rank_nodes(sims, headings, index)[0]
+    assert (best.node, best.offset) == (3, 1)
+
+
+# --- the decision ---------------------------------------------------------------------------
+
+
+def test_offset_from_forward_readings_is_least_squares():
+    truth = np.array([0.3, -0.2])
+    dirs = np.array([0.0, math.pi / 2, 2.0])
+    fwd = np.cos(dirs) * truth[0] + np.sin(dirs) * truth[1]
+    assert np.allclose(estimate_offset_m(dirs, fwd, np.ones(3)), truth)
+    # one direction only: the offset along it (the minimum-norm solution)
+    assert np.allclose(estimate_offset_m(np.array([0.0]), np.array([0.4]), np.ones(1)),
+                       [0.4, 0.0])
+
+
+class FakeResult:
+    def __init__(self, trusted: bool, margin: float, scale: float = 1.0) -> None:
+        self.trusted, self.margin, self.scale = trusted, margin, scale
+
+
+def test_decide_says_lost_without_enough_trusted_evidence(map0):
+    index_rows = [(n.id, v) for n in map0.nodes for v in range(12)]
+    index = replace(fake_index(len(map0.nodes), 12, np.random.default_rng(0)),
+                    node_ids=np.array([r[0] for r in index_rows]),
+                    views=np.array([r[1] for r in index_rows]),
+                    directions_rad=np.array([map0.node(n).view_direction_rad(v)
+                                             for n, v in index_rows]),
+                    n_lines=np.full(len(index_rows), 100), depth_m=np.full(len(index_rows), 4.0))
+    cands = [NodeScore(10, 2.0, 0), NodeScore(30, 1.5, 0)]
+    jobs = [ConfirmJob(10, v, v) for v in range(4)] + [ConfirmJob(30, v, v) for v in range(4)]
+    params = RelocalisationParams()
+    # a single trusted view far from the threshold: lost, never a guess
+    weak = [FakeResult(True, 0.35)] + [FakeResult(False, 0.1)] * 7
+    loc = decide(map0, index, cands, jobs, weak, params)
+    assert loc.lost and loc.node is None and loc.confidence < 0.5 and "lost" in loc.message
+    # node 30's views all trusted with margin: node 30 (at scale 1: the robot on it)
+    strong = [FakeResult(False, 0.1)] * 4 + [FakeResult(True, 0.6)] * 4
+    loc = decide(map0, index, cands, jobs, strong, params)
+    assert not loc.lost and loc.node == 30 and loc.confidence == 1.0
+    assert loc.candidates[0].node == 30 and loc.candidates[0].trusted_views == (0, 1, 2, 3)
+    assert math.dist(loc.position_m, (map0.node(30).pose.x_m, map0.node(30).pose.y_m)) < 1e-6
+
+
+# --- the index cache ------------------------------------------------------------------------
+
+
+def small_map(tmap: TopologicalMap, n: int) -> TopologicalMap:
+    """The first `n` nodes of a map and the edges between them."""
+    return TopologicalMap(tmap.nodes[:n], tuple(e for e in tmap.edges if max(e) < n), tmap.meta)
+
+
+def test_index_is_cached_atomically_and_a_corrupt_cache_is_rebuilt(map0, tmp_path):
+    tmap = small_map(map0, 3)
+    calls = []
+
+    def segments(n, v):
+        calls.append((n, v))
+        return tmap.node(n).models[v].segments_cam_m
+
+    from shared.relocalisation import VocabularyParams
+    vocab = VocabularyParams(n_words=16, sample_lines=2000, iterations=4)
+    first = load_or_build_index(tmap, segments, "fp0", tmp_path, params=vocab)
+    files = list(tmp_path.iterdir())
+    assert len(files) == 1 and files[0].suffix == ".npz" and "fp0" in files[0].name
+    assert len(calls) == 36 and first.counts.shape == (36, 5, 16)
+    again = load_or_build_index(tmap, segments, "fp0", tmp_path, params=vocab)
+    assert len(calls) == 36  # read from the cache: no model asked again
+    assert np.array_equal(again.counts, first.counts) and np.allclose(again.tfidf, first.tfidf)
+    files[0].write_bytes(b"not a cache file")
+    rebuilt = load_or_build_index(tmap, segments, "fp0", tmp_path, params=vocab)
+    assert len(calls) == 72 and np.array_equal(rebuilt.counts, first.counts)
+    assert [p.name for p in tmp_path.iterdir()] == [files[0].name]  # no temporary left
+
+
+# --- the kidnapped robot, on a part of the default world's map -------------------------------
+
+
+def test_relocalisation_from_ten_random_poses(world0, map0):
+    """10 random free poses within 1 m of a node of the first 24 nodes of the default map,
+    random headings, `paper` noise: relocalised without the approach, the node named is one
+    the robot can servo onto (within 1.2 m of the start, in line of sight), never another.
+    Most are named: 7 of these 10 were when this test was written, the 3 others said lost
+    (summed margins 0.2-0.5, starts ~0.6 m from the nearest node); the bounds of the issue
+    are the full evaluation's (`stereonav localize-eval`, tests marked slow)."""
+    from shared.perturbation import profile
+
+    tmap = small_map(map0, 24)
+    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
+                                "test-small", None)
+    params = RelocalisationParams()
+    confirmer = InProcessConfirmer(tmap, params=params)
+    outcomes = []
+    for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3)):
+        r = run_trial(world0, tmap, index, confirmer, node, start, profile("paper"), seed=k,
+                      params=params, approach_node=False)
+        if r.node is None:
+            outcomes.append("lost")
+            continue
+        named = tmap.node(r.node).true_pose
+        near = math.hypot(named.x_m - start.x_m, named.y_m - start.y_m) <= 1.2
+        seen = world0.line_of_sight((start.x_m, start.y_m), (named.x_m, named.y_m))
+        outcomes.append("navigable" if near and seen else f"wrong node {r.node} for {node}")
+    assert all(o in ("navigable", "lost") for o in outcomes), outcomes
+    assert outcomes.count("navigable") >= 6, outcomes
