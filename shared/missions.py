@@ -53,6 +53,7 @@ class GoalErrorCode(StrEnum):
     SERVICE_MISSING = "service_missing"  # planner / sensor / base / recognition not present
     CANCELED = "canceled"  # canceled on request (set by `cancel`)
     CONTROLLER_RESTARTED = "controller_restarted"  # active across a restart, and not resumable
+    LOST = "lost"  # relocalisation could not say where the robot is (issue 10)
     INTERNAL = "internal"  # anything else the controller could not handle
 
 

@@ -26,6 +26,9 @@ from shared.bus.schemas import (
     GoalStatus,
     GoalStatusList,
     HistogramSnapshot,
+    LocalisationList,
+    LocalisationStatus,
+    LocalizeRequest,
     MapNodes,
     MapSummary,
     MetricsReport,
@@ -102,6 +105,12 @@ EXAMPLES = {
     "cancel_request": CancelRequest(goal_id="g-0001"),
     "pause_request": PauseRequest(goal_id="g-0001"),
     "resume_request": ResumeRequest(goal_id="g-0001"),
+    "localize_request": LocalizeRequest(robot_id="robot-1"),
+    "localisation_status": LocalisationStatus(robot_id="robot-1", state="localized", node=12,
+                                              view=3, confidence=0.9, updated_at_s=1.7e9),
+    "localisation_list": LocalisationList(robots=(
+        LocalisationStatus(robot_id="robot-2", state="lost", confidence=0.2,
+                           error="lost: the best candidate's summed trust margin 0.2"),)),
 }
 GOAL_STATUS = GoalStatus(
     goal_id="0f" * 16,

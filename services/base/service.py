@@ -13,14 +13,22 @@ Clocks (DESIGN §5):
 The start pose is the true pose of map node ``start_node``, asked from the planner (waiting
 for it to come up), unless ``start_pose`` is set, or ``sim_state_path`` holds the state a
 previous run of this base left (a restarted base resumes its robot: see sim_state).
+
+``start_unknown`` (STEREONAV_START_UNKNOWN=1, the kidnapped robot of issue 10): the odometry
+is reported in an arbitrary frame, the map's moved by a random rigid transform drawn once
+per robot, and every Odometry says ``frame_unknown``; the compass stays absolute. The
+controller relocalises such a robot before its first goal.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
+
+import numpy as np
 
 from services.base import sim_state
 from services.base.sim_state import BaseState
@@ -45,7 +53,7 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import open_session
-from shared.geometry import Pose2D
+from shared.geometry import Pose2D, compose
 from shared.holonomic_base import BaseParams, HolonomicBase
 from shared.sim_profiles import sim_profile
 
@@ -85,6 +93,10 @@ class SimulatedBase:
         self.cmd_seq: int | None = None
         self._last_cmd_id: tuple[int | None, float] | None = None
         self.commands = 0
+        #: STEREONAV_START_UNKNOWN: the odometry is reported in this frame (the map's frame
+        #: moved by a random rigid transform, drawn once per robot), flagged `frame_unknown`
+        self.odometry_frame = unknown_frame(service_rng(settings, "odometry-frame")) \
+            if settings.start_unknown else None
 
     @property
     def time_s(self) -> float:
@@ -138,14 +150,23 @@ class SimulatedBase:
 
     def odometry(self, compass_rad: float | None = None) -> Odometry:
         p = self.base.odometry
+        if self.odometry_frame is not None:
+            p = compose(self.odometry_frame, p)
         return Odometry(
             x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=self.base.time_s,
             cmd_seq=self.cmd_seq, compass_theta_rad=compass_rad,
+            frame_unknown=self.odometry_frame is not None,
         )
 
     def truth(self) -> TruthPose:
         p = self.base.true_pose
         return TruthPose(x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=self.base.time_s)
+
+
+def unknown_frame(rng: np.random.Generator) -> Pose2D:
+    """A random rigid transform (up to 50 m away, any rotation) to report odometry in."""
+    return Pose2D(float(rng.uniform(-50.0, 50.0)), float(rng.uniform(-50.0, 50.0)),
+                  float(rng.uniform(-math.pi, math.pi)))
 
 
 def start_pose(

@@ -132,6 +132,9 @@ class ServiceSettings:
     nothing is kept (built in code, e.g. by tests). ``from_env`` always sets it."""
     sim_state_path: Path | None = None
     """The simulated base keeps its robot's pose here, so that a restarted base resumes it."""
+    start_unknown: bool = False
+    """The simulated base reports its odometry in an arbitrary frame (a random rigid
+    transform of the map's) and says so: the controller relocalises the robot (issue 10)."""
 
     def __post_init__(self) -> None:
         try:
@@ -175,6 +178,7 @@ class ServiceSettings:
             start_pose=env_pose(environ, "STEREONAV_START_POSE"),
             state_dir=env_state_dir(environ),
             sim_state_path=Path(p) if (p := _get(environ, "STEREONAV_SIM_STATE")) else None,
+            start_unknown=env_choice(environ, "STEREONAV_START_UNKNOWN", ("0", "1"), "0") == "1",
         )
 
 

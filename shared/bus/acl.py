@@ -71,7 +71,8 @@ _SERVICES_ALIVE = keys.service_alive_all()
 _PLANNER_ALL = (keys.PLANNER_MAP, keys.PLANNER_NODES, keys.PLANNER_NODE_ALL,
                 keys.PLANNER_MODEL_ALL, keys.PLANNER_PLAN, keys.PLANNER_FLOORPLAN)
 _GOALS = (keys.CONTROLLER_GOAL_SUBMIT, keys.CONTROLLER_GOAL_CANCEL, keys.CONTROLLER_GOAL_PAUSE,
-          keys.CONTROLLER_GOAL_RESUME, keys.CONTROLLER_GOAL_LIST, keys.CONTROLLER_GOAL_GET)
+          keys.CONTROLLER_GOAL_RESUME, keys.CONTROLLER_GOAL_LIST, keys.CONTROLLER_GOAL_GET,
+          keys.CONTROLLER_ROBOT_LOCALIZE, keys.CONTROLLER_ROBOT_LOCALISATIONS)
 
 
 def _own_token(role: str) -> tuple[str, ...]:
@@ -108,6 +109,8 @@ ROLES: dict[str, Grants] = {
     "controller": Grants(
         publishes=(keys.CONTROLLER_STATUS_ALL, keys.CONTROLLER_STEP_ALL,
                    _own_metrics("controller")),
+        # the odometry says when a base started in an unknown frame (relocalisation)
+        subscribes=(keys.ROBOT_ODOM_ALL,),
         serves=_GOALS,
         asks=(*_PLANNER_ALL, every(keys.robot_capture), every(keys.robot_cmd),
               every(keys.sim_truth), every(keys.recognition_job)),

@@ -159,6 +159,14 @@ CONTROLLER_GOAL_PAUSE = f"{ROOT}/controller/goals/pause"
 CONTROLLER_GOAL_RESUME = f"{ROOT}/controller/goals/resume"
 """Queryable: ResumeRequest -> GoalStatus (active) | ErrorReply not_found | conflict."""
 
+CONTROLLER_ROBOT_LOCALIZE = f"{ROOT}/controller/robots/localize"
+"""Queryable: LocalizeRequest -> LocalisationStatus (localizing) | ErrorReply not_found
+(robot never announced) | conflict (the robot is navigating a goal)."""
+
+CONTROLLER_ROBOT_LOCALISATIONS = f"{ROOT}/controller/robots/localisations"
+"""Queryable: None -> LocalisationList (every robot relocalised since the controller
+started)."""
+
 CONTROLLER_GOAL_LIST = f"{ROOT}/controller/goals/list"
 """Queryable: GoalListRequest -> GoalStatusList."""
 

@@ -138,6 +138,9 @@ class Odometry(Message, tag="odometry"):
     """seq of the last VelocityCommand applied (lockstep: the step this pose follows)."""
     compass_theta_rad: float | None = None
     """A compass reading taken with this pose (the base's reply to a command carries one)."""
+    frame_unknown: bool = False
+    """The odometry started in an arbitrary frame (STEREONAV_START_UNKNOWN): the controller
+    must relocalise the robot before it can say which node it is on (issue 10)."""
 
 
 class Compass(Message, tag="compass"):
@@ -273,6 +276,36 @@ class PauseRequest(Message, tag="pause_request"):
 
 class ResumeRequest(Message, tag="resume_request"):
     goal_id: Id
+
+
+# --- controller: relocalisation (issue 10) ---------------------------------------------------
+
+LOCALISATION_STATES = ("localizing", "localized", "lost")
+
+
+class LocalizeRequest(Message, tag="localize_request"):
+    """Relocalise the robot: it turns on the spot, names its node and servos onto it."""
+
+    robot_id: Id
+
+
+class LocalisationStatus(Message, tag="localisation_status"):
+    """A robot's relocalisation: ``localizing``, then ``localized`` (node, view, confidence)
+    or ``lost`` (the error says why); ``updated_at_s`` wall-clock Unix seconds."""
+
+    robot_id: Id
+    state: Annotated[str, OneOf(LOCALISATION_STATES)]
+    node: NodeId | None = None
+    view: ViewIndex | None = None
+    confidence: Annotated[float, Range(0, 1)] = 0.0
+    error: Text | None = None
+    updated_at_s: float = 0.0
+
+
+class LocalisationList(Message, tag="localisation_list"):
+    """Every robot the controller relocalised (or is relocalising)."""
+
+    robots: Annotated[tuple[LocalisationStatus, ...], MaxLen(1000)] = ()
 
 
 # --- controller / missions: shared.missions.Goal on the wire --------------------------------
