@@ -129,11 +129,29 @@ def test_robots_list_and_one(world: World) -> None:
         "state": "idle",
         "current_node": 0,
         "pose": {"x_m": 0.5, "y_m": -1.0, "theta_rad": 0.25},
+        "localisation": None,
     }
     world.submit("r1")
     world.store.activate("r1")
     assert world.client.get("/api/v1/robots/r1").json()["state"] == "navigating"
     assert world.client.get("/api/v1/robots/r2").json()["current_node"] is None
+
+
+def test_localize_a_robot(world: World) -> None:
+    """POST /robots/{id}/localize: 202 and the robot `localizing`; 404 for an unknown robot,
+    409 while it drives a goal (a queued one waits for the relocalisation)."""
+    world.submit("r1")  # queued: relocalisation goes first
+    r = world.client.post("/api/v1/robots/r1/localize")
+    assert r.status_code == 202, r.text
+    assert r.json()["state"] == "localizing"
+    assert r.json()["localisation"] == {"state": "localizing", "node": None, "view": None,
+                                        "confidence": 0.0, "error": None}
+    assert world.client.get("/api/v1/robots/r1").json()["state"] == "localizing"
+    assert world.client.post("/api/v1/robots/nobody/localize").status_code == 404
+    world.store.activate("r1")
+    r = world.client.post("/api/v1/robots/r1/localize")
+    assert r.status_code == 409 and "navigating" in r.json()["detail"]
+    assert world.client.get("/api/v1/robots/r1").json()["state"] == "navigating"
 
 
 @pytest.mark.parametrize("robot_id, status", [("nobody", 404), ("r 1", 422), ("x" * 65, 422)])

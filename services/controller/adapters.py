@@ -214,6 +214,8 @@ class BaseReading:
     odometry: Pose2D
     compass_rad: float
     stamp_s: float
+    #: the odometry is in an arbitrary frame, not the map's (STEREONAV_START_UNKNOWN)
+    frame_unknown: bool = False
 
 
 def reading_from_odometry(odom: Odometry) -> BaseReading:
@@ -221,7 +223,7 @@ def reading_from_odometry(odom: Odometry) -> BaseReading:
     compass = odom.compass_theta_rad
     if compass is None:
         raise BadReply("the base's reply to a command carries no compass reading")
-    return BaseReading(pose, compass, odom.stamp_s)
+    return BaseReading(pose, compass, odom.stamp_s, odom.frame_unknown)
 
 
 class BusBase:

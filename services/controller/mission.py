@@ -4,7 +4,9 @@ node by node (``shared.navigation.run_mission`` over the bus ports of `adapters`
 A mission starts from the robot's anchor (the node it last stood on, the model it reached it
 on, its odometry then); a robot that moved since — a mission canceled or killed mid-hop — is
 first driven back to it by odometry. The first mission of a robot starts at the map node
-nearest its odometry. A goal a stopped or killed controller left active resumes the same way
+nearest its odometry, or, when its base reports odometry in an unknown frame
+(STEREONAV_START_UNKNOWN), where relocalisation puts it (``localize``, issue 10; a lost robot's
+goal fails with ``lost``). A goal a stopped or killed controller left active resumes the same way
 once its base is back (DESIGN §8), its path reading start to target across the restart; one
 that cannot (base gone, map changed, robot too far from its anchor) fails with
 ``controller_restarted``. Goals queued before the restart, too, give their base
@@ -27,6 +29,7 @@ import logging
 import math
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
@@ -42,6 +45,13 @@ from services.controller.adapters import (
     ServiceMissing,
 )
 from services.controller.feedback import MissionFeedback
+from services.controller.localize import (
+    LOCALIZING,
+    LOST,
+    Localizer,
+    RobotLocalisation,
+    UnknownFrameWatcher,
+)
 from services.controller.maps import ModelCache, map_fingerprint, nearest_node
 from services.controller.params import ControllerParams
 from services.controller.step_reports import StepReports
@@ -67,6 +77,7 @@ from shared.navigation import (
     turn_to,
 )
 from shared.recovery import RecoveryState, navigate_with_recovery
+from shared.relocalisation import Localisation
 from shared.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
@@ -81,6 +92,10 @@ class _Unreachable(Exception):
 
 class CannotResume(Exception):
     """A goal left active by the previous controller cannot go on."""
+
+
+class Lost(Exception):
+    """The robot's place is unknown and relocalisation could not tell it."""
 
 
 def return_to_anchor(base: BusBase, anchor: RobotAnchor, reading: BaseReading,
@@ -113,6 +128,7 @@ class MissionRunner:
         self, session: zenoh.Session, store: GoalStore, tmap: TopologicalMap,
         models: ModelCache, pool: WorkerPool, robots: RobotTracker, params: ControllerParams,
         *, realtime: bool, counters: BusCounters, step_times: DurationHistogram | None = None,
+        relocalisation_cache: Path | None = None,
     ) -> None:
         self.session, self.store, self.map, self.models = session, store, tmap, models
         # every period the missions use (pacing, dead reckoning, search) is the clock's
@@ -128,6 +144,11 @@ class MissionRunner:
         #: goals the previous controller left active: they resume, or fail controller_restarted
         self._resuming = {g.goal_id for g in store.goals(state=GoalState.ACTIVE)}
         self.step_reports = StepReports(session)  # for viewers: only while one subscribes
+        #: relocalisation (issue 10): the robots' states, and the robots asked for
+        self.localizer = Localizer(tmap, models, pool, store, self.params, self.fingerprint,
+                                   cache_dir=relocalisation_cache, counters=counters)
+        self._localize_asked: set[str] = set()
+        self._unknown_frames: UnknownFrameWatcher | None = None
 
     def start(self) -> None:
         """A mission thread for every robot the store has goals for (resumed goals first)."""
@@ -135,6 +156,9 @@ class MissionRunner:
             log.info("goal %s was active when the controller stopped: resuming it", goal_id)
         for robot_id in self.store.robots_with_work():
             self.ensure(robot_id)
+        # a base that starts in an unknown frame and has no anchor here is relocalised
+        self._unknown_frames = UnknownFrameWatcher(self.session, self.request_localize,
+                                                   self._needs_localisation)
 
     def ensure(self, robot_id: str) -> None:
         """The robot's mission thread, started if it is not running."""
@@ -148,6 +172,8 @@ class MissionRunner:
 
     def close(self, join_timeout_s: float = 10.0) -> None:
         self.stop_event.set()
+        if self._unknown_frames is not None:
+            self._unknown_frames.close()
         with self._lock:
             threads = list(self._threads.values())
         for t in threads:
@@ -158,8 +184,61 @@ class MissionRunner:
 
     # the loop ------------------------------------------------------------------------------
 
+    # relocalisation (issue 10) ------------------------------------------------------------
+
+    def localize(self, robot_id: str, *, base: BusBase | None = None,
+                 sensor: BusSensor | None = None,
+                 should_cancel=None) -> Localisation:
+        """Relocalise the robot now, in the calling (mission) thread: it turns on the spot,
+        names its node and servos onto it; its anchor becomes that node (the next plan starts
+        there). Its state is ``localizing`` meanwhile, then ``localized`` or ``lost`` (the
+        result's ``lost``: no node, the message says why). ``base`` / ``sensor``: the ports
+        of the mission calling it (new ones when None). Raises what the ports and the pool
+        raise (ServiceMissing, NoWorkersError, JobTimeoutError, BadReply, Canceled)."""
+        p = self.params
+        own = sensor is None
+        base = base or BusBase(self.session, robot_id, realtime=self.realtime,
+                               period_s=p.period_s, timeout_s=p.base_timeout_s,
+                               counters=self.counters, stop=self.stop_event)
+        sensor = sensor or BusSensor(self.session, robot_id, timeout_s=p.sensor_timeout_s,
+                                     counters=self.counters)
+        try:
+            return self.localizer.run(robot_id, base, sensor,
+                                      should_cancel or self.stop_event.is_set)
+        finally:
+            if own:
+                sensor.close()
+
+    def request_localize(self, robot_id: str) -> RobotLocalisation:
+        """Ask for the robot's relocalisation in its mission thread (before its next goal;
+        a goal queued meanwhile waits). Its state is ``localizing`` from now on."""
+        with self._lock:
+            self._localize_asked.add(robot_id)
+        state = self.localizer.states.set(robot_id, LOCALIZING)
+        self.ensure(robot_id)
+        return state
+
+    def _needs_localisation(self, robot_id: str) -> bool:
+        anchor = self.store.anchor(robot_id)
+        return anchor is None or anchor.map_fingerprint != self.fingerprint
+
+    def _localize_if_asked(self, robot_id: str) -> None:
+        with self._lock:
+            asked = robot_id in self._localize_asked
+            self._localize_asked.discard(robot_id)
+        if not asked:
+            return
+        try:
+            self.localize(robot_id)
+        except Canceled:
+            self.localizer.states.set(robot_id, LOST, error="relocalisation stopped: the "
+                                      "controller is stopping")
+        except Exception as e:  # the state says lost, with the error; the loop goes on
+            log.warning("robot %s: relocalisation failed: %s", robot_id, e)
+
     def _loop(self, robot_id: str) -> None:
         while not self.stop_event.is_set():
+            self._localize_if_asked(robot_id)
             goal = self.store.wait_for_work(robot_id, timeout=0.2)
             if goal is None:
                 continue
@@ -196,8 +275,16 @@ class MissionRunner:
 
     # one goal ------------------------------------------------------------------------------
 
-    def _fresh_anchor(self, robot_id: str, reading: BaseReading) -> RobotAnchor:
-        """The robot stands on the map node nearest its odometry (its first mission)."""
+    def _fresh_anchor(self, robot_id: str, reading: BaseReading, base: BusBase,
+                      sensor: BusSensor) -> RobotAnchor:
+        """The robot stands on the map node nearest its odometry (its first mission); one
+        whose odometry frame is unknown is relocalised instead. Raises Lost."""
+        if reading.frame_unknown:
+            loc = self.localize(robot_id, base=base, sensor=sensor)
+            anchor = self.store.anchor(robot_id)
+            if loc.lost or anchor is None:
+                raise Lost(f"robot {robot_id} is lost: {loc.message}")
+            return anchor
         node = nearest_node(self.map, reading.odometry)
         log.info("robot %s starts at node %d (nearest to its odometry %.2f, %.2f)", robot_id,
                  node, reading.odometry.x_m, reading.odometry.y_m)
@@ -205,11 +292,17 @@ class MissionRunner:
         self.store.set_anchor(robot_id, anchor)  # on disk before the robot moves
         return anchor
 
-    def _start_from(self, goal: Goal, base: BusBase, resumed: bool) -> tuple[RobotAnchor, tuple]:
+    def _start_from(self, goal: Goal, base: BusBase, sensor: BusSensor,
+                    resumed: bool) -> tuple[RobotAnchor, tuple]:
         """The anchor the mission starts from, the robot brought onto it; and for a resumed
-        goal, the nodes of its path before the anchor. Raises CannotResume."""
+        goal, the nodes of its path before the anchor. A robot whose odometry frame is unknown
+        and that has no anchor here is relocalised first. Raises CannotResume, Lost."""
         robot = goal.robot_id
         reading = base.stop()  # a zero command: the robot stands, the reply holds its odometry
+        state = self.localizer.states.get(robot)
+        if state is not None and state.state == LOST:
+            raise Lost(f"robot {robot} is lost ({state.error}): relocalise it first "
+                       f"(POST /api/v1/robots/{robot}/localize)")
         anchor = self.store.anchor(robot)
         if anchor is not None and anchor.map_fingerprint != self.fingerprint:
             if resumed:
@@ -217,12 +310,13 @@ class MissionRunner:
                                    "map than the planner serves now")
             anchor = None
         if anchor is None:
-            return self._fresh_anchor(robot, reading), ()
+            return self._fresh_anchor(robot, reading, base, sensor), ()
         away_m = math.hypot(anchor.odometry.x_m - reading.odometry.x_m,
                             anchor.odometry.y_m - reading.odometry.y_m)
         # driven back in a straight line, so only from the anchor's node or a neighbour
         # (an edge is a line of sight), and not far
-        near = nearest_node(self.map, reading.odometry)
+        # (an odometry in an unknown frame names no node: only the distance driven counts)
+        near = anchor.node if reading.frame_unknown else nearest_node(self.map, reading.odometry)
         in_sight = near == anchor.node or anchor.node in self._adjacency.get(near, ())
         if away_m > self.params.max_return_m or not in_sight:
             if resumed:
@@ -231,7 +325,7 @@ class MissionRunner:
                     f"{anchor.node}, nearest node {near}: too far to drive back by odometry "
                     f"(more than {self.params.max_return_m} m, or not from node "
                     f"{anchor.node} or a neighbour)")
-            return self._fresh_anchor(robot, reading), ()
+            return self._fresh_anchor(robot, reading, base, sensor), ()
         driven = return_to_anchor(base, anchor, reading, self.params.navigation)
         if driven >= ON_ANCHOR_M:
             log.info("robot %s driven back %.2f m to node %d", robot, driven, anchor.node)
@@ -278,7 +372,7 @@ class MissionRunner:
                            else f"the base of robot {robot!r} is not alive")
                 raise CannotResume(missing) if resumed else ServiceMissing(missing)
             moved = True
-            anchor, prefix = self._start_from(goal, base, resumed)
+            anchor, prefix = self._start_from(goal, base, sensor, resumed)
             log.info("goal %s %s: robot %s from node %d to node %d", goal.goal_id,
                      "resumed" if resumed else "active", robot, anchor.node, goal.target_node)
             route = goal.route
@@ -299,6 +393,8 @@ class MissionRunner:
                      self.store.get(goal.goal_id).state.value)
         except CannotResume as e:
             outcome = (GoalErrorCode.CONTROLLER_RESTARTED, str(e))
+        except Lost as e:
+            outcome = (GoalErrorCode.LOST, str(e))
         except _Unreachable as e:
             outcome = (GoalErrorCode.UNREACHABLE, str(e))
         except NodeNotReached as e:

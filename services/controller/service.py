@@ -13,6 +13,10 @@ Keys it serves (``shared.bus.keys``):
                            node last reached) | ErrorReply not_found | conflict (not paused)
   CONTROLLER_GOAL_LIST     GoalListRequest -> GoalStatusList (a page, newest first by default)
   CONTROLLER_GOAL_GET      GoalGetRequest -> GoalStatus | ErrorReply not_found
+  CONTROLLER_ROBOT_LOCALIZE  LocalizeRequest -> LocalisationStatus (localizing: the robot
+                           relocalises before its next goal) | ErrorReply not_found |
+                           conflict (it is navigating a goal)
+  CONTROLLER_ROBOT_LOCALISATIONS  -> LocalisationList (every robot's relocalisation state)
   controller_status(id)    publishes GoalStatus on every change of that goal, once committed
   service_alive("controller", instance)   declared once the map is in and the above are up
 
@@ -71,6 +75,9 @@ from shared.bus.schemas import (
     GoalRequest,
     GoalStatus,
     GoalStatusList,
+    LocalisationList,
+    LocalisationStatus,
+    LocalizeRequest,
     PauseRequest,
     ResumeRequest,
 )
@@ -108,7 +115,8 @@ class Controller:
         self.step_times = DurationHistogram("control_step", CONTROL_STEP_BOUNDS_S)
         self.missions = MissionRunner(session, self.store, tmap, models, self.pool, self.robots,
                                       self.params, realtime=settings.clock == "realtime",
-                                      counters=self.bus, step_times=self.step_times)
+                                      counters=self.bus, step_times=self.step_times,
+                                      relocalisation_cache=relocalisation_cache(settings))
         self.metrics = MetricsPublisher(session, "controller", settings.instance,
                                         counts=[message_counts(self.counters)],
                                         histograms=[self.step_times])
@@ -127,6 +135,8 @@ class Controller:
         self.server.add(keys.CONTROLLER_GOAL_RESUME, ResumeRequest, self._on_resume)
         self.server.add(keys.CONTROLLER_GOAL_LIST, GoalListRequest, self._on_list)
         self.server.add(keys.CONTROLLER_GOAL_GET, GoalGetRequest, self._on_get)
+        self.server.add(keys.CONTROLLER_ROBOT_LOCALIZE, LocalizeRequest, self._on_localize)
+        self.server.add(keys.CONTROLLER_ROBOT_LOCALISATIONS, None, self._on_localisations)
         self._token = declare_service_token(self.session, "controller", self.settings.instance)
         self.metrics.start()
 
@@ -204,11 +214,31 @@ class Controller:
         return GoalStatusList(goals=tuple(goal_to_wire(g) for g in page.goals),
                               total=page.total, next_cursor=page.next_cursor)
 
+    def _on_localize(self, req: LocalizeRequest, key: str) -> LocalisationStatus:
+        if not self.robots.known(req.robot_id):
+            raise ServiceError(ErrorCode.NOT_FOUND, f"unknown robot {req.robot_id!r}: no base "
+                               "service has announced it")
+        active = self.store.active(req.robot_id)
+        if active is not None:
+            raise ServiceError(ErrorCode.CONFLICT, f"robot {req.robot_id!r} is navigating goal "
+                               f"{active.goal_id}: cancel or pause it first")
+        log.info("robot %s: relocalisation asked for", req.robot_id)
+        return self.missions.request_localize(req.robot_id).to_wire()
+
+    def _on_localisations(self, _: None, key: str) -> LocalisationList:
+        return LocalisationList(robots=tuple(r.to_wire()
+                                             for r in self.missions.localizer.states.all()))
+
     def _on_get(self, req: GoalGetRequest, key: str) -> GoalStatus:
         goal = self.store.find(req.goal_id)
         if goal is None:
             raise ServiceError(ErrorCode.NOT_FOUND, f"unknown goal {req.goal_id!r}")
         return goal_to_wire(goal)
+
+
+def relocalisation_cache(settings: ServiceSettings) -> Path | None:
+    """Where the relocalisation index of a map is cached (None: built in memory only)."""
+    return None if settings.state_dir is None else Path(settings.state_dir) / "relocalisation"
 
 
 def state_file(settings: ServiceSettings) -> Path | None:

@@ -49,11 +49,36 @@ class Conflict(BackendError):
 
 
 @dataclass(frozen=True)
+class LocalisationInfo:
+    """A robot's latest relocalisation: state "localizing" | "localized" | "lost"."""
+
+    state: str
+    node: int | None = None
+    view: int | None = None
+    confidence: float = 0.0
+    error: str | None = None
+    updated_at_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class RobotInfo:
     robot_id: str
-    state: str  #: "idle" | "navigating" | "offline"
+    state: str  #: "idle" | "navigating" | "offline" | "localizing" | "lost"
     current_node: int | None
     pose: Pose2D | None  #: None when the robot's pose is not known (offline)
+    localisation: LocalisationInfo | None = None
+
+
+def robot_state(alive: bool, navigating: bool, localisation: LocalisationInfo | None) -> str:
+    """A robot's state from its base's presence, its goals and its relocalisation: a goal
+    being driven wins, then a relocalisation running or lost."""
+    if not alive:
+        return "offline"
+    if navigating:
+        return "navigating"
+    if localisation is not None and localisation.state in ("localizing", "lost"):
+        return localisation.state
+    return "idle"
 
 
 @dataclass(frozen=True)
@@ -141,6 +166,11 @@ class GatewayBackend(Protocol):
         final."""
         ...
 
+    def localize(self, robot_id: str) -> RobotInfo:
+        """Relocalise the robot (it turns on the spot and approaches the node it names);
+        NotFound for an unknown robot, Conflict while it drives a goal."""
+        ...
+
     def pause_goal(self, goal_id: str) -> Goal:
         """Stop an active goal's robot, the goal paused; NotFound if unknown, Conflict if it
         is not active (queued, paused or final)."""
@@ -196,6 +226,8 @@ class InProcessBackend:
         telemetry: Callable[[], Telemetry] | None = None,
     ) -> None:
         self._store = store
+        #: relocalisations asked for, as the goals: kept for whatever runs the robots here
+        self.localisations: dict[str, LocalisationInfo] = {}
         self._floorplan = floorplan
         self._telemetry = telemetry
         self._map = map_info
@@ -205,9 +237,9 @@ class InProcessBackend:
 
     def _info(self, robot_id: str, provider: RobotProvider) -> RobotInfo:
         snap = provider()
-        active = self._store.active(robot_id)
-        state = "navigating" if active is not None else "idle"
-        return RobotInfo(robot_id, state, snap.current_node, snap.pose)
+        loc = self.localisations.get(robot_id)
+        state = robot_state(True, self._store.active(robot_id) is not None, loc)
+        return RobotInfo(robot_id, state, snap.current_node, snap.pose, loc)
 
     def robots(self) -> list[RobotInfo]:
         return [self._info(rid, p) for rid, p in self._robots.items()]
@@ -242,6 +274,15 @@ class InProcessBackend:
 
     def cancel_goal(self, goal_id: str) -> Goal:
         return self._change(self._store.cancel, goal_id)
+
+    def localize(self, robot_id: str) -> RobotInfo:
+        provider = self._robots.get(robot_id)
+        if provider is None:
+            raise NotFound(f"unknown robot {robot_id!r}")
+        if self._store.active(robot_id) is not None:
+            raise Conflict(f"robot {robot_id!r} is navigating a goal: cancel or pause it first")
+        self.localisations[robot_id] = LocalisationInfo("localizing")
+        return self._info(robot_id, provider)
 
     def pause_goal(self, goal_id: str) -> Goal:
         return self._change(self._store.pause, goal_id)

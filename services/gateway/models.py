@@ -146,11 +146,24 @@ class PosePublic(_Public):
     theta_rad: float
 
 
+class LocalisationPublic(_Public):
+    """The robot's latest relocalisation (issue 10): `localizing`, then `localized` on `node`
+    (approached on model `view`) with `confidence` in [0, 1], or `lost` with the `error`."""
+
+    state: Literal["localizing", "localized", "lost"]
+    node: int | None = None
+    view: int | None = None
+    confidence: float = 0.0
+    error: str | None = None
+
+
 class RobotPublic(_Public):
     robot_id: str
-    state: Literal["idle", "navigating", "offline"]
+    state: Literal["idle", "navigating", "offline", "localizing", "lost"]
     current_node: int | None
     pose: PosePublic | None
+    localisation: LocalisationPublic | None = Field(
+        default=None, description="the latest relocalisation; null if there was none")
 
 
 class RobotsPublic(BaseModel):

@@ -34,14 +34,17 @@ from services.controller.store import GoalPage
 from services.controller.wire import goal_from_wire
 from services.gateway.backend import (
     REQUIRED_SERVICES,
+    BackendError,
     BackendUnavailable,
     Conflict,
     FloorPlanInfo,
     GoalListener,
+    LocalisationInfo,
     MapInfo,
     NotFound,
     RobotInfo,
     Telemetry,
+    robot_state,
 )
 from shared.bus import keys
 from shared.bus.codec import WireError, decode
@@ -55,6 +58,9 @@ from shared.bus.schemas import (
     GoalRequest,
     GoalStatus,
     GoalStatusList,
+    LocalisationList,
+    LocalisationStatus,
+    LocalizeRequest,
     MapNodes,
     MetricsReport,
     Odometry,
@@ -78,6 +84,11 @@ def _read_report(key: str, data: bytes) -> MetricsReport:
     if (report.service, report.instance) != who:
         raise WireError(f"a report of {report.service}/{report.instance} on {key}")
     return report
+
+
+def _localisation_info(msg: LocalisationStatus) -> LocalisationInfo:
+    return LocalisationInfo(msg.state, msg.node, msg.view, msg.confidence, msg.error,
+                            msg.updated_at_s)
 
 
 def _valid(value: str) -> bool:
@@ -224,21 +235,44 @@ class ZenohBackend:
         # the newest goals tell each robot's state and node (a robot idle for more than a
         # page of others' goals shows the node nearest its pose)
         goals = list(self.goals(limit=GOAL_PAGE_MAX).goals)
+        located = self._localisations()
         infos = []
         for robot in ids:
             mine = [g for g in goals if g.robot_id == robot]
-            if robot not in alive:
-                state = "offline"
-            elif any(g.state == GoalState.ACTIVE for g in mine):
-                state = "navigating"
-            else:
-                state = "idle"
+            loc = located.get(robot)
+            state = robot_state(robot in alive, any(g.state == GoalState.ACTIVE for g in mine),
+                                loc)
             reached = [g for g in mine if g.current_node is not None]
-            node = max(reached, key=lambda g: g.updated_at).current_node if reached else None
-            if node is None:  # before its first goal: the node nearest its pose, as the
-                node = self._nearest_node(poses.get(robot))  # controller will start from
-            infos.append(RobotInfo(robot, state, node, poses.get(robot)))
+            last = max(reached, key=lambda g: g.updated_at) if reached else None
+            node = last.current_node if last is not None else None
+            if loc is not None and loc.state == "localized" and (
+                    last is None or loc.updated_at_s >= last.updated_at):
+                node = loc.node  # relocalised since its last goal: the node it was put on
+            elif node is None and loc is None:  # before its first goal: the node nearest
+                node = self._nearest_node(poses.get(robot))  # its pose, as the controller
+            infos.append(RobotInfo(robot, state, node, poses.get(robot), loc))  # starts from
         return infos
+
+    def _localisations(self) -> dict[str, LocalisationInfo]:
+        """The controller's relocalisation states; none when it does not answer (the robots
+        are still listed, by their goals)."""
+        try:
+            msg = self._ask("controller", keys.CONTROLLER_ROBOT_LOCALISATIONS, None,
+                            LocalisationList)
+        except BackendError as e:
+            log.warning("no relocalisation states from the controller: %s", e)
+            return {}
+        return {r.robot_id: _localisation_info(r) for r in msg.robots}
+
+    def localize(self, robot_id: str) -> RobotInfo:
+        if not _valid(robot_id):
+            raise NotFound(f"unknown robot {robot_id!r}")
+        self._ask("controller", keys.CONTROLLER_ROBOT_LOCALIZE,
+                  LocalizeRequest(robot_id=robot_id), LocalisationStatus)
+        info = self.robot(robot_id)
+        if info is None:
+            raise NotFound(f"unknown robot {robot_id!r}")
+        return info
 
     def _nearest_node(self, pose: Pose2D | None) -> int | None:
         if pose is None:

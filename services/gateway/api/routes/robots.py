@@ -15,6 +15,16 @@ def read_robots(backend: BackendDep) -> RobotsPublic:
     return RobotsPublic(data=robots, count=len(robots))
 
 
+@router.post("/{robot_id}/localize", status_code=202,
+             responses={404: {"model": Message}, 409: {"model": Message}})
+def localize_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
+    """Relocalise the robot (issue 10): it turns on the spot, names the node it is at and
+    approaches it; its state is `localizing`, then `localisation` holds the node, view and
+    confidence, or the state is `lost` with the error. A goal submitted meanwhile waits.
+    409 while the robot drives a goal."""
+    return RobotPublic.model_validate(backend.localize(robot_id))
+
+
 @router.get("/{robot_id}", responses={404: {"model": Message}})
 def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
     """One robot by id."""

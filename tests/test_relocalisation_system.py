@@ -1,0 +1,112 @@
+"""Relocalisation through the launched system (issue 10): a robot whose base starts with
+STEREONAV_START_UNKNOWN=1 (its odometry in an arbitrary frame) off its node, with a turned
+heading, is relocalised by the controller at start (state `localizing`, then the node, view and
+confidence in the robot's JSON); a goal then plans from that node and succeeds; an operator's
+POST /robots/{id}/localize relocalises it again, a viewer's is refused.
+
+As tests/test_system.py: every service its own process, the `none` profile on a short stretch
+of the default world's corridor (these tests are about the plumbing; the accuracy under noise
+is `stereonav localize-eval`'s)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from services.cli.launcher import LocalSystem, SystemConfig
+from shared.bus.session import free_tcp_port
+from shared.exploration import ExplorationParams, explore
+from shared.perturbation import profile
+from shared.topomap import load_map, save_map
+from tests.test_system import assert_succeeded, run_goal
+
+ROBOT = "robot-1"
+N_NODES = 4
+START_NODE = 1
+
+
+@pytest.fixture(scope="module")
+def corridor_map(tmp_path_factory, world0):
+    corridor = world0.rooms[0]
+    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
+    tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
+                   profile=profile("none"),
+                   params=ExplorationParams(n_nodes=N_NODES, views_per_node=12))
+    path = tmp_path_factory.mktemp("map") / "corridor.snmap"
+    save_map(tmap, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def system(corridor_map, tmp_path_factory):
+    node = load_map(corridor_map).node(START_NODE).true_pose
+    # 0.25 m off node 1 and turned by 100 degrees: neither the odometry nor the pose says
+    # which node the robot is on
+    start = f"{node.x_m + 0.2},{node.y_m - 0.15},{node.theta_rad + math.radians(100)}"
+    config = SystemConfig(workers=2, robots=1, port=free_tcp_port(),
+                          zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
+                          map_path=str(corridor_map), log_dir=tmp_path_factory.mktemp("logs"),
+                          start_nodes=[START_NODE], profile="none",
+                          state_dir=tmp_path_factory.mktemp("state"),
+                          extra_env={"STEREONAV_START_UNKNOWN": "1",
+                                     "STEREONAV_START_POSE": start})
+    sys_ = LocalSystem(config, N_NODES)
+    sys_.start(ready_timeout_s=120)
+    yield sys_
+    codes = sys_.stop(grace_s=10)
+    assert all(code == 0 for code in codes.values()), codes
+
+
+@pytest.fixture
+def http(system):
+    with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
+                      timeout=10.0) as client:
+        yield client
+
+
+def wait_localised(http, timeout_s: float = 240.0) -> dict:
+    """The robot's JSON once its relocalisation ended (localized or lost); every state seen
+    on the way is in `seen`."""
+    deadline, seen = time.monotonic() + timeout_s, []
+    while time.monotonic() < deadline:
+        robot = http.get(f"/api/v1/robots/{ROBOT}").json()
+        seen.append(robot["state"])
+        loc = robot.get("localisation")
+        if loc is not None and loc["state"] in ("localized", "lost"):
+            return robot | {"seen": seen}
+        time.sleep(0.2)
+    raise AssertionError(f"robot still {seen[-1:]} after {timeout_s} s")
+
+
+def test_unknown_start_is_relocalised_then_a_goal_succeeds(system, http):
+    robot = wait_localised(http)
+    loc = robot["localisation"]
+    assert loc["state"] == "localized", loc
+    assert "localizing" in robot["seen"]  # the state while it turned and approached
+    assert loc["node"] == START_NODE and loc["view"] is not None and 0.5 <= loc["confidence"] <= 1
+    assert robot["state"] == "idle" and robot["current_node"] == START_NODE
+    goal = run_goal(http, N_NODES - 1, timeout_s=180.0)
+    assert_succeeded(goal, N_NODES - 1)
+    assert goal["path"][0] == START_NODE  # planned from the node it was relocalised on
+    # the odometry is in the base's arbitrary frame: far from the map's node positions
+    nodes = {n["id"]: n for n in http.get("/api/v1/map").json()["nodes"]}
+    pose = http.get(f"/api/v1/robots/{ROBOT}").json()["pose"]
+    target = nodes[N_NODES - 1]
+    assert math.hypot(pose["x_m"] - target["x_m"], pose["y_m"] - target["y_m"]) > 1.0
+
+
+def test_operator_asks_for_a_relocalisation(system, http):
+    anonymous = httpx.post(f"{system.gateway_url}/api/v1/robots/{ROBOT}/localize")
+    assert anonymous.status_code == 401
+    r = http.post(f"/api/v1/robots/{ROBOT}/localize")
+    assert r.status_code == 202, r.text
+    assert r.json()["state"] == "localizing"
+    assert http.post("/api/v1/robots/nobody/localize").status_code == 404
+    robot = wait_localised(http)
+    assert robot["localisation"]["state"] == "localized", robot["localisation"]
+    assert robot["localisation"]["node"] == N_NODES - 1  # where the last goal left it
+    assert robot["current_node"] == N_NODES - 1
