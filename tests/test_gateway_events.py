@@ -177,7 +177,7 @@ def test_a_goals_whole_life_arrives_in_order() -> None:
     assert ids == sorted(ids) and len(set(ids)) == len(ids)
     robots = [e.json() for e in events if e.event == "robot"]
     assert robots and robots[0]["robot_id"] == "r1" and set(robots[0]) == {
-        "robot_id", "state", "current_node", "pose"}
+        "robot_id", "state", "current_node", "pose", "localisation"}
 
 
 def test_last_event_id_resumes_without_loss() -> None:

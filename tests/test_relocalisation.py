@@ -139,8 +139,8 @@ def test_decide_says_lost_without_enough_trusted_evidence(map0):
     cands = [NodeScore(10, 2.0, 0), NodeScore(30, 1.5, 0)]
     jobs = [ConfirmJob(10, v, v) for v in range(4)] + [ConfirmJob(30, v, v) for v in range(4)]
     params = RelocalisationParams()
-    # a single trusted view far from the threshold: lost, never a guess
-    weak = [FakeResult(True, 0.35)] + [FakeResult(False, 0.1)] * 7
+    # a single trusted view, its margin under the threshold: lost, never a guess
+    weak = [FakeResult(True, 0.35)] + [FakeResult(False, 0.5)] * 7
     loc = decide(map0, index, cands, jobs, weak, params)
     assert loc.lost and loc.node is None and loc.confidence < 0.5 and "lost" in loc.message
     # node 30's views all trusted with margin: node 30 (at scale 1: the robot on it)

@@ -14,31 +14,20 @@ import math
 import time
 
 import httpx
-import numpy as np
 import pytest
 
-from services.cli.launcher import LocalSystem, SystemConfig
-from shared.bus.session import free_tcp_port
-from shared.exploration import ExplorationParams, explore
-from shared.perturbation import profile
-from shared.topomap import load_map, save_map
-from tests.test_system import assert_succeeded, run_goal
+from shared.topomap import load_map
+from tests.test_system import (
+    N_NODES,
+    ROBOT,
+    assert_succeeded,
+    corridor_map,
+    launched,
+    run_goal,
+)
 
-ROBOT = "robot-1"
-N_NODES = 4
+__all__ = ["corridor_map"]  # the module fixture: the same stretch of corridor as test_system's
 START_NODE = 1
-
-
-@pytest.fixture(scope="module")
-def corridor_map(tmp_path_factory, world0):
-    corridor = world0.rooms[0]
-    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
-    tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
-                   profile=profile("none"),
-                   params=ExplorationParams(n_nodes=N_NODES, views_per_node=12))
-    path = tmp_path_factory.mktemp("map") / "corridor.snmap"
-    save_map(tmap, path)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -47,18 +36,8 @@ def system(corridor_map, tmp_path_factory):
     # 0.25 m off node 1 and turned by 100 degrees: neither the odometry nor the pose says
     # which node the robot is on
     start = f"{node.x_m + 0.2},{node.y_m - 0.15},{node.theta_rad + math.radians(100)}"
-    config = SystemConfig(workers=2, robots=1, port=free_tcp_port(),
-                          zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
-                          map_path=str(corridor_map), log_dir=tmp_path_factory.mktemp("logs"),
-                          start_nodes=[START_NODE], profile="none",
-                          state_dir=tmp_path_factory.mktemp("state"),
-                          extra_env={"STEREONAV_START_UNKNOWN": "1",
-                                     "STEREONAV_START_POSE": start})
-    sys_ = LocalSystem(config, N_NODES)
-    sys_.start(ready_timeout_s=120)
-    yield sys_
-    codes = sys_.stop(grace_s=10)
-    assert all(code == 0 for code in codes.values()), codes
+    yield from launched(corridor_map, tmp_path_factory, workers=2, start_nodes=[START_NODE],
+                        extra_env={"STEREONAV_START_UNKNOWN": "1", "STEREONAV_START_POSE": start})
 
 
 @pytest.fixture

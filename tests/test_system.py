@@ -45,11 +45,16 @@ def corridor_map(tmp_path_factory, world0):
 
 @pytest.fixture(scope="module")
 def system(corridor_map, tmp_path_factory):
-    config = SystemConfig(workers=3, robots=1, port=free_tcp_port(),
+    yield from launched(corridor_map, tmp_path_factory, workers=3, start_nodes=[0])
+
+
+def launched(corridor_map, tmp_path_factory, **config):
+    """The system on the corridor map under `none` (`config`: SystemConfig's other fields),
+    started; stopped after the module, every service with a clean exit."""
+    config = SystemConfig(robots=1, port=free_tcp_port(),
                           zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                           map_path=str(corridor_map), log_dir=tmp_path_factory.mktemp("logs"),
-                          start_nodes=[0], profile="none",
-                          state_dir=tmp_path_factory.mktemp("state"))
+                          profile="none", state_dir=tmp_path_factory.mktemp("state"), **config)
     sys_ = LocalSystem(config, N_NODES)
     sys_.start(ready_timeout_s=120)
     yield sys_

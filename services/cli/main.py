@@ -131,6 +131,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0 if all(r.reached for r in results) else 1
 
 
+def cmd_localize_eval(args: argparse.Namespace) -> int:
+    from services.cli.localize_eval import LocalizeEvalConfig, evaluate, write_json
+
+    config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
+                                jobs=args.jobs, map_path=args.map)
+
+    def progress(r: dict) -> None:
+        print(f"trial from node {r['start_node']:>2}: {r['outcome']:<7} node {r['node']} "
+              f"confidence {r['confidence']:.2f}, {r['compute_s']:.1f} s", flush=True)
+
+    doc = evaluate(config, progress)
+    print(f"\n{doc['trials']} trials, world {args.world_seed}, profile {args.profile}: "
+          f"correct {doc['correct_rate']:.3f}, lost {doc['lost_rate']:.3f}, "
+          f"wrong {doc['wrong_rate']:.3f}; compute median {doc['median_s']:.2f} s "
+          f"(p95 {doc['p95_s']:.2f} s) a trial; {doc['wall_s']:.0f} s wall, load "
+          f"{doc['load_avg_before'][0]:.1f} -> {doc['load_avg_after'][0]:.1f}")
+    if args.json:
+        write_json(args.json, doc, " ".join(["stereonav", *sys.argv[1:]]))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from services.cli.bench.run import run_benchmarks
 
@@ -335,6 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     e.set_defaults(func=cmd_eval)
+
+    lo = sub.add_parser("localize-eval",
+                        help="kidnapped-robot trials: relocalise from random poses near nodes")
+    lo.add_argument("--world-seed", type=int, default=0)
+    lo.add_argument("--trials", type=int, default=100)
+    lo.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
+    lo.add_argument("--seed", type=int, default=0, help="draws the start poses")
+    lo.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    lo.add_argument("--jobs", type=int, default=2, help="trial processes")
+    lo.add_argument("--json", type=Path, default=None)
+    lo.set_defaults(func=cmd_localize_eval)
 
     bn = sub.add_parser("bench", help="benchmarks, measured side by side in one run")
     bn.add_argument("--world-seed", type=int, default=0)

@@ -9,8 +9,7 @@
    full recognition (paper §3.2, ``run_job``) on every model of theirs with at least
    `min_model_lines` lines, each against the turn's view that looked the same way. "Some view
    trusted" is no evidence on its own (DESIGN §8: 14 % of jobs against far-away nodes came back
-   trusted), so a candidate scores the sum of its trusted views' margins over the trust
-   threshold; the robot's position is estimated from the trusted views' scales (the robot is
+   trusted), so a candidate scores the sum of its trusted views' margins; the robot's position is estimated from the trusted views' scales (the robot is
    ``depth · (1 − 1/scale)`` ahead of the node along each view direction, least squares), and
    the answer is the node nearest that estimate. Below `lost_margin` the answer is **lost**:
    never a guessed node.
@@ -190,11 +189,12 @@ class Localisation:
                 "candidates": [c.as_dict() for c in self.candidates], "message": self.message}
 
 
-def trust_margin(result: RecognitionResult, recognition: RecognitionParams) -> float:
-    """A trusted job's margin over the trust threshold (0 for an untrusted one)."""
+def trust_margin(result: RecognitionResult) -> float:
+    """What a job adds to its candidate's evidence (DESIGN §8's "summed trust margins"): a
+    trusted job's score margin over the floor, nothing for an untrusted one."""
     if not result.trusted:
         return 0.0
-    return max(0.0, result.margin - recognition.min_margin)
+    return max(0.0, result.margin)
 
 
 def estimate_offset_m(directions_rad: np.ndarray, forward_m: np.ndarray,
@@ -210,19 +210,19 @@ def estimate_offset_m(directions_rad: np.ndarray, forward_m: np.ndarray,
 
 def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeScore],
            jobs: Sequence[ConfirmJob], results: Sequence[RecognitionResult],
-           params: RelocalisationParams, recognition: RecognitionParams | None = None,
+           params: RelocalisationParams,
            nav_params: NavigationParams | None = None) -> Localisation:
     """The answer from the confirming jobs' results (see the module's step 3)."""
-    recognition, nav_params = recognition or RecognitionParams(), nav_params or NavigationParams()
+    nav_params = nav_params or NavigationParams()
     by_node: dict[int, list[tuple[ConfirmJob, RecognitionResult]]] = {}
     for job, res in zip(jobs, results, strict=True):
         by_node.setdefault(job.node, []).append((job, res))
     confirmed = []
     for c in candidates:
         pairs = by_node.get(c.node, [])
-        trusted = [(j, r) for j, r in pairs if trust_margin(r, recognition) > 0]
+        trusted = [(j, r) for j, r in pairs if trust_margin(r) > 0]
         confirmed.append(Candidate(c.node, c.score,
-                                   float(sum(trust_margin(r, recognition) for _, r in trusted)),
+                                   float(sum(trust_margin(r) for _, r in trusted)),
                                    tuple(j.view for j, _ in trusted)))
     confirmed.sort(key=lambda c: (-c.margin_sum, -c.shortlist_score))
     if not confirmed or confirmed[0].margin_sum < params.lost_margin:
@@ -232,12 +232,12 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
                             f"below {params.lost_margin:g}")
     win = confirmed[0]
     node = tmap.node(win.node)
-    pairs = [(j, r) for j, r in by_node[win.node] if trust_margin(r, recognition) > 0]
+    pairs = [(j, r) for j, r in by_node[win.node] if trust_margin(r) > 0]
     m_rows = [index.row(win.node, j.view) for j, _ in pairs]
     forward = np.array([index.depth_m[m] * (1.0 - 1.0 / r.scale) for m, (_, r) in
                         zip(m_rows, pairs, strict=True)])
     offset = estimate_offset_m(index.directions_rad[m_rows], forward,
-                               np.array([trust_margin(r, recognition) for _, r in pairs]))
+                               np.array([trust_margin(r) for _, r in pairs]))
     position = np.array([node.pose.x_m, node.pose.y_m]) + offset
     answer = tmap.node(nearest_node_id(tmap, position))
     best_view_dir = node.view_direction_rad(max(pairs, key=lambda p: p[1].margin)[0].view)
@@ -276,7 +276,6 @@ def approach_view(node: Node, position_m: np.ndarray, fallback_rad: float, index
 
 def relocalise(turn: TurnViews, tmap: TopologicalMap, index: ModelIndex, confirm: Confirm,
                params: RelocalisationParams | None = None, *, pgh: PGHParams | None = None,
-               recognition: RecognitionParams | None = None,
                nav_params: NavigationParams | None = None,
                clock: Callable[[], float] | None = None) -> Localisation:
     """Steps 2 and 3 of the module: shortlist, confirm, decide."""
@@ -290,7 +289,7 @@ def relocalise(turn: TurnViews, tmap: TopologicalMap, index: ModelIndex, confirm
     jobs = confirm_jobs(cands, turn, index, params, sims)
     results = list(confirm(turn, jobs))
     t2 = clock()
-    loc = decide(tmap, index, cands, jobs, results, params, recognition, nav_params)
+    loc = decide(tmap, index, cands, jobs, results, params, nav_params)
     timings = {"shortlist_s": t1 - t0, "confirm_s": t2 - t1, "jobs": float(len(jobs))}
     return Localisation(loc.node, loc.view, loc.confidence, loc.lost, loc.position_m,
                         loc.candidates, loc.message, timings)

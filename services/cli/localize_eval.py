@@ -1,0 +1,104 @@
+"""`stereonav localize-eval`: kidnapped-robot trials (issue 10, DESIGN §8) on one world.
+
+The world's map is loaded or built (cached), its relocalisation index loaded or built (cached
+beside the maps under the map's fingerprint), then `trials` trials
+(``shared.relocalisation.trial``: a random free pose within 1 m of a random node, a random
+heading) run on `jobs` processes, each loading the world, map and index once. The JSON holds
+the rates, `median_s` (the relocalisation's compute per trial: shortlist and confirmation,
+the renders of the simulated camera excluded), the load average before and after, and every
+trial.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from services.controller.maps import map_fingerprint
+from shared.mapbuild import cache_dir, load_or_build
+from shared.relocalisation import (
+    InProcessConfirmer,
+    RelocalisationParams,
+    load_or_build_index,
+)
+from shared.relocalisation.trial import TrialResult, draw_starts, run_trial, summary
+from shared.sim_profiles import sim_profile
+from shared.world import generate_world
+
+
+@dataclass(frozen=True)
+class LocalizeEvalConfig:
+    world_seed: int = 0
+    trials: int = 100
+    profile: str = "paper"
+    seed: int = 0  #: draws the start poses
+    jobs: int = 2
+    map_path: str | None = None
+
+
+_STATE: dict = {}
+
+
+def _prepare(config: LocalizeEvalConfig):
+    """(world, map, index) of the configuration; the index built once and cached."""
+    sim = sim_profile(config.profile)
+    tmap = load_or_build(config.world_seed, sim.map_profile, map_path=config.map_path)
+    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
+                                map_fingerprint(tmap), cache_dir())
+    return generate_world(config.world_seed), tmap, index
+
+
+def _init(config: LocalizeEvalConfig) -> None:
+    world, tmap, index = _prepare(config)
+    _STATE.update(config=config, world=world, map=tmap, index=index,
+                  confirmer=InProcessConfirmer(tmap, params=RelocalisationParams()))
+
+
+def _trial(task: tuple[int, int, tuple[float, float, float]]) -> dict:
+    from shared.geometry import Pose2D
+
+    k, node, start = task
+    c: LocalizeEvalConfig = _STATE["config"]
+    result = run_trial(_STATE["world"], _STATE["map"], _STATE["index"], _STATE["confirmer"],
+                       node, Pose2D(*start), sim_profile(c.profile).perturbation,
+                       seed=c.world_seed * 1000 + c.seed * 100_000 + k)
+    return result.to_dict()
+
+
+def evaluate(config: LocalizeEvalConfig, progress=None) -> dict:
+    """Run the trials; the JSON document of the command."""
+    load_before = os.getloadavg()
+    t0 = time.perf_counter()
+    world, tmap, _ = _prepare(config)  # builds and caches what the processes then load
+    starts = draw_starts(world, tmap, config.trials, config.seed)
+    tasks = [(k, node, (p.x_m, p.y_m, p.theta_rad)) for k, (node, p) in enumerate(starts)]
+    results: list[dict] = []
+    if config.jobs <= 1:
+        _init(config)
+        for t in tasks:
+            results.append(_trial(t))
+            if progress:
+                progress(results[-1])
+    else:
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        with ctx.Pool(config.jobs, initializer=_init, initargs=(config,)) as pool:
+            for r in pool.imap(_trial, tasks):
+                results.append(r)
+                if progress:
+                    progress(r)
+    trials = [TrialResult(**r) for r in results]
+    return {**summary(trials), "world_seed": config.world_seed, "profile": config.profile,
+            "seed": config.seed, "jobs": config.jobs, "wall_s": time.perf_counter() - t0,
+            "load_avg_before": list(load_before), "load_avg_after": list(os.getloadavg()),
+            "results": results}
+
+
+def write_json(path: Path, doc: dict, command: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({**doc, "command": command}, indent=2))
+    tmp.replace(path)
