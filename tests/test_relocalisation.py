@@ -187,28 +187,22 @@ def test_index_is_cached_atomically_and_a_corrupt_cache_is_rebuilt(map0, tmp_pat
 
 def test_relocalisation_from_ten_random_poses(world0, map0):
     """10 random free poses within 1 m of a node of the first 24 nodes of the default map,
-    random headings, `paper` noise: relocalised without the approach, the node named is one
-    the robot can servo onto (within 1.2 m of the start, in line of sight), never another.
-    Most are named: 7 of these 10 were when this test was written, the 3 others said lost
-    (summed margins 0.2-0.5, starts ~0.6 m from the nearest node); the bounds of the issue
-    are the full evaluation's (`stereonav localize-eval`, tests marked slow)."""
+    random headings, `paper` noise: each robot relocalises and approaches the node it names,
+    and is judged as `localize-eval` judges (DESIGN §8): correct when it ends on that node
+    (the true nearest to where it stops), wrong when it is not. None may be wrong, and most
+    must be correct (the others say lost); the bounds of the issue are the full evaluation's (`stereonav localize-eval`,
+    tests marked slow)."""
     from shared.perturbation import profile
 
     tmap = small_map(map0, 24)
     index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
                                 "test-small", None)
-    params = RelocalisationParams()
-    confirmer = InProcessConfirmer(tmap, params=params)
-    outcomes = []
-    for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3)):
-        r = run_trial(world0, tmap, index, confirmer, node, start, profile("paper"), seed=k,
-                      params=params, approach_node=False)
-        if r.node is None:
-            outcomes.append("lost")
-            continue
-        named = tmap.node(r.node).true_pose
-        near = math.hypot(named.x_m - start.x_m, named.y_m - start.y_m) <= 1.2
-        seen = world0.line_of_sight((start.x_m, start.y_m), (named.x_m, named.y_m))
-        outcomes.append("navigable" if near and seen else f"wrong node {r.node} for {node}")
-    assert all(o in ("navigable", "lost") for o in outcomes), outcomes
-    assert outcomes.count("navigable") >= 6, outcomes
+    confirmer = InProcessConfirmer(tmap)
+    results = [run_trial(world0, tmap, index, confirmer, node, start, profile("paper"), seed=k)
+               for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3))]
+    outcomes = [(r.start_node, r.outcome, r.node, r.end_nearest) for r in results]
+    assert all(r.outcome != "wrong" for r in results), outcomes
+    assert sum(r.outcome == "correct" for r in results) >= 6, outcomes
+    for r in results:
+        if r.outcome == "correct":  # on the node: within a servoing residual of it
+            assert r.end_distance_m is not None and r.end_distance_m < 0.15, outcomes

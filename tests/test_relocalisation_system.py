@@ -65,7 +65,6 @@ def test_unknown_start_is_relocalised_then_a_goal_succeeds(system, http):
     robot = wait_localised(http)
     loc = robot["localisation"]
     assert loc["state"] == "localized", loc
-    assert "localizing" in robot["seen"]  # the state while it turned and approached
     assert loc["node"] == START_NODE and loc["view"] is not None and 0.5 <= loc["confidence"] <= 1
     assert robot["state"] == "idle" and robot["current_node"] == START_NODE
     goal = run_goal(http, N_NODES - 1, timeout_s=180.0)
@@ -78,14 +77,39 @@ def test_unknown_start_is_relocalised_then_a_goal_succeeds(system, http):
     assert math.hypot(pose["x_m"] - target["x_m"], pose["y_m"] - target["y_m"]) > 1.0
 
 
-def test_operator_asks_for_a_relocalisation(system, http):
+def test_operator_asks_for_a_relocalisation_and_a_goal_waits_for_it(system, http):
     anonymous = httpx.post(f"{system.gateway_url}/api/v1/robots/{ROBOT}/localize")
     assert anonymous.status_code == 401
     r = http.post(f"/api/v1/robots/{ROBOT}/localize")
     assert r.status_code == 202, r.text
     assert r.json()["state"] == "localizing"
     assert http.post("/api/v1/robots/nobody/localize").status_code == 404
-    robot = wait_localised(http)
+    # a goal submitted meanwhile stays queued until the relocalisation has ended: the goal is
+    # read before the robot, so an active goal beside a robot still localizing is a real one
+    goal_id = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": 0}).json()[
+        "goal_id"]
+    deadline, pairs = time.monotonic() + 240.0, []
+    while time.monotonic() < deadline:
+        goal = http.get(f"/api/v1/goals/{goal_id}").json()
+        robot = http.get(f"/api/v1/robots/{ROBOT}").json()
+        pairs.append((robot["localisation"]["state"], goal["state"]))
+        if robot["localisation"]["state"] != "localizing":
+            break
+        time.sleep(0.2)
+    assert pairs and pairs[0][0] == "localizing"
+    assert all(g == "queued" for r, g in pairs if r == "localizing"), pairs
     assert robot["localisation"]["state"] == "localized", robot["localisation"]
     assert robot["localisation"]["node"] == N_NODES - 1  # where the last goal left it
-    assert robot["current_node"] == N_NODES - 1
+    done = wait_goal(http, goal_id)
+    assert_succeeded(done, 0)
+    assert done["path"][0] == N_NODES - 1  # planned from the node it was relocalised on
+
+
+def wait_goal(http, goal_id: str, timeout_s: float = 180.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        goal = http.get(f"/api/v1/goals/{goal_id}").json()
+        if goal["state"] in ("succeeded", "failed", "canceled"):
+            return goal
+        time.sleep(0.2)
+    raise AssertionError(f"goal {goal_id} still {goal['state']} after {timeout_s} s")

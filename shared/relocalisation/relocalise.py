@@ -9,7 +9,8 @@
    full recognition (paper §3.2, ``run_job``) on every model of theirs with at least
    `min_model_lines` lines, each against the turn's view that looked the same way. "Some view
    trusted" is no evidence on its own (DESIGN §8: 14 % of jobs against far-away nodes came back
-   trusted), so a candidate scores the sum of its trusted views' margins; the robot's position is estimated from the trusted views' scales (the robot is
+   trusted), so a candidate scores the sum of its trusted views' margins over the trust
+   threshold; the robot's position is estimated from the trusted views' scales (the robot is
    ``depth · (1 − 1/scale)`` ahead of the node along each view direction, least squares), and
    the answer is the node nearest that estimate. Below `lost_margin` the answer is **lost**:
    never a guessed node.
@@ -81,6 +82,9 @@ class RelocalisationParams:
     confirm_views: int = 6
     #: the best candidate's summed trust margins below this: lost
     lost_margin: float = 0.6
+    #: a trusted view adds its margin over the trust threshold (True) or over the floor
+    #: (False: DESIGN §8's wording; more answers, and wrong ones: see `trust_margin`)
+    margin_over_trust: bool = True
     #: the scale range searched by the confirming jobs: a robot within ~1.2 m of a node
     #: (scale = scene size / model size)
     scale_range: tuple[float, float] = (0.6, 1.7)
@@ -189,12 +193,20 @@ class Localisation:
                 "candidates": [c.as_dict() for c in self.candidates], "message": self.message}
 
 
-def trust_margin(result: RecognitionResult) -> float:
-    """What a job adds to its candidate's evidence (DESIGN §8's "summed trust margins"): a
-    trusted job's score margin over the floor, nothing for an untrusted one."""
+def trust_margin(result: RecognitionResult, over_trust_threshold: bool = True,
+                 min_margin: float = RecognitionParams().min_margin) -> float:
+    """What a job adds to its candidate's evidence (DESIGN §8's "summed trust margins"),
+    nothing for an untrusted one: a trusted job's score margin over the trust threshold
+    `min_margin` (default), or over the floor (`over_trust_threshold` False).
+
+    Measured on world 0 (`paper`, trials with the approach): over the floor, 32 correct, 2
+    wrong and 1 lost of 35 trials, the wrong ones at summed margins 0.62 and 0.68, and 2 wrong
+    of 10 on the first 24 nodes; over the threshold, 23 correct, 5 lost and none wrong of 28,
+    none wrong of 10 on the first 24 nodes. Wrong answers are what must not happen (the
+    issue: wrong ≤ 1 %), so the stricter rule is the default."""
     if not result.trusted:
         return 0.0
-    return max(0.0, result.margin)
+    return max(0.0, result.margin - (min_margin if over_trust_threshold else 0.0))
 
 
 def estimate_offset_m(directions_rad: np.ndarray, forward_m: np.ndarray,
@@ -214,15 +226,18 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
            nav_params: NavigationParams | None = None) -> Localisation:
     """The answer from the confirming jobs' results (see the module's step 3)."""
     nav_params = nav_params or NavigationParams()
+    def margin(r: RecognitionResult) -> float:
+        return trust_margin(r, params.margin_over_trust)
+
     by_node: dict[int, list[tuple[ConfirmJob, RecognitionResult]]] = {}
     for job, res in zip(jobs, results, strict=True):
         by_node.setdefault(job.node, []).append((job, res))
     confirmed = []
     for c in candidates:
         pairs = by_node.get(c.node, [])
-        trusted = [(j, r) for j, r in pairs if trust_margin(r) > 0]
+        trusted = [(j, r) for j, r in pairs if margin(r) > 0]
         confirmed.append(Candidate(c.node, c.score,
-                                   float(sum(trust_margin(r) for _, r in trusted)),
+                                   float(sum(margin(r) for _, r in trusted)),
                                    tuple(j.view for j, _ in trusted)))
     confirmed.sort(key=lambda c: (-c.margin_sum, -c.shortlist_score))
     if not confirmed or confirmed[0].margin_sum < params.lost_margin:
@@ -232,12 +247,12 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
                             f"below {params.lost_margin:g}")
     win = confirmed[0]
     node = tmap.node(win.node)
-    pairs = [(j, r) for j, r in by_node[win.node] if trust_margin(r) > 0]
+    pairs = [(j, r) for j, r in by_node[win.node] if margin(r) > 0]
     m_rows = [index.row(win.node, j.view) for j, _ in pairs]
     forward = np.array([index.depth_m[m] * (1.0 - 1.0 / r.scale) for m, (_, r) in
                         zip(m_rows, pairs, strict=True)])
     offset = estimate_offset_m(index.directions_rad[m_rows], forward,
-                               np.array([trust_margin(r) for _, r in pairs]))
+                               np.array([margin(r) for _, r in pairs]))
     position = np.array([node.pose.x_m, node.pose.y_m]) + offset
     answer = tmap.node(nearest_node_id(tmap, position))
     best_view_dir = node.view_direction_rad(max(pairs, key=lambda p: p[1].margin)[0].view)
