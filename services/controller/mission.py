@@ -222,6 +222,10 @@ class MissionRunner:
         anchor = self.store.anchor(robot_id)
         return anchor is None or anchor.map_fingerprint != self.fingerprint
 
+    def _asked(self, robot_id: str) -> bool:
+        with self._lock:
+            return robot_id in self._localize_asked
+
     def _localize_if_asked(self, robot_id: str) -> None:
         with self._lock:
             asked = robot_id in self._localize_asked
@@ -239,7 +243,9 @@ class MissionRunner:
     def _loop(self, robot_id: str) -> None:
         while not self.stop_event.is_set():
             self._localize_if_asked(robot_id)
-            goal = self.store.wait_for_work(robot_id, timeout=0.2)
+            # a relocalisation asked for meanwhile goes first: the queue waits for it
+            goal = self.store.wait_for_work(robot_id, timeout=0.2,
+                                            held=lambda: self._asked(robot_id))
             if goal is None:
                 continue
             stopped = False

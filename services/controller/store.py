@@ -323,15 +323,18 @@ class GoalStore:
         self._changed.notify_all()
         return goal
 
-    def wait_for_work(self, robot_id: str, timeout: float | None = None) -> Goal | None:
+    def wait_for_work(self, robot_id: str, timeout: float | None = None,
+                      held: Callable[[], bool] | None = None) -> Goal | None:
         """Block until the robot has an active goal or a queued one (activated here); return
         it, or None after ``timeout`` seconds without work. An already active goal (one a
-        restarted controller left) is returned at once."""
+        restarted controller left) is returned at once. While ``held()`` the queue is not work
+        (the robot relocalises first); it is asked again on every change and at the timeout."""
         with self._lock:
             # a paused goal holds the robot: neither it nor the queue is work until resumed
             ok = self._changed.wait_for(
                 lambda: self._active_of(robot_id) is not None or (
-                    self._holding(robot_id) is None and self._next_of(robot_id) is not None),
+                    self._holding(robot_id) is None and self._next_of(robot_id) is not None
+                    and not (held is not None and held())),
                 timeout)
             if not ok:
                 return None
