@@ -15,7 +15,7 @@ import json
 import multiprocessing as mp
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from services.controller.maps import map_fingerprint
@@ -38,6 +38,8 @@ class LocalizeEvalConfig:
     seed: int = 0  #: draws the start poses
     jobs: int = 2
     map_path: str | None = None
+    #: the relocalisation's settings (default: RelocalisationParams())
+    params: RelocalisationParams = RelocalisationParams()
 
 
 _STATE: dict = {}
@@ -55,7 +57,7 @@ def _prepare(config: LocalizeEvalConfig):
 def _init(config: LocalizeEvalConfig) -> None:
     world, tmap, index = _prepare(config)
     _STATE.update(config=config, world=world, map=tmap, index=index,
-                  confirmer=InProcessConfirmer(tmap, params=RelocalisationParams()))
+                  confirmer=InProcessConfirmer(tmap, params=config.params))
 
 
 def _trial(task: tuple[int, int, tuple[float, float, float]]) -> dict:
@@ -65,7 +67,7 @@ def _trial(task: tuple[int, int, tuple[float, float, float]]) -> dict:
     c: LocalizeEvalConfig = _STATE["config"]
     result = run_trial(_STATE["world"], _STATE["map"], _STATE["index"], _STATE["confirmer"],
                        node, Pose2D(*start), sim_profile(c.profile).perturbation,
-                       seed=c.world_seed * 1000 + c.seed * 100_000 + k)
+                       seed=c.world_seed * 1000 + c.seed * 100_000 + k, params=c.params)
     return result.to_dict()
 
 
@@ -92,7 +94,7 @@ def evaluate(config: LocalizeEvalConfig, progress=None) -> dict:
                     progress(r)
     trials = [TrialResult(**r) for r in results]
     return {**summary(trials), "world_seed": config.world_seed, "profile": config.profile,
-            "seed": config.seed, "jobs": config.jobs, "wall_s": time.perf_counter() - t0,
+            "seed": config.seed, "jobs": config.jobs, "params": asdict(config.params), "wall_s": time.perf_counter() - t0,
             "load_avg_before": list(load_before), "load_avg_after": list(os.getloadavg()),
             "results": results}
 

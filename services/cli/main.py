@@ -133,9 +133,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_localize_eval(args: argparse.Namespace) -> int:
     from services.cli.localize_eval import LocalizeEvalConfig, evaluate, write_json
+    from shared.relocalisation import RelocalisationParams
 
+    params = RelocalisationParams(confirm_views=args.confirm_views,
+                                  margin_over_trust=not args.margin_over_floor)
     config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
-                                jobs=args.jobs, map_path=args.map)
+                                jobs=args.jobs, map_path=args.map, params=params)
 
     def progress(r: dict) -> None:
         print(f"trial from node {r['start_node']:>2}: {r['outcome']:<7} node {r['node']} "
@@ -366,6 +369,11 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("--seed", type=int, default=0, help="draws the start poses")
     lo.add_argument("--map", default=None, help="a map file (default: the cached default map)")
     lo.add_argument("--jobs", type=int, default=2, help="trial processes")
+    lo.add_argument("--confirm-views", type=int, default=6,
+                    help="models confirmed per shortlisted node (the shortlist's best)")
+    lo.add_argument("--margin-over-floor", action="store_true",
+                    help="a trusted view adds its margin over the floor, not over the trust "
+                         "threshold (DESIGN §8's wording; more answers, some wrong)")
     lo.add_argument("--json", type=Path, default=None)
     lo.set_defaults(func=cmd_localize_eval)
 

@@ -16,11 +16,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass
+from typing import cast
 
 import numpy as np
 
 from shared.geometry import Pose2D
 from shared.local_navigation import LocalNavigator
+from shared.navigation import LocalNavigator as NavigationPort
 from shared.navigation import NavigationError, NavigationParams
 from shared.perturbation import PerturbationProfile
 from shared.relocalisation.relocalise import (
@@ -114,7 +116,7 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
     sensor = _TimedCaptures(robot)
     t0 = time.perf_counter()
-    turn = capture_turn(sensor, robot.base, params, nav_params)
+    turn = capture_turn(sensor, robot, params, nav_params)
     loc = relocalise(turn, tmap, index, confirmer, params, nav_params=nav_params)
     compute_s = time.perf_counter() - t0 - sensor.render_s
     short = [c.node for c in loc.candidates]
@@ -127,10 +129,11 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     t1 = time.perf_counter()
     message = loc.message
     if approach_node:
-        local = LocalNavigator(rng=np.random.default_rng([seed, 12, start_node]),
-                               profile=profile)
+        # (its steps are richer LocalSteps: the navigation port's protocol, structurally)
+        local = cast(NavigationPort, LocalNavigator(
+            rng=np.random.default_rng([seed, 12, start_node]), profile=profile))
         try:
-            approach(loc, tmap, sensor, robot.base, local, nav_params)
+            approach(loc, tmap, sensor, robot, local, nav_params)
         except NavigationError as e:
             message = f"{message}; approach failed: {e}"
     approach_s = time.perf_counter() - t1 - (sensor.render_s - rendered)

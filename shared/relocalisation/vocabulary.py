@@ -15,7 +15,7 @@ import hashlib
 import io
 import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +79,8 @@ def kmeans(x: np.ndarray, k: int, iterations: int, rng: np.random.Generator,
     d2 = np.maximum(s_sq - 2 * seed_rows @ centres[0] + centres[0] @ centres[0], 0)
     for j in range(1, k):
         total = float(d2.sum())
-        pick = rng.choice(len(seed_rows), p=d2 / total) if total > 0 else rng.integers(len(d2))
+        pick = int(rng.choice(len(seed_rows), p=d2 / total) if total > 0
+                   else rng.integers(len(d2)))
         centres[j] = seed_rows[pick]
         d2 = np.minimum(d2, np.maximum(s_sq - 2 * seed_rows @ centres[j]
                                        + centres[j] @ centres[j], 0))
@@ -90,9 +91,9 @@ def kmeans(x: np.ndarray, k: int, iterations: int, rng: np.random.Generator,
         label = dist.argmin(axis=1)
         worst = dist[rows, label]
         counts = np.bincount(label, minlength=k)
-        for j in np.flatnonzero(counts == 0):  # an empty word takes the worst-served row
+        for empty in np.flatnonzero(counts == 0):  # an empty word takes the worst-served row
             far = int(np.argmax(worst))
-            label[far], worst[far] = j, -np.inf
+            label[far], worst[far] = empty, -np.inf
         counts = np.bincount(label, minlength=k)
         onehot = np.zeros((k, n), np.float32)
         onehot[label, rows] = 1.0
@@ -125,7 +126,8 @@ def build_words(sqrt_pghs: list[np.ndarray], params: VocabularyParams) -> np.nda
 
 def params_digest(*parts: object) -> str:
     """A short digest of settings (dataclasses or plain values) that name a cache file."""
-    text = json.dumps([asdict(p) if hasattr(p, "__dataclass_fields__") else p for p in parts],
+    text = json.dumps([asdict(p) if is_dataclass(p) and not isinstance(p, type) else p
+                       for p in parts],
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
