@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("--seed", type=int, default=0, help="draws the start poses")
     lo.add_argument("--map", default=None, help="a map file (default: the cached default map)")
     lo.add_argument("--jobs", type=int, default=2, help="trial processes")
-    lo.add_argument("--confirm-views", type=int, default=6,
+    lo.add_argument("--confirm-views", type=int, default=12,
                     help="models confirmed per shortlisted node (the shortlist's best)")
     lo.add_argument("--margin-over-floor", action="store_true",
                     help="a trusted view adds its margin over the floor, not over the trust "

@@ -7,7 +7,7 @@
    tf-idf over bags of PGH words; the nodes by voting over the views with one view offset.
 3. **Confirm** (:func:`confirm_jobs`, :func:`decide`): the best `shortlist` nodes (5) with the
    full recognition (paper §3.2, ``run_job``) on every model of theirs with at least
-   `min_model_lines` lines, each against the turn's view that looked the same way. "Some view
+   `min_model_lines` lines (or the `confirm_views` the shortlist scored best), each against the turn's view that looked the same way. "Some view
    trusted" is no evidence on its own (DESIGN §8: 14 % of jobs against far-away nodes came back
    trusted), so a candidate scores the sum of its trusted views' margins over the trust
    threshold; the robot's position is estimated from the trusted views' scales (the robot is
@@ -78,8 +78,10 @@ class RelocalisationParams:
     #: models with fewer lines are neither voted with nor confirmed
     min_model_lines: int = 25
     #: models confirmed per candidate: those the shortlist scored best (a database build and
-    #: a job each, ~0.1 s on an idle core)
-    confirm_views: int = 6
+    #: a job each, ~0.1 s on an idle core). 12, every model of enough lines (DESIGN §8):
+    #: measured on world 0 (60 trials, `paper`, load ~12) correct 0.90 / lost 0.10 / wrong 0
+    #: in 12.5 s median compute, against 0.85 / 0.15 / 0 in 7.2 s with the best 6
+    confirm_views: int = 12
     #: the best candidate's summed trust margins below this: lost
     lost_margin: float = 0.6
     #: a trusted view adds its margin over the trust threshold (True) or over the floor
