@@ -12,7 +12,7 @@ Edges join consecutive path nodes and nodes within `edge_radius_m` that see each
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,7 +47,9 @@ def resample_polyline(points_m: np.ndarray, n: int) -> np.ndarray:
 
 def drive_to(base: HolonomicBase, target_xy_m: np.ndarray, heading_rad: float,
              arrive_tol_m: float, max_steps: int = 2000) -> None:
-    """Turn to `heading_rad`, then drive straight to `target_xy_m`, both judged on odometry."""
+    """Turn to `heading_rad`, then drive straight to `target_xy_m`, both judged on odometry.
+    `base`: anything with the HolonomicBase's `params`, `odometry` and `command` (the
+    controller drives a robot over the bus so when it teaches a map)."""
     p = base.params
     for _ in range(max_steps):
         err = math.remainder(heading_rad - base.odometry.theta_rad, math.tau)
@@ -112,11 +114,21 @@ def explore(
         if progress:
             progress(done, len(jobs))
 
-    nodes = tuple(Node(k, believed[k], truth[k], models[k]) for k in range(len(stops)))
-    edges = _edges(world, nodes, params.edge_radius_m)
+    return assemble_map(world, believed, truth, models, profile_name=profile.name,
+                        edge_radius_m=params.edge_radius_m, seed=seed)
+
+
+def assemble_map(world: World, believed: Sequence[Pose2D], truth: Sequence[Pose2D],
+                 models: Sequence[tuple[StereoModel, ...]], *, profile_name: str,
+                 edge_radius_m: float, seed: int) -> TopologicalMap:
+    """The map of an exploration: node k believed at `believed[k]` (odometry), truly at
+    `truth[k]`, with `models[k]`; edges and provenance as :func:`explore` gives them. Shared
+    by the offline build and the map taught through the running system."""
+    nodes = tuple(Node(k, believed[k], truth[k], tuple(models[k])) for k in range(len(believed)))
+    edges = _edges(world, nodes, edge_radius_m)
     meta = {
         "world_seed": int(world.seed),
-        "profile": profile.name,
+        "profile": profile_name,
         "world_segments": int(len(world.segments)),
         "bounds_m": [float(v) for v in world.bounds_m],
         "explore_seed": int(seed),

@@ -128,7 +128,28 @@ class TopologicalMap:
 
 def save_map(tmap: TopologicalMap, path: str | Path) -> None:
     """Write `tmap` atomically (a temporary file renamed into place)."""
-    path = Path(path)
+    write_atomic(Path(path), map_to_bytes(tmap))
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """`data` into `path` by a temporary file renamed into place (never half written)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # a temporary name of its own: two processes building the same cached map at once (two
+    # evaluations, a planner) must not write into one another's file
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o644)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def map_to_bytes(tmap: TopologicalMap) -> bytes:
+    """`tmap` in the map file format (what :func:`save_map` writes)."""
     models = [m for n in tmap.nodes for m in n.models]
     counts = np.array([m.n_segments for m in models], dtype=np.int64)
     header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "meta": tmap.meta,
@@ -144,19 +165,9 @@ def save_map(tmap: TopologicalMap, path: str | Path) -> None:
                            if models else np.zeros((0, 2, 3), np.float32)),
         "edges": np.array(tmap.edges, dtype=np.int64).reshape(-1, 2),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # a temporary name of its own: two processes building the same cached map at once (two
-    # evaluations, a planner) must not write into one another's file
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # numpy stub: allow_pickle kw
-        os.chmod(tmp, 0o644)
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    out = io.BytesIO()
+    np.savez_compressed(out, **arrays)  # type: ignore[arg-type]  # numpy stub: allow_pickle kw
+    return out.getvalue()
 
 
 def load_map(path: str | Path) -> TopologicalMap:
@@ -166,6 +177,11 @@ def load_map(path: str | Path) -> TopologicalMap:
         raw = path.read_bytes()
     except OSError as e:
         raise MapFormatError(f"cannot read map file {path}: {e.strerror or e}") from None
+    return map_from_bytes(raw, str(path))
+
+
+def map_from_bytes(raw: bytes, path: str = "the map") -> TopologicalMap:
+    """Parse the map file format (`path` names it in errors); raises MapFormatError."""
     try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import warnings
 
@@ -13,12 +14,15 @@ from services.gateway.auth import ApiTokens
 from services.gateway.backend import (
     REQUIRED_SERVICES,
     BackendUnavailable,
+    Conflict,
     FloorPlanInfo,
     InProcessBackend,
     MapInfo,
+    NotFound,
     RobotSnapshot,
 )
 from services.gateway.main import create_app
+from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
 from shared.geometry import Pose2D
 from shared.missions import GoalErrorCode, Residual
 
@@ -45,6 +49,48 @@ FLOORPLAN = FloorPlanInfo(world_seed=0, bounds_m=(0.0, 0.0, 4.0, 4.0),
 MAP = MapInfo.build(nodes=[(0, 0.0, 0.0), (1, 2.0, 0.0), (2, 2.0, 3.5)], edges=[(0, 1), (1, 2)])
 
 
+class ScriptedMaps:
+    """Stored maps as the controller and planner would answer (the gateway's side only; the
+    real ones: tests/test_teach.py): job0 teaching map0 with r1, map0 stored."""
+
+    def __init__(self) -> None:
+        self.jobs = {"job0": TeachStatus(job_id="job0", robot_id="r1", name="map0",
+                                         world_seed=0, state="running", nodes_total=72)}
+        self.maps = {"map0": StoredMap(name="map0", n_nodes=72, n_edges=90)}
+        self.active: str | None = None
+
+    def teach_map(self, req: TeachRequest) -> TeachStatus:
+        if any(j.state == "running" and j.robot_id == req.robot_id for j in self.jobs.values()):
+            raise Conflict(f"robot {req.robot_id!r} is teaching")
+        job = TeachStatus(job_id=f"job{len(self.jobs)}", robot_id=req.robot_id, name=req.name,
+                          world_seed=req.world_seed or 0, state="running",
+                          nodes_total=req.n_nodes or 72)
+        self.jobs[job.job_id] = job
+        return job
+
+    def teach_job(self, job_id: str) -> TeachStatus:
+        if job_id not in self.jobs:
+            raise NotFound(f"unknown teach job {job_id!r}")
+        return self.jobs[job_id]
+
+    def cancel_teach(self, job_id: str) -> TeachStatus:
+        job = self.teach_job(job_id)
+        if job.state != "running":
+            raise Conflict(f"teach job {job_id} is {job.state}")
+        self.jobs[job_id] = dataclasses.replace(job, state="canceled")
+        return self.jobs[job_id]
+
+    def stored_maps(self) -> StoredMapList:
+        return StoredMapList(maps=tuple(dataclasses.replace(m, active=m.name == self.active)
+                                        for m in self.maps.values()), active=self.active)
+
+    def activate_map(self, name: str) -> StoredMap:
+        if name not in self.maps:
+            raise NotFound(f"no stored map {name!r}")
+        self.active = name
+        return dataclasses.replace(self.maps[name], active=True)
+
+
 class World:
     """The components a gateway test drives: store, robot poses, service presence."""
 
@@ -57,8 +103,9 @@ class World:
         }
         self.services = dict.fromkeys(REQUIRED_SERVICES, 1)
         robots = {rid: (lambda rid=rid: self.poses[rid]) for rid in self.poses}
+        self.maps = ScriptedMaps()
         self.backend = InProcessBackend(self.store, MAP, robots, readiness=lambda: self.services,
-                                        floorplan=FLOORPLAN)
+                                        floorplan=FLOORPLAN, maps=self.maps)
         self.client = client_of(self.backend)
 
     def submit(self, robot_id: str = "r1", target_node: int = 2) -> dict:

@@ -332,8 +332,10 @@ class PoolLocalNavigator:
         job_params: dict[str, float] | None = None,
         job_prefix: str = "nav",
         counters: BusCounters | None = None,
+        map_id: str = "",
     ) -> None:
         self._pool = pool
+        self._map_id = map_id
         self._fetch = fetch_model
         self._nav = LocalNavigator(params, rig=rig)
         self.job_timeout_s = job_timeout_s
@@ -383,7 +385,7 @@ class PoolLocalNavigator:
             params=self._job_params,
             more_angles_rad=tuple(math.radians(a) for a in angles_deg[1:]),
             scale_range=self._nav.scale_range() or (), locate_best_only=True,
-            scores_only=scores_only,
+            scores_only=scores_only, map_id=self._map_id,
         )
 
     def step(self, scene_lines_px: np.ndarray) -> NavigationStep:

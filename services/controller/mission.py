@@ -84,6 +84,8 @@ log = logging.getLogger(__name__)
 
 #: closer than this to its anchor, a robot is on it [m]
 ON_ANCHOR_M = 0.01
+#: a robot starting on a node turns to its heading first when further off than this [rad]
+FACING_TOL_RAD = math.radians(10.0)
 
 
 class _Unreachable(Exception):
@@ -149,6 +151,12 @@ class MissionRunner:
                                    cache_dir=relocalisation_cache, counters=counters)
         self._localize_asked: set[str] = set()
         self._unknown_frames: UnknownFrameWatcher | None = None
+
+    def use_map(self, tmap: TopologicalMap, models: ModelCache) -> None:
+        """Drive on ``tmap`` from now on (the controller switches only while no goal runs)."""
+        self.map, self.models = tmap, models
+        self.fingerprint = map_fingerprint(tmap)
+        self._adjacency = tmap.adjacency()
 
     def start(self) -> None:
         """A mission thread for every robot the store has goals for (resumed goals first)."""
@@ -283,8 +291,11 @@ class MissionRunner:
 
     def _fresh_anchor(self, robot_id: str, reading: BaseReading, base: BusBase,
                       sensor: BusSensor) -> RobotAnchor:
-        """The robot stands on the map node nearest its odometry (its first mission); one
-        whose odometry frame is unknown is relocalised instead. Raises Lost."""
+        """The robot stands on the map node nearest its odometry (its first mission, or the
+        first on a map switched to), turned by compass to the node's heading: the mission
+        starts facing it (a robot a teach run or another map left facing elsewhere would
+        otherwise turn and hop by a wrong compass-to-map offset); one whose odometry frame is
+        unknown is relocalised instead. Raises Lost."""
         if reading.frame_unknown:
             loc = self.localize(robot_id, base=base, sensor=sensor)
             anchor = self.store.anchor(robot_id)
@@ -294,6 +305,10 @@ class MissionRunner:
         node = nearest_node(self.map, reading.odometry)
         log.info("robot %s starts at node %d (nearest to its odometry %.2f, %.2f)", robot_id,
                  node, reading.odometry.x_m, reading.odometry.y_m)
+        heading = self.map.node(node).pose.theta_rad
+        if abs(math.remainder(reading.compass_rad - heading, math.tau)) > FACING_TOL_RAD:
+            turn_to(base, heading, self.params.navigation)
+            reading = base.last or reading
         anchor = RobotAnchor(node, None, reading.odometry, reading.compass_rad, self.fingerprint)
         self.store.set_anchor(robot_id, anchor)  # on disk before the robot moves
         return anchor
@@ -359,7 +374,7 @@ class MissionRunner:
         truth = BusTruth(self.session, robot, timeout_s=p.truth_timeout_s)
         local = PoolLocalNavigator(self.pool, self.models.model, p.navigator,
                                    job_timeout_s=p.job_timeout_s, job_prefix=goal.goal_id[:24],
-                                   counters=self.counters)
+                                   counters=self.counters, map_id=self.fingerprint)
         moved = False
         # the outcome: None = succeeded, a (code, message) = failed, "canceled" = left as is
         outcome: tuple[GoalErrorCode, str] | str | None = "canceled"

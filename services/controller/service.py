@@ -18,6 +18,12 @@ Keys it serves (``shared.bus.keys``):
                            conflict (it is navigating a goal)
   CONTROLLER_ROBOT_LOCALISATIONS  -> LocalisationList (every robot's relocalisation state)
   controller_status(id)    publishes GoalStatus on every change of that goal, once committed
+  CONTROLLER_TEACH_START   TeachRequest -> TeachStatus (a teach job: ``teach``) | ErrorReply
+                           not_found (robot) | conflict (it has goals, or teaches already)
+  CONTROLLER_TEACH_GET / _CANCEL   TeachGetRequest / TeachCancelRequest -> TeachStatus
+  CONTROLLER_MAP_ACTIVATE  MapActivateRequest -> StoredMap (the planner serves it, and so does
+                           the controller) | ErrorReply conflict (a goal active, paused or
+                           queued; a map being taught) | not_found | bad_request
   service_alive("controller", instance)   declared once the map is in and the above are up
 
 A payload that does not decode is answered ``ErrorReply(bad_request)``, logged and counted
@@ -25,7 +31,8 @@ A payload that does not decode is answered ``ErrorReply(bad_request)``, logged a
 
 The parts: `store` (the goals on disk), `tracker` (which robots are alive), `mission` (one
 mission thread per robot, resuming what a restart left), `feedback` (a mission's progress into
-the store), `maps` (the planner's map and models), `adapters` (the bus ports of a mission).
+the store), `maps` (the planner's map and models), `adapters` (the bus ports of a mission),
+`teach` (teach jobs: a map taught through the running system).
 """
 
 from __future__ import annotations
@@ -44,9 +51,15 @@ from services.common import (
     ServiceSettings,
     StartupError,
     declare_service_token,
+    request,
 )
-from services.controller.adapters import BusCounters, planner_model_fetcher
-from services.controller.maps import ModelCache, wait_for_map
+from services.controller.adapters import (
+    BadReply,
+    BusCounters,
+    ServiceMissing,
+    planner_model_fetcher,
+)
+from services.controller.maps import ModelCache, fetch_map, wait_for_map
 from services.controller.mission import MissionRunner
 from services.controller.params import ControllerParams
 from services.controller.store import (
@@ -56,6 +69,7 @@ from services.controller.store import (
     StateError,
     open_store,
 )
+from services.controller.teach import Teacher
 from services.controller.tracker import RobotTracker
 from services.controller.wire import goal_to_wire
 from services.telemetry import (
@@ -66,6 +80,14 @@ from services.telemetry import (
 )
 from shared.bus import keys
 from shared.bus.codec import encode
+from shared.bus.map_schemas import (
+    MapActivateRequest,
+    StoredMap,
+    TeachCancelRequest,
+    TeachGetRequest,
+    TeachRequest,
+    TeachStatus,
+)
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import (
     CancelRequest,
@@ -83,6 +105,7 @@ from shared.bus.schemas import (
 )
 from shared.bus.session import open_session
 from shared.missions import Goal, GoalNotFound, InvalidTransition
+from shared.sim_profiles import sim_profile
 from shared.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
@@ -123,6 +146,14 @@ class Controller:
         self.server = QueryServer(session, counters=self.counters)
         self._token = None
         self.published = 0
+        p = self.params.for_clock(settings.clock == "realtime")
+        self.teacher = Teacher(session, world_seed=settings.world_seed,
+                               profile=sim_profile(settings.profile).map_profile,
+                               realtime=settings.clock == "realtime", period_s=p.period_s,
+                               timeout_s=p.sensor_timeout_s, counters=self.bus,
+                               stop=self.missions.stop_event)
+        #: held by a submit and a map activation: no goal comes in while the map changes
+        self._map_lock = threading.Lock()
 
     # lifetime ------------------------------------------------------------------------------
 
@@ -137,6 +168,12 @@ class Controller:
         self.server.add(keys.CONTROLLER_GOAL_GET, GoalGetRequest, self._on_get)
         self.server.add(keys.CONTROLLER_ROBOT_LOCALIZE, LocalizeRequest, self._on_localize)
         self.server.add(keys.CONTROLLER_ROBOT_LOCALISATIONS, None, self._on_localisations)
+        self.server.add(keys.CONTROLLER_TEACH_START, TeachRequest, self._on_teach)
+        self.server.add(keys.CONTROLLER_TEACH_GET, TeachGetRequest,
+                        lambda req, key: self.teacher.get(req.job_id))
+        self.server.add(keys.CONTROLLER_TEACH_CANCEL, TeachCancelRequest,
+                        lambda req, key: self.teacher.cancel(req.job_id))
+        self.server.add(keys.CONTROLLER_MAP_ACTIVATE, MapActivateRequest, self._on_activate)
         self._token = declare_service_token(self.session, "controller", self.settings.instance)
         self.metrics.start()
 
@@ -146,6 +183,7 @@ class Controller:
 
     def close(self, join_timeout_s: float = 10.0) -> None:
         self.missions.close(join_timeout_s)
+        self.teacher.close(join_timeout_s)
         if self._token is not None:
             self._token.undeclare()
         self.metrics.close()
@@ -163,6 +201,14 @@ class Controller:
     # queries -------------------------------------------------------------------------------
 
     def _on_submit(self, req: GoalRequest, key: str) -> GoalStatus:
+        with self._map_lock:
+            return self._submit(req)
+
+    def _submit(self, req: GoalRequest) -> GoalStatus:
+        teaching = self.teacher.running(req.robot_id)
+        if teaching is not None:
+            raise ServiceError(ErrorCode.CONFLICT, f"robot {req.robot_id!r} is teaching map "
+                               f"{teaching.name!r} (job {teaching.job_id})")
         route = req.waypoints or (req.target_node,)
         for node in route:
             if node not in self._node_ids:
@@ -181,6 +227,49 @@ class Controller:
                      goal.target_node)
             self.missions.ensure(req.robot_id)
         return goal_to_wire(goal)
+
+    # maps ----------------------------------------------------------------------------------
+
+    def _on_teach(self, req: TeachRequest, key: str) -> TeachStatus:
+        with self._map_lock:
+            if not self.robots.known(req.robot_id):
+                raise ServiceError(ErrorCode.NOT_FOUND, f"unknown robot {req.robot_id!r}: no "
+                                   "base service has announced it")
+            if req.robot_id in self.store.robots_with_work():
+                raise ServiceError(ErrorCode.CONFLICT, f"robot {req.robot_id!r} has goals: "
+                                   "a map is taught by a robot with none")
+            return self.teacher.start(req)
+
+    def _on_activate(self, req: MapActivateRequest, key: str) -> StoredMap:
+        """Switch the planner to stored map ``req.name``, then take its map: refused while a
+        goal is active, paused or queued, or a map is being taught."""
+        with self._map_lock:
+            busy = self.store.robots_with_work()
+            if busy:
+                raise ServiceError(ErrorCode.CONFLICT, f"robots {busy} have goals: a map is "
+                                   "activated while no goal is active, paused or queued")
+            teaching = self.teacher.running()
+            if teaching is not None:
+                raise ServiceError(ErrorCode.CONFLICT, f"map {teaching.name!r} is being "
+                                   f"taught (job {teaching.job_id})")
+            stored = request(self.session, keys.PLANNER_MAP_ACTIVATE, req, StoredMap,
+                             timeout_s=self.params.map_timeout_s * 4)
+            try:
+                tmap = fetch_map(self.session, self.params.map_timeout_s)
+            except (ServiceMissing, BadReply) as e:
+                raise ServiceError(ErrorCode.UNAVAILABLE,
+                                   f"map {req.name!r} activated, but the planner's map did "
+                                   f"not come: {e}") from None
+            self._use_map(tmap)
+            log.info("map %s active: %d nodes, %d edges", req.name, len(tmap.nodes),
+                     len(tmap.edges))
+            return stored
+
+    def _use_map(self, tmap: TopologicalMap) -> None:
+        self.map = tmap
+        self._node_ids = frozenset(n.id for n in tmap.nodes)
+        self.missions.use_map(tmap, ModelCache(tmap, planner_model_fetcher(
+            self.session, timeout_s=self.params.model_timeout_s)))
 
     def _on_cancel(self, req: CancelRequest, key: str) -> GoalStatus:
         return goal_to_wire(self._change(req.goal_id, self.store.cancel, "canceled"))

@@ -23,6 +23,7 @@ from typing import Protocol
 import numpy as np
 
 from services.controller.store import GoalPage, GoalStore, IdempotencyConflict
+from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
 from shared.bus.schemas import MetricsReport
 from shared.geometry import Pose2D
 from shared.missions import Goal, GoalNotFound, GoalState, InvalidTransition
@@ -46,6 +47,11 @@ class NotFound(BackendError):
 
 class Conflict(BackendError):
     """The request is valid but the resource's state forbids it (e.g. cancel a final goal)."""
+
+
+class BadRequest(BackendError):
+    """A service refused the request as unusable (e.g. activate a stored map that does not
+    parse)."""
 
 
 @dataclass(frozen=True)
@@ -195,6 +201,36 @@ class GatewayBackend(Protocol):
 
     def telemetry(self) -> Telemetry: ...
 
+    # stored maps (the messages of shared.bus.map_schemas)
+    def teach_map(self, request: TeachRequest) -> TeachStatus:
+        """Start teaching a map; NotFound (robot), Conflict (it has goals or teaches)."""
+        ...
+
+    def teach_job(self, job_id: str) -> TeachStatus:
+        """A teach job's progress; NotFound if unknown."""
+        ...
+
+    def cancel_teach(self, job_id: str) -> TeachStatus:
+        """Cancel a running teach job; NotFound if unknown, Conflict if it ended."""
+        ...
+
+    def stored_maps(self) -> StoredMapList: ...
+
+    def activate_map(self, name: str) -> StoredMap:
+        """Serve stored map ``name``; NotFound, Conflict (goals or a teach job running),
+        BadRequest (the file does not parse, or is of another world)."""
+        ...
+
+
+class StoredMaps(Protocol):
+    """The stored-map part of a backend, for an InProcessBackend to delegate to."""
+
+    def teach_map(self, request: TeachRequest) -> TeachStatus: ...
+    def teach_job(self, job_id: str) -> TeachStatus: ...
+    def cancel_teach(self, job_id: str) -> TeachStatus: ...
+    def stored_maps(self) -> StoredMapList: ...
+    def activate_map(self, name: str) -> StoredMap: ...
+
 
 @dataclass(frozen=True)
 class RobotSnapshot:
@@ -224,10 +260,12 @@ class InProcessBackend:
         readiness: Mapping[str, int] | Callable[[], Mapping[str, int]] | None = None,
         floorplan: FloorPlanInfo | None = None,
         telemetry: Callable[[], Telemetry] | None = None,
+        maps: StoredMaps | None = None,
     ) -> None:
         self._store = store
         #: relocalisations asked for, as the goals: kept for whatever runs the robots here
         self.localisations: dict[str, LocalisationInfo] = {}
+        self._maps = maps
         self._floorplan = floorplan
         self._telemetry = telemetry
         self._map = map_info
@@ -315,3 +353,26 @@ class InProcessBackend:
 
     def telemetry(self) -> Telemetry:
         return Telemetry() if self._telemetry is None else self._telemetry()
+
+    # stored maps: taught by the running system's controller and planner (``maps``: what
+    # stands in for them; none: a system without them)
+    def _stored(self) -> StoredMaps:
+        if self._maps is None:
+            raise BackendUnavailable("stored maps and teaching need the running system "
+                                     "(its controller and planner)")
+        return self._maps
+
+    def teach_map(self, request: TeachRequest) -> TeachStatus:
+        return self._stored().teach_map(request)
+
+    def teach_job(self, job_id: str) -> TeachStatus:
+        return self._stored().teach_job(job_id)
+
+    def cancel_teach(self, job_id: str) -> TeachStatus:
+        return self._stored().cancel_teach(job_id)
+
+    def stored_maps(self) -> StoredMapList:
+        return self._stored().stored_maps()
+
+    def activate_map(self, name: str) -> StoredMap:
+        return self._stored().activate_map(name)

@@ -19,7 +19,13 @@ from starlette.routing import Match
 from services.gateway.api.main import api_router, stream_router
 from services.gateway.api.routes import health, metrics, ui
 from services.gateway.auth import ApiTokens
-from services.gateway.backend import BackendUnavailable, Conflict, GatewayBackend, NotFound
+from services.gateway.backend import (
+    BackendUnavailable,
+    BadRequest,
+    Conflict,
+    GatewayBackend,
+    NotFound,
+)
 from services.gateway.console import Console, ConsoleSettings
 from services.gateway.metrics import HttpMetricsMiddleware
 
@@ -81,6 +87,7 @@ def create_app(backend: GatewayBackend, tokens: ApiTokens,
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.add_exception_handler(NotFound, _handler(404))
     app.add_exception_handler(Conflict, _handler(409))
+    app.add_exception_handler(BadRequest, _handler(400))
     app.add_exception_handler(BackendUnavailable, _handler(503, "backend unavailable: "))
     app.add_exception_handler(TimeoutError, _handler(503, "backend timed out: "))
     app.add_middleware(HttpMetricsMiddleware, metrics=app.state.console.metrics)

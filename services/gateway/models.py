@@ -14,6 +14,7 @@ from pydantic import (
 )
 from pydantic.json_schema import SkipJsonSchema
 
+from shared.bus.map_schemas import TEACH_PATH_MAX
 from shared.bus.schemas import GOAL_PAGE_MAX, WAYPOINTS_MAX
 from shared.missions import Goal, GoalErrorCode, GoalState
 
@@ -197,6 +198,90 @@ class FloorPlanPublic(BaseModel):
 def segments_public(seg_m) -> list[list[float]]:
     """(K, 2, 2) segments as [x1, y1, x2, y2] rows, to the millimetre."""
     return [[round(float(v), 3) for v in row] for row in seg_m.reshape(-1, 4)]
+
+
+# -- stored maps and teaching -------------------------------------------------------------------
+
+
+#: a point [x, y] of a teach path [m]
+PathPoint = Annotated[list[Annotated[float, Field(strict=True, ge=-1e4, le=1e4)]],
+                      Field(min_length=2, max_length=2)]
+TeachPath = Annotated[list[PathPoint], Field(min_length=2, max_length=TEACH_PATH_MAX)]
+
+
+class TeachCreate(BaseModel):
+    """Teach map `name` with robot `robot_id`: it drives the predefined path (the world's
+    exploration path, or `path`) and learns the 12 stereo models at each of `n_nodes` nodes."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    robot_id: SafeId
+    name: SafeId
+    world_seed: Annotated[int, Field(strict=True, ge=0, le=2**31 - 1),
+                          BeforeValidator(_integral_float_to_int)] | SkipJsonSchema[None] = Field(
+        None, description="the world the robot is in (default: the system's)")
+    n_nodes: Annotated[int, Field(strict=True, ge=2, le=1000),
+                       BeforeValidator(_integral_float_to_int)] | SkipJsonSchema[None] = Field(
+        None, description="nodes along the path (default 72)")
+    path: TeachPath | SkipJsonSchema[None] = Field(
+        None, description="the predefined path as [x, y] points in metres (default: the world's "
+                    "exploration path)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_nulls(cls, data: object) -> object:
+        # the schema has no nulls (an optional field is left out), so a null is refused too
+        if isinstance(data, dict):
+            nulls = [k for k in ("world_seed", "n_nodes", "path") if k in data and data[k] is None]
+            if nulls:
+                raise ValueError(f"leave out {', '.join(nulls)} rather than send null")
+        return data
+
+
+class TeachPublic(BaseModel):
+    job_id: str
+    robot_id: str
+    name: str = Field(description="the name the map is stored under")
+    world_seed: int
+    state: Literal["running", "succeeded", "failed", "canceled"]
+    nodes_done: int
+    nodes_total: int
+    eta_s: float | None = Field(description="time left, from the time per node so far [s]")
+    error: str | None
+    created_at: float = Field(description="unix time [s]")
+    updated_at: float = Field(description="unix time [s]")
+
+    @classmethod
+    def of(cls, msg) -> TeachPublic:
+        return cls(job_id=msg.job_id, robot_id=msg.robot_id, name=msg.name,
+                   world_seed=msg.world_seed, state=msg.state, nodes_done=msg.nodes_done,
+                   nodes_total=msg.nodes_total, eta_s=msg.eta_s, error=msg.error,
+                   created_at=msg.created_at_s, updated_at=msg.updated_at_s)
+
+
+class StoredMapPublic(BaseModel):
+    name: str
+    active: bool = Field(description="the map the planner serves")
+    nodes: int
+    edges: int
+    world_seed: int | None
+    profile: str | None
+    size_bytes: int
+    modified_at: float = Field(description="unix time [s]")
+    error: str | None = Field(description="why the file does not parse (it is never served)")
+
+    @classmethod
+    def of(cls, msg) -> StoredMapPublic:
+        return cls(name=msg.name, active=msg.active, nodes=msg.n_nodes, edges=msg.n_edges,
+                   world_seed=msg.world_seed, profile=msg.profile, size_bytes=msg.size_bytes,
+                   modified_at=msg.modified_at_s, error=msg.error)
+
+
+class StoredMapsPublic(BaseModel):
+    data: list[StoredMapPublic]
+    count: int
+    active: str | None = Field(description="the stored map served; null: the map the planner "
+                                           "started with")
 
 
 # -- health --------------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ from services.gateway.backend import (
     REQUIRED_SERVICES,
     BackendError,
     BackendUnavailable,
+    BadRequest,
     Conflict,
     FloorPlanInfo,
     GoalListener,
@@ -48,6 +49,15 @@ from services.gateway.backend import (
 )
 from shared.bus import keys
 from shared.bus.codec import WireError, decode
+from shared.bus.map_schemas import (
+    MapActivateRequest,
+    StoredMap,
+    StoredMapList,
+    TeachCancelRequest,
+    TeachGetRequest,
+    TeachRequest,
+    TeachStatus,
+)
 from shared.bus.schemas import (
     GOAL_PAGE_MAX,
     CancelRequest,
@@ -209,6 +219,8 @@ class ZenohBackend:
                 raise NotFound(e.message) from None
             if e.code == ErrorCode.CONFLICT:
                 raise Conflict(e.message) from None
+            if e.code == ErrorCode.BAD_REQUEST and who in ("controller", "planner"):
+                raise BadRequest(e.message) from None
             raise BackendUnavailable(f"{who}: {e.code}: {e.message}") from None
         except zenoh.ZError as e:
             raise BackendUnavailable(f"{who}: {e}") from None
@@ -302,6 +314,28 @@ class ZenohBackend:
                 (tuple(e) for e in msg.edges),
             )
         return self._map
+
+    # stored maps ---------------------------------------------------------------------------
+
+    def teach_map(self, request: TeachRequest) -> TeachStatus:
+        return self._ask("controller", keys.CONTROLLER_TEACH_START, request, TeachStatus)
+
+    def teach_job(self, job_id: str) -> TeachStatus:
+        return self._ask("controller", keys.CONTROLLER_TEACH_GET,
+                         TeachGetRequest(job_id=job_id), TeachStatus)
+
+    def cancel_teach(self, job_id: str) -> TeachStatus:
+        return self._ask("controller", keys.CONTROLLER_TEACH_CANCEL,
+                         TeachCancelRequest(job_id=job_id), TeachStatus)
+
+    def stored_maps(self) -> StoredMapList:
+        return self._ask("planner", keys.PLANNER_MAPS, None, StoredMapList)
+
+    def activate_map(self, name: str) -> StoredMap:
+        stored = self._ask("controller", keys.CONTROLLER_MAP_ACTIVATE,
+                           MapActivateRequest(name=name), StoredMap)
+        self._map = None  # the nodes and edges of the new map, on the next ask
+        return stored
 
     # goals ---------------------------------------------------------------------------------
 

@@ -3,12 +3,17 @@
 The map is loaded (or built and cached, ~10 s the first time) before the Zenoh session is
 opened: the build forks worker processes, which must not inherit a live session. A map file
 that does not parse stops the service at start with the MapFormatError message.
+
+Stored maps (``services.planner.library``): a map taught through the system is uploaded here
+and kept under the state directory; ``PLANNER_MAP_ACTIVATE`` switches to one (and a planner
+started without an explicit map file serves the one activated last).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+from pathlib import Path
 
 from services.common import (
     QueryServer,
@@ -17,8 +22,10 @@ from services.common import (
     StartupError,
     serving,
 )
+from services.planner.library import MapLibrary
 from shared.astar import NoPathError
 from shared.bus import keys
+from shared.bus.map_schemas import MapActivateRequest, MapChunk, StoredMap, StoredMapList
 from shared.bus.schemas import (
     ErrorCode,
     FloorPlan,
@@ -31,7 +38,7 @@ from shared.bus.schemas import (
 )
 from shared.bus.session import open_session
 from shared.floorplan import floor_plan
-from shared.mapbuild import load_or_build
+from shared.mapbuild import check_world, load_or_build
 from shared.topomap import MapFormatError, Node, TopologicalMap
 from shared.world import generate_world
 
@@ -138,30 +145,82 @@ def _key_index(parse, key: str) -> object:
         raise ServiceError(ErrorCode.BAD_REQUEST, str(e)) from None
 
 
-def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
-    """Load the map, then serve it until ``stop_event`` is set."""
+class MapSwitch:
+    """The planner being served, switched to a stored map on request (`PLANNER_MAP_ACTIVATE`:
+    the controller asks once no goal runs); the stored maps (`MapLibrary`)."""
+
+    def __init__(self, planner: Planner, library: MapLibrary, world_seed: int,
+                 active: str | None) -> None:
+        self.planner, self.library, self.world_seed = planner, library, world_seed
+        self.active = active  #: the stored map served (None: the map it started with)
+        self._lock = threading.Lock()
+
+    def maps(self) -> StoredMapList:
+        return StoredMapList(maps=tuple(self.library.entries(self.active)), active=self.active)
+
+    def activate(self, req: MapActivateRequest) -> StoredMap:
+        with self._lock:
+            try:
+                tmap = self.library.load(req.name)
+                check_world(tmap, self.world_seed)
+            except MapFormatError as e:  # WorldMismatchError included
+                raise ServiceError(ErrorCode.BAD_REQUEST, str(e)) from None
+            self.planner = Planner(tmap, self.world_seed)
+            self.library.set_active(req.name)
+            self.active = req.name
+            log.info("serving stored map %s: %s", req.name, tmap.summary())
+        return next(m for m in self.library.entries(self.active) if m.name == req.name)
+
+
+def _initial_map(settings: ServiceSettings, library: MapLibrary) -> tuple[TopologicalMap,
+                                                                           str | None]:
+    """An explicit map file; else the stored map last activated; else the default map."""
+    active = None if settings.map_path else library.active_name()
+    if active is not None:
+        try:
+            tmap = library.load(active)
+            check_world(tmap, settings.world_seed)
+            log.info("serving the stored map %s (activated last)", active)
+            return tmap, active
+        except (MapFormatError, ServiceError) as e:
+            log.error("the stored map %s activated last cannot be served (%s): serving the "
+                      "default map", active, e)
     log.info("loading the map (%s)", settings.map_path or
              f"default: world {settings.world_seed}, profile {settings.profile}")
     try:
-        tmap = load_or_build(settings.world_seed, settings.profile, map_path=settings.map_path)
+        return load_or_build(settings.world_seed, settings.profile,
+                             map_path=settings.map_path), None
     except MapFormatError as e:
         raise StartupError(str(e)) from None
+
+
+def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
+    """Load the map, then serve it until ``stop_event`` is set."""
+    library = MapLibrary(None if settings.state_dir is None
+                         else Path(settings.state_dir) / "maps")
+    tmap, active = _initial_map(settings, library)
     if stop_event.is_set():
         return
-    planner = Planner(tmap, settings.world_seed)
-    if planner.world_seed >= 0:  # made beside the start-up, ready before anyone asks (a
-        # query that comes earlier waits for it)
-        threading.Thread(target=planner.floorplan, name="floorplan", daemon=True).start()
+    served = MapSwitch(Planner(tmap, settings.world_seed), library, settings.world_seed,
+                       active)
+    if served.planner.world_seed >= 0:  # made beside the start-up, ready before anyone asks
+        # (a query that comes earlier waits for it)
+        threading.Thread(target=served.planner.floorplan, name="floorplan",
+                         daemon=True).start()
     log.info("map: %s", tmap.summary())
     with open_session(settings.bus) as session:
         server = QueryServer(session)
-        server.add(keys.PLANNER_MAP, None, lambda _, key: planner.summary())
-        server.add(keys.PLANNER_NODES, None, lambda _, key: planner.nodes())
-        server.add(keys.PLANNER_NODE_ALL, None,
-                   lambda _, key: planner.node(_key_index(keys.parse_planner_node, key)))
-        server.add(keys.PLANNER_MODEL_ALL, None,
-                   lambda _, key: planner.model(*_key_index(keys.parse_planner_model, key)))
-        server.add(keys.PLANNER_PLAN, PlanRequest, lambda req, key: planner.plan(req))
-        server.add(keys.PLANNER_FLOORPLAN, None, lambda _, key: planner.floorplan())
+        server.add(keys.PLANNER_MAP, None, lambda _, key: served.planner.summary())
+        server.add(keys.PLANNER_NODES, None, lambda _, key: served.planner.nodes())
+        server.add(keys.PLANNER_NODE_ALL, None, lambda _, key: served.planner.node(
+            _key_index(keys.parse_planner_node, key)))
+        server.add(keys.PLANNER_MODEL_ALL, None, lambda _, key: served.planner.model(
+            *_key_index(keys.parse_planner_model, key)))
+        server.add(keys.PLANNER_PLAN, PlanRequest, lambda req, key: served.planner.plan(req))
+        server.add(keys.PLANNER_FLOORPLAN, None, lambda _, key: served.planner.floorplan())
+        server.add(keys.PLANNER_MAPS, None, lambda _, key: served.maps())
+        server.add(keys.PLANNER_MAP_STORE, MapChunk, lambda req, key: library.receive(req))
+        server.add(keys.PLANNER_MAP_ACTIVATE, MapActivateRequest,
+                   lambda req, key: served.activate(req))
         with serving(session, server, "planner", settings.instance):
             server.serve(stop_event)

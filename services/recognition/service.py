@@ -93,9 +93,10 @@ class RecognitionHandler:
         self.job_times = DurationHistogram("recognition_job", RECOGNITION_JOB_BOUNDS_S)
         self.retry_window_s = MODEL_RETRY_WINDOW_S
 
-    def model(self, node_id: int, view: int) -> np.ndarray:
-        """The (N, 2, 3) float32 segments of model (node, view), from the planner (cached)."""
-        key = (node_id, view)
+    def model(self, node_id: int, view: int, map_id: str = "") -> np.ndarray:
+        """The (N, 2, 3) float32 segments of model (node, view) of map ``map_id``, from the
+        planner (cached per map)."""
+        key = (map_id, node_id, view)
         seg = self._models.get(key)
         if seg is not None:
             self._models.move_to_end(key)
@@ -121,10 +122,11 @@ class RecognitionHandler:
                             view, e.message)
                 threading.Event().wait(0.5)
 
-    def database(self, node_id: int, view: int, angle_deg: float) -> ScaledModelDatabase:
+    def database(self, node_id: int, view: int, angle_deg: float,
+                 map_id: str = "") -> ScaledModelDatabase:
         return self.databases.get(
-            (node_id, view), angle_deg,
-            lambda: build_model_database(self.model(node_id, view), angle_deg,
+            (map_id, node_id, view), angle_deg,
+            lambda: build_model_database(self.model(node_id, view, map_id), angle_deg,
                                          self.database_params, rig=self.rig),
         )
 
@@ -135,7 +137,8 @@ class RecognitionHandler:
         try:
             params = recognition_params(job.params)
             angles = (job.angle_rad, *job.more_angles_rad)
-            dbs = [self.database(job.node_id, job.view, angle_deg_of(a)) for a in angles]
+            dbs = [self.database(job.node_id, job.view, angle_deg_of(a), job.map_id)
+                   for a in angles]
             scene = np.asarray(job.scene_lines_px, dtype=np.float64)
             scale_range = (job.scale_range[0], job.scale_range[1]) if job.scale_range else None
             return [r.as_dict() for r in run_jobs(scene, dbs, params, scale_range=scale_range,

@@ -69,10 +69,15 @@ _MESSAGES: dict[str, list[tuple[list[str], str]]] = {
 
 _SERVICES_ALIVE = keys.service_alive_all()
 _PLANNER_ALL = (keys.PLANNER_MAP, keys.PLANNER_NODES, keys.PLANNER_NODE_ALL,
-                keys.PLANNER_MODEL_ALL, keys.PLANNER_PLAN, keys.PLANNER_FLOORPLAN)
+                keys.PLANNER_MODEL_ALL, keys.PLANNER_PLAN, keys.PLANNER_FLOORPLAN,
+                keys.PLANNER_MAPS)
+#: what changes the planner's stored maps: the controller's alone (it checks for goals)
+_PLANNER_STORE = (keys.PLANNER_MAP_STORE, keys.PLANNER_MAP_ACTIVATE)
 _GOALS = (keys.CONTROLLER_GOAL_SUBMIT, keys.CONTROLLER_GOAL_CANCEL, keys.CONTROLLER_GOAL_PAUSE,
           keys.CONTROLLER_GOAL_RESUME, keys.CONTROLLER_GOAL_LIST, keys.CONTROLLER_GOAL_GET,
-          keys.CONTROLLER_ROBOT_LOCALIZE, keys.CONTROLLER_ROBOT_LOCALISATIONS)
+          keys.CONTROLLER_ROBOT_LOCALIZE, keys.CONTROLLER_ROBOT_LOCALISATIONS,
+          keys.CONTROLLER_TEACH_START, keys.CONTROLLER_TEACH_GET, keys.CONTROLLER_TEACH_CANCEL,
+          keys.CONTROLLER_MAP_ACTIVATE)
 
 
 def _own_token(role: str) -> tuple[str, ...]:
@@ -85,7 +90,8 @@ def _own_metrics(role: str) -> str:
 
 
 ROLES: dict[str, Grants] = {
-    "planner": Grants(publishes=(_own_metrics("planner"),), serves=_PLANNER_ALL,
+    "planner": Grants(publishes=(_own_metrics("planner"),),
+                      serves=(*_PLANNER_ALL, *_PLANNER_STORE),
                       tokens=_own_token("planner")),
     "base": Grants(
         publishes=(every(keys.robot_odom), every(keys.robot_compass), every(keys.sim_truth),
@@ -112,7 +118,7 @@ ROLES: dict[str, Grants] = {
         # the odometry says when a base started in an unknown frame (relocalisation)
         subscribes=(keys.ROBOT_ODOM_ALL,),
         serves=_GOALS,
-        asks=(*_PLANNER_ALL, every(keys.robot_capture), every(keys.robot_cmd),
+        asks=(*_PLANNER_ALL, *_PLANNER_STORE, every(keys.robot_capture), every(keys.robot_cmd),
               every(keys.sim_truth), every(keys.recognition_job)),
         tokens=_own_token("controller"),
         watches=(keys.RECOGNITION_ALIVE_ALL,),

@@ -107,6 +107,16 @@ PLANNER_NODES = f"{ROOT}/planner/nodes"
 PLANNER_PLAN = f"{ROOT}/planner/plan"
 """Queryable: PlanRequest -> Plan | ErrorReply (A*, fewest nodes)."""
 
+PLANNER_MAPS = f"{ROOT}/planner/maps/list"
+"""Queryable: no payload -> StoredMapList (the maps kept under the planner's state dir)."""
+
+PLANNER_MAP_STORE = f"{ROOT}/planner/maps/store"
+"""Queryable: MapChunk -> MapChunkReply (a taught map, in chunks; the controller's)."""
+
+PLANNER_MAP_ACTIVATE = f"{ROOT}/planner/maps/activate"
+"""Queryable: MapActivateRequest -> StoredMap | ErrorReply (serve that map from now on;
+the controller asks, once it made sure no goal runs)."""
+
 PLANNER_MODEL_ALL = f"{ROOT}/planner/model/*/*"
 """The planner's queryable for every stored stereo model."""
 
@@ -200,6 +210,20 @@ def service_alive_all(name: str | None = None) -> str:
 
 CONTROLLER_GOAL_GET = f"{ROOT}/controller/goals/get"
 """Queryable: GoalGetRequest -> GoalStatus | ErrorReply."""
+
+CONTROLLER_TEACH_START = f"{ROOT}/controller/teach/start"
+"""Queryable: TeachRequest -> TeachStatus (running) | ErrorReply (conflict: the robot has
+goals or is teaching; not_found: unknown robot)."""
+
+CONTROLLER_TEACH_GET = f"{ROOT}/controller/teach/get"
+"""Queryable: TeachGetRequest -> TeachStatus | ErrorReply(not_found)."""
+
+CONTROLLER_TEACH_CANCEL = f"{ROOT}/controller/teach/cancel"
+"""Queryable: TeachCancelRequest -> TeachStatus | ErrorReply (not_found; conflict: ended)."""
+
+CONTROLLER_MAP_ACTIVATE = f"{ROOT}/controller/maps/activate"
+"""Queryable: MapActivateRequest -> StoredMap | ErrorReply (conflict while a goal is active,
+paused or queued, or a map is being taught; not_found; bad_request: the file is broken)."""
 
 
 ROBOT_ODOM_ALL = f"{ROOT}/robot/*/base/odom"

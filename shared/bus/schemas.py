@@ -183,6 +183,10 @@ class RecognitionJob(Message, tag="recognition_job"):
     scores_only: bool = False
     """Run position and scale for none of them: scores and labels only (the angles another
     worker of the step does not locate)."""
+    map_id: Annotated[str, MaxLen(64)] = ""
+    """The map the model belongs to (the controller's map fingerprint): a worker keeps its
+    models and databases per map, so a map switched to is never matched with another's
+    cached models. Older controllers send none."""
 
     def _check(self) -> None:
         if len(self.scale_range) not in (0, 2) or (

@@ -2,7 +2,7 @@
 
 from fastapi import APIRouter, Depends
 
-from services.gateway.api.routes import events, goals, map, robots
+from services.gateway.api.routes import events, goals, map, maps, robots
 from services.gateway.deps import authorize, authorize_stream
 from services.gateway.models import Message
 
@@ -15,6 +15,7 @@ AUTH_RESPONSES: dict[int | str, dict] = {
 api_router = APIRouter(dependencies=[Depends(authorize)], responses=AUTH_RESPONSES)
 api_router.include_router(robots.router)
 api_router.include_router(map.router)
+api_router.include_router(maps.router)
 api_router.include_router(goals.router)
 
 #: routes that an EventSource calls: the token may also come as `?access_token=`
