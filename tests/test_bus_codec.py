@@ -12,6 +12,17 @@ import pytest
 
 from shared.bus import codec
 from shared.bus.codec import SCHEMA_VERSION, FieldError, WireError, decode, encode
+from shared.bus.map_schemas import (
+    MapActivateRequest,
+    MapChunk,
+    MapChunkReply,
+    StoredMap,
+    StoredMapList,
+    TeachCancelRequest,
+    TeachGetRequest,
+    TeachRequest,
+    TeachStatus,
+)
 from shared.bus.schemas import (
     CancelRequest,
     CaptureReply,
@@ -193,6 +204,26 @@ EXAMPLES.update(
         "metrics_report": MetricsReport(service="controller", instance="controller",
                                         received_messages=12, rejected_messages=2,
                                         histograms=(STEP_HISTOGRAM,)),
+    }
+)
+
+STORED_MAP = StoredMap(name="lab", active=True, n_nodes=72, n_edges=90, world_seed=0,
+                       profile="paper", size_bytes=3_800_000, modified_at_s=1.7e9)
+EXAMPLES.update(
+    {
+        "teach_request": TeachRequest(robot_id="robot-1", name="lab", world_seed=0, n_nodes=4,
+                                      path_m=((4.1, 7.7), (6.8, 7.7))),
+        "teach_status": TeachStatus(job_id="j1", robot_id="robot-1", name="lab", world_seed=0,
+                                    state="running", nodes_done=3, nodes_total=72, eta_s=40.0,
+                                    created_at_s=1.7e9, updated_at_s=1.7e9),
+        "teach_get_request": TeachGetRequest(job_id="j1"),
+        "teach_cancel_request": TeachCancelRequest(job_id="j1"),
+        "map_chunk": MapChunk(upload_id="j1", name="lab", index=0, total=2,
+                              data=np.arange(10, dtype=np.uint8)),
+        "stored_map": STORED_MAP,
+        "map_chunk_reply": MapChunkReply(upload_id="j1", received=2, stored=STORED_MAP),
+        "stored_map_list": StoredMapList(maps=(STORED_MAP,), active="lab"),
+        "map_activate_request": MapActivateRequest(name="lab"),
     }
 )
 

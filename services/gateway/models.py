@@ -29,6 +29,12 @@ CURSOR_PATTERN = r"^[0-9]{1,18}$"
 #: an Idempotency-Key header: 1-255 printable ASCII characters.
 IDEMPOTENCY_KEY_PATTERN = r"^[\x20-\x7E]{1,255}$"
 
+#: a stored map's name: an id that does not start with '.' (it names a file)
+MAP_NAME_PATTERN = r"^[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,63}$"
+MapName = Annotated[
+    str, StringConstraints(strict=True, min_length=1, max_length=ID_MAX_LEN,
+                           pattern=MAP_NAME_PATTERN)]
+
 SafeId = Annotated[
     str, StringConstraints(strict=True, min_length=1, max_length=ID_MAX_LEN, pattern=ID_PATTERN)
 ]
@@ -216,7 +222,7 @@ class TeachCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     robot_id: SafeId
-    name: SafeId
+    name: MapName
     world_seed: Annotated[int, Field(strict=True, ge=0, le=2**31 - 1),
                           BeforeValidator(_integral_float_to_int)] | SkipJsonSchema[None] = Field(
         None, description="the world the robot is in (default: the system's)")
