@@ -7,7 +7,8 @@ the bus, the sensor triangulates the models, the planner stores them). The plann
 a 3-node map of a stretch of the corridor; a 4-node map of the same stretch is taught, compared
 with the one the offline build (`shared.exploration.explore`, what `stereonav map build` runs)
 makes of the same path, activated, and navigated on. The whole default map taught and compared
-with `stereonav map build`'s: the slow test at the end.
+with `stereonav map build`'s: the last test. All slow (`make test-slow`); the quick suite has
+the planner's map library (tests/test_map_library.py) and the routes (test_gateway*.py).
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ class TaughtSystem:
         for k in range(2):
             stack.enter_context(running(client, recognition.run,
                                         settings_for(router, "recognition", instance=f"w{k}")))
-        ctl = ServiceThread(controller.run, settings_for(router, "controller", profile=sim),
+        ctl = ServiceThread(controller.run, settings_for(router, "controller", profile=sim,
+                                                         state_dir=state / "controller"),
                             params=params)
         stack.callback(ctl.stop)
         wait_ready(client, ctl, timeout_s=60.0)
@@ -132,6 +134,8 @@ def system(world0, world0_maps, tmp_path) -> Iterator[TaughtSystem]:
         yield TaughtSystem(stack, world0_maps[0], tmp_path / "state", world0, "none", params)
 
 
+@pytest.mark.slow  # ~45 s; and run before tests/test_viz.py in one process it made that
+# module's foxglove client miss its estimates channel ("unknown channel"), not yet understood
 def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world0,
                                                      world0_maps) -> None:
     http, built = system.http, world0_maps[1]
@@ -194,6 +198,7 @@ def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world
     assert final["path"] == [3, 2, 1, 0]
 
 
+@pytest.mark.slow  # see above
 def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem) -> None:
     http = system.http
     job = http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "never"}).json()
