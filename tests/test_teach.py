@@ -48,14 +48,15 @@ class TaughtSystem:
     """The services, a gateway client; ``state``: the planner's state directory."""
 
     def __init__(self, stack: ExitStack, start_map: Path, state: Path, world, sim: str,
-                 params: ControllerParams) -> None:
+                 params: ControllerParams, base_noise: str | None = None) -> None:
         router = stack.enter_context(start_router())
         client = stack.enter_context(open_session(router.client_settings()))
         kw = {"map_path": str(start_map), "profile": sim}
         stack.enter_context(running(client, planner.run,
                                     settings_for(router, "planner", state_dir=state, **kw)))
+        noise = {} if base_noise is None else {"base_noise": base_noise}
         stack.enter_context(running(client, base.run,
-                                    settings_for(router, "base", instance=ROBOT, **kw)))
+                                    settings_for(router, "base", instance=ROBOT, **kw, **noise)))
         stack.enter_context(running(client, sensor.run, settings_for(router, "sensor", **kw),
                                     world=world))
         for k in range(2):
@@ -227,7 +228,11 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
     save_map(map0, start)
     params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
     with ExitStack() as stack:
-        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params)
+        # the base's white noise model, as `stereonav map build` teaches (shared.exploration:
+        # maps are shared by world and profile); under the biased one the truth drifted
+        # 11.8 m from the belief by the path's end (median 1.8 m over the nodes)
+        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params,
+                         base_noise="white")
         r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught"})
         assert r.status_code == 202, r.text
         done = s.wait(f"{API}/maps/teach/{r.json()['job_id']}",
@@ -235,10 +240,15 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         assert done["state"] == "succeeded", done
         taught = load_map(s.state / "maps" / "taught.snmap")
         assert len(taught.nodes) == len(map0.nodes) == 72
-        for a, b in zip(taught.nodes, map0.nodes, strict=True):
-            assert np.hypot(a.pose.x_m - b.pose.x_m, a.pose.y_m - b.pose.y_m) < 0.05
-            assert np.hypot(a.true_pose.x_m - b.true_pose.x_m,
-                            a.true_pose.y_m - b.true_pose.y_m) < 1.0
+        believed = [np.hypot(a.pose.x_m - b.pose.x_m, a.pose.y_m - b.pose.y_m)
+                    for a, b in zip(taught.nodes, map0.nodes, strict=True)]
+        true = [np.hypot(a.true_pose.x_m - b.true_pose.x_m, a.true_pose.y_m - b.true_pose.y_m)
+                for a, b in zip(taught.nodes, map0.nodes, strict=True)]
+        print(f"believed poses apart: max {max(believed):.3f} m; true poses apart: median "
+              f"{np.median(true):.2f} m, max {max(true):.2f} m")
+        assert max(believed) < 0.05
+        # the two runs' own noise (seeds differ): the truth is compared loosely
+        assert np.median(true) < 0.5 and max(true) < 1.5
         edges_a, edges_b = set(taught.edges), set(map0.edges)
         assert len(edges_a ^ edges_b) <= 0.05 * len(edges_b), edges_a ^ edges_b
         na = np.array([m.n_segments for n in taught.nodes for m in n.models], np.float64)
