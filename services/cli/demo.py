@@ -2,11 +2,27 @@
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
 import httpx
 from tqdm import tqdm
+
+
+def start_node(graph: dict, robot: dict) -> int:
+    """The map node nearest the robot's odometry; its last goal's node when it has no pose.
+
+    Not ``current_node`` first: that is the last node a goal reached, which a robot whose
+    simulated base restarted (a second ``make demo`` on a kept state directory) has left:
+    the demo would then send it to the node it stands on and show an empty table.
+    """
+    pose = robot.get("pose")
+    if pose is not None and graph["nodes"]:
+        nearest = min(graph["nodes"], key=lambda n: math.hypot(n["x_m"] - pose["x_m"],
+                                                               n["y_m"] - pose["y_m"]))
+        return int(nearest["id"])
+    return robot.get("current_node") or 0
 
 
 def pick_target(http: httpx.Client, robot: dict, hops: int = 12) -> int:
@@ -16,7 +32,7 @@ def pick_target(http: httpx.Client, robot: dict, hops: int = 12) -> int:
     for e in graph["edges"]:
         adj[e["a"]].append(e["b"])
         adj[e["b"]].append(e["a"])
-    start = robot.get("current_node") or 0
+    start = start_node(graph, robot)
     dist, frontier = {start: 0}, [start]
     while frontier:
         nxt = []
@@ -67,11 +83,11 @@ def run_demo(base_url: str, target: int | None = None, robot_id: str = "robot-1"
 
 
 def _where(robot: dict) -> str:
+    pose = robot.get("pose")
+    if pose is not None:
+        return f"its pose ({pose['x_m']:.2f}, {pose['y_m']:.2f}) m"
     node = robot.get("current_node")
-    if node is not None:
-        return f"node {node}"
-    pose = robot.get("pose") or {}
-    return f"its start pose ({pose.get('x_m', 0):.2f}, {pose.get('y_m', 0):.2f}) m"
+    return f"node {node}" if node is not None else "an unknown place"
 
 
 def residual_table(goal: dict) -> str:
