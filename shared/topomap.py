@@ -13,6 +13,7 @@ message a user can act on.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -237,3 +238,12 @@ def _from_arrays(a: dict[str, np.ndarray], header: dict) -> TopologicalMap:
     return TopologicalMap(
         tuple(nodes), tuple((int(x), int(y)) for x, y in edges), dict(header.get("meta", {}))
     )
+
+
+def map_fingerprint(tmap: TopologicalMap) -> str:
+    """Names the map by its nodes' believed poses (mm, mrad), view counts and edges: a robot's
+    stored node means something only on the map it was reached on."""
+    nodes = [(n.id, round(n.pose.x_m, 3), round(n.pose.y_m, 3), round(n.pose.theta_rad, 3),
+              len(n.models)) for n in tmap.nodes]
+    text = json.dumps({"nodes": nodes, "edges": sorted(map(sorted, tmap.edges))})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -18,7 +18,6 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from services.controller.maps import map_fingerprint
 from shared.mapbuild import cache_dir, load_or_build
 from shared.relocalisation import (
     InProcessConfirmer,
@@ -27,6 +26,7 @@ from shared.relocalisation import (
 )
 from shared.relocalisation.trial import TrialResult, draw_starts, run_trial, summary
 from shared.sim_profiles import sim_profile
+from shared.topomap import map_fingerprint
 from shared.world import generate_world
 
 

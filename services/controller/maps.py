@@ -4,8 +4,6 @@ the nodes a mission drives to (fetched from the planner once, shared by every ro
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
 import math
 import threading
@@ -68,15 +66,6 @@ def wait_for_map(
         log.info("map from the planner: %d nodes, %d edges", len(tmap.nodes), len(tmap.edges))
         return tmap
     return None
-
-
-def map_fingerprint(tmap: TopologicalMap) -> str:
-    """Names the map by its nodes' believed poses (mm, mrad), view counts and edges: a robot's
-    stored node means something only on the map it was reached on."""
-    nodes = [(n.id, round(n.pose.x_m, 3), round(n.pose.y_m, 3), round(n.pose.theta_rad, 3),
-              len(n.models)) for n in tmap.nodes]
-    text = json.dumps({"nodes": nodes, "edges": sorted(map(sorted, tmap.edges))})
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def path_length_m(tmap: TopologicalMap, path: list[int] | tuple[int, ...]) -> float:

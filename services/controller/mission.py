@@ -52,7 +52,7 @@ from services.controller.localize import (
     RobotLocalisation,
     UnknownFrameWatcher,
 )
-from services.controller.maps import ModelCache, map_fingerprint, nearest_node
+from services.controller.maps import ModelCache, nearest_node
 from services.controller.params import ControllerParams
 from services.controller.step_reports import StepReports
 from services.controller.store import GoalStore, RobotAnchor
@@ -78,7 +78,7 @@ from shared.navigation import (
 )
 from shared.recovery import RecoveryState, navigate_with_recovery
 from shared.relocalisation import Localisation
-from shared.topomap import TopologicalMap
+from shared.topomap import TopologicalMap, map_fingerprint
 
 log = logging.getLogger(__name__)
 
