@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from services.common import ServiceSettings
+from services.common import SERVICE_PROCESS_ENV, ServiceSettings
 from shared.bus import keys
 from shared.bus.session import Router
 from shared.topomap import TopologicalMap
@@ -46,6 +46,7 @@ def child_env(router: Router, **extra: str) -> dict[str, str]:
     """The environment of a service subprocess joining ``router``."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
     env.update(
+        SERVICE_PROCESS_ENV,  # as `stereonav up` starts them
         STEREONAV_ZENOH_MODE="client",
         STEREONAV_ZENOH_CONNECT=router.endpoint,
         STEREONAV_ZENOH_MULTICAST="off",

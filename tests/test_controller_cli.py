@@ -61,3 +61,13 @@ def test_up_passes_reset_state_and_the_state_dir_to_its_children(tmp_path: Path)
         str(tmp_path / "st")}
     plain = LocalSystem(SystemConfig(state_dir=tmp_path), 4).plan_children()
     assert next(k for k in plain if k.name == "controller").args[-1] == "services.controller"
+
+
+def test_up_starts_every_service_with_one_blas_thread(tmp_path: Path) -> None:
+    # OpenBLAS's default thread per core spins after each call: six processes on 2 cores
+    # would wait on each other's spinning threads
+    kids = LocalSystem(SystemConfig(robots=2, workers=2, state_dir=tmp_path), 4).plan_children()
+    services = [k for k in kids if k.name != "router"]
+    assert len(services) >= 7
+    for k in services:
+        assert k.env["OPENBLAS_NUM_THREADS"] == "1" and k.env["OMP_NUM_THREADS"] == "1", k.name

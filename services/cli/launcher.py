@@ -41,6 +41,7 @@ from pathlib import Path
 import httpx
 import zenoh
 
+from services.common.settings import SERVICE_PROCESS_ENV
 from services.gateway.auth import ApiTokens, operator_token
 from services.supervisor import ChildSpec, Supervisor, terminate
 from shared.bus import acl, keys
@@ -187,8 +188,7 @@ class LocalSystem:
             "STEREONAV_CLOCK": c.clock,
             "STEREONAV_LOG_LEVEL": c.log_level,
             "PYTHONUNBUFFERED": "1",
-            # one BLAS thread per service: the processes are the parallelism
-            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+            **SERVICE_PROCESS_ENV,
         })
         if c.map_path:
             env["STEREONAV_MAP_PATH"] = str(c.map_path)

@@ -21,6 +21,11 @@ from shared.sim_profiles import SIM_PROFILE_NAMES
 PROFILES = SIM_PROFILE_NAMES  #: none, paper, double, crowded (shared.sim_profiles)
 CLOCKS = ("lockstep", "realtime")
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+#: The environment every service process is started with, besides its STEREONAV_* settings:
+#: one BLAS thread each. The processes are the parallelism; with OpenBLAS's default (a thread
+#: per core, spinning after each call) six services on 2 cores spend their time waiting on
+#: each other's spinning threads (the bus step measured 2.6x the in-process one with them).
+SERVICE_PROCESS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
 def _get(environ: Mapping[str, str], name: str) -> str:

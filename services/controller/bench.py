@@ -26,6 +26,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -37,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.common import request
+from services.common import SERVICE_PROCESS_ENV, request
 from services.controller.adapters import (
     BusBase,
     BusSensor,
@@ -114,6 +115,8 @@ def services(map_path: Path, workers: int, clock: str = "lockstep", two_routers:
         if two_routers:
             worker_router = stack.enter_context(start_router(connect=(router.endpoint,)))
         env = {
+            **{k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")},
+            **SERVICE_PROCESS_ENV,  # as `stereonav up` starts them
             "STEREONAV_ZENOH_MODE": "client", "STEREONAV_ZENOH_CONNECT": router.endpoint,
             "STEREONAV_MAP_PATH": str(map_path), "STEREONAV_LOG_LEVEL": "WARNING",
             "STEREONAV_CLOCK": clock, "PYTHONPATH": str(REPO),
