@@ -222,7 +222,9 @@ def realtime_mission(tmap, map_path: Path, workers: int, period_s: float) -> dic
         sensor = BusSensor(session, ROBOT, prefetch_max_age_s=PREFETCH_MAX_AGE_S,
                            commands_sent=lambda: base.base.commands_sent)
         visual: list[int] = []  # indices into sent_at of the commands after a visual step
-        events = MissionEvents(on_step=lambda node, out: visual.append(len(base.sent_at)))
+        path: list[int] = []
+        events = MissionEvents(on_step=lambda node, out: visual.append(len(base.sent_at)),
+                               on_plan=path.extend)
         with WorkerPool(session, grace_s=30.0) as pool:
             pool.wait_for_workers(workers, timeout_s=60.0)
             nav = PoolLocalNavigator(pool, planner_model_fetcher(session), job_timeout_s=60.0,
@@ -248,7 +250,7 @@ def realtime_mission(tmap, map_path: Path, workers: int, period_s: float) -> dic
         "command_period_p95_ms": float(1000.0 * np.percentile(periods, 95)),
         "commands": int(t.size),
         "nodes_reached": reached,
-        "nodes": len(tmap.nodes) - 1,
+        "nodes": len(path) - 1,  # the hops of the planned path (A*: fewest nodes)
         "prefetched_captures": sensor.prefetched,
         "stale_prefetches": sensor.stale,
         "error": error,
