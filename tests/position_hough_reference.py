@@ -1,11 +1,13 @@
-"""Today's position Hough (before the faster accumulation), kept as the oracle of the new one.
+"""The position Hough as it was before the faster accumulation, kept as the oracle of the new one.
 
-`hough_position_reference` is the implementation `shared.recognition.position_hough` had up
-to the float32, padded-grid accumulation and the seeded second round: every vote accumulated
-as its Gaussian on a patch of float64 cells with bounds tests, the peak cell seeding a mean
-shift on the exact mixture. `tests/test_position_hough.py` checks the new one against it.
-A frozen copy on purpose, the mean shift included (which the new module kept as it was): an
-oracle that imported the code under test would agree with it by construction.
+`accumulator_reference` is the accumulation `shared.recognition.position_hough` had up to the
+float32, padded-grid one: every vote accumulated as its Gaussian on a patch of float64 cells
+with bounds tests, as it was (its 2×2 inverses now numpy's). `hough_position_reference` seeds the mean shift at its
+peak cell and writes the mean shift as its fixed-point equation in matrix form,
+x ← (Σ wᵢPᵢ)⁻¹ Σ wᵢPᵢμᵢ with numpy's 2×2 inverses and solve, where the module under test
+unrolls the 2×2 algebra. `tests/test_position_hough.py` checks the new one against it. Nothing
+here imports the code under test (only its vote type and settings): an oracle that did would
+agree with it by construction.
 """
 
 from __future__ import annotations
@@ -18,12 +20,10 @@ from shared.recognition.params import RecognitionParams
 from shared.recognition.position_hough import PositionVotes
 
 
-def _inv2(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-    inv = np.empty_like(cov)
-    inv[:, 0, 0], inv[:, 1, 1] = cov[:, 1, 1] / det, cov[:, 0, 0] / det
-    inv[:, 0, 1], inv[:, 1, 0] = -cov[:, 0, 1] / det, -cov[:, 1, 0] / det
-    return inv, det
+def _mahalanobis2(x: np.ndarray, mu: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """(x − μᵢ)ᵀ Pᵢ (x − μᵢ) of every vote i (means (P, 2), inverse covariances (P, 2, 2))."""
+    d = x - mu
+    return np.einsum("ni,nij,nj->n", d, inv, d)
 
 
 def _grid(
@@ -48,8 +48,8 @@ def accumulator_reference(
     cell, x0, y0, nx, ny, inside = _grid(votes, image_size_px, params)
     mu, cov = votes.means[inside], votes.covs[inside]
     cov_g = cov + (cell * cell / 4.0) * np.eye(2)
-    inv_g, det_g = _inv2(cov_g)
-    norm_g = 1.0 / (2 * math.pi * np.sqrt(det_g))
+    inv_g = np.linalg.inv(cov_g)
+    norm_g = 1.0 / (2 * math.pi * np.sqrt(np.linalg.det(cov_g)))
     sig = np.sqrt(np.maximum(cov_g[:, 0, 0], cov_g[:, 1, 1]))
     r = int(np.clip(math.ceil(3.0 * float(np.median(sig)) / cell), 1, params.hough_radius_cells))
     off = np.arange(-r, r + 1)
@@ -69,47 +69,43 @@ def accumulator_reference(
     return acc.reshape(ny, nx)
 
 
-def hough_position_reference(
-    votes: PositionVotes, image_size_px: tuple[int, int], params: RecognitionParams
-) -> tuple[np.ndarray, float]:
-    """Peak (2,) px and support, exactly as the position Hough computed them before."""
-    if len(votes.means) == 0:
-        return np.array([np.nan, np.nan]), 0.0
-    cell, x0, y0, nx, ny, inside = _grid(votes, image_size_px, params)
-    mu = votes.means
-    if not inside.any():
-        return np.array([np.nan, np.nan]), 0.0
-    k = int(np.argmax(accumulator_reference(votes, image_size_px, params)))
-    mu, cov = mu[inside], votes.covs[inside]
-    x = np.array([x0 + (k % nx + 0.5) * cell, y0 + (k // nx + 0.5) * cell])
-    inv, det = _inv2(cov)
-    ia, ib, ic = inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 1]
-    norm = 1.0 / (2 * math.pi * np.sqrt(det))
-
-    def mahalanobis2(x: np.ndarray, sel: np.ndarray | slice = slice(None)) -> np.ndarray:
-        dx, dy = x[0] - mu[sel, 0], x[1] - mu[sel, 1]
-        return ia[sel] * dx * dx + 2.0 * ib[sel] * dx * dy + ic[sel] * dy * dy
-
-    near = np.flatnonzero(mahalanobis2(x) < 36.0)
-    na, nb, nc, nn = ia[near], ib[near], ic[near], norm[near]
-    mx, my = mu[near, 0], mu[near, 1]
-    pmx, pmy = na * mx + nb * my, nb * mx + nc * my
-    for _ in range(30):
-        wv = nn * np.exp(-0.5 * mahalanobis2(x, near))
-        if wv.sum() <= 0:
+def mean_shift_reference(
+    x: np.ndarray, mu: np.ndarray, inv: np.ndarray, norm: np.ndarray, iterations: int = 30
+) -> np.ndarray:
+    """The mode (2,) px reached from `x` by mean shift on the mixture of the votes (means μᵢ,
+    inverse covariances Pᵢ, normalisers nᵢ): x ← (Σ wᵢPᵢ)⁻¹ Σ wᵢPᵢμᵢ, wᵢ = nᵢ exp(−½ dᵢᵀPᵢdᵢ)
+    the density of vote i at x, until a step is under 1e-4 px."""
+    for _ in range(iterations):
+        w = norm * np.exp(-0.5 * _mahalanobis2(x, mu, inv))
+        if w.sum() <= 0:
             break
-        a11, a12, a22 = wv @ na, wv @ nb, wv @ nc
-        r1, r2 = wv @ pmx, wv @ pmy
-        den = a11 * a22 - a12 * a12
-        if den <= 0:
+        a = np.einsum("n,nij->ij", w, inv)
+        if np.linalg.det(a) <= 0:
             break
-        x_new = np.array([(a22 * r1 - a12 * r2) / den, (a11 * r2 - a12 * r1) / den])
-        step = float(np.hypot(*(x_new - x)))
+        x_new = np.linalg.solve(a, np.einsum("n,nij,nj->i", w, inv, mu))
+        step = float(np.linalg.norm(x_new - x))
         x = x_new
         if step < 1e-4:
             break
-    inv_all, _ = _inv2(votes.covs)
-    d = x - votes.means
-    m2 = (inv_all[:, 0, 0] * d[:, 0] ** 2 + 2.0 * inv_all[:, 0, 1] * d[:, 0] * d[:, 1]
-          + inv_all[:, 1, 1] * d[:, 1] ** 2)
+    return x
+
+
+def hough_position_reference(
+    votes: PositionVotes, image_size_px: tuple[int, int], params: RecognitionParams
+) -> tuple[np.ndarray, float]:
+    """Peak (2,) px and support: the mean shift over the votes within Mahalanobis 6 of the
+    accumulator's peak cell, from that cell; the share of all votes within Mahalanobis 3."""
+    if len(votes.means) == 0:
+        return np.array([np.nan, np.nan]), 0.0
+    cell, x0, y0, nx, ny, inside = _grid(votes, image_size_px, params)
+    if not inside.any():
+        return np.array([np.nan, np.nan]), 0.0
+    k = int(np.argmax(accumulator_reference(votes, image_size_px, params)))
+    x = np.array([x0 + (k % nx + 0.5) * cell, y0 + (k // nx + 0.5) * cell])
+    mu, cov = votes.means[inside], votes.covs[inside]
+    inv = np.linalg.inv(cov)
+    norm = 1.0 / (2 * math.pi * np.sqrt(np.linalg.det(cov)))
+    near = _mahalanobis2(x, mu, inv) < 36.0
+    x = mean_shift_reference(x, mu[near], inv[near], norm[near])
+    m2 = _mahalanobis2(x, votes.means, np.linalg.inv(votes.covs))
     return x, float(np.mean(m2 < 9.0))
