@@ -77,15 +77,11 @@ def mean_shift_reference(
     the density of vote i at x, until a step is under 1e-4 px."""
     for _ in range(iterations):
         w = norm * np.exp(-0.5 * _mahalanobis2(x, mu, inv))
-        if w.sum() <= 0:
-            break
         a = np.einsum("n,nij->ij", w, inv)
-        if np.linalg.det(a) <= 0:
+        if w.sum() <= 0 or np.linalg.det(a) <= 0:  # no weight at x, or a singular system
             break
-        x_new = np.linalg.solve(a, np.einsum("n,nij,nj->i", w, inv, mu))
-        step = float(np.linalg.norm(x_new - x))
-        x = x_new
-        if step < 1e-4:
+        x, x_before = np.linalg.solve(a, np.einsum("n,nij,nj->i", w, inv, mu)), x
+        if np.linalg.norm(x - x_before) < 1e-4:
             break
     return x
 
