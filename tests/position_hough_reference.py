@@ -2,12 +2,12 @@
 
 `accumulator_reference` is the accumulation `shared.recognition.position_hough` had up to the
 float32, padded-grid one: every vote accumulated as its Gaussian on a patch of float64 cells
-with bounds tests, as it was (its 2×2 inverses now numpy's). `hough_position_reference` seeds the mean shift at its
-peak cell and writes the mean shift as its fixed-point equation in matrix form,
-x ← (Σ wᵢPᵢ)⁻¹ Σ wᵢPᵢμᵢ with numpy's 2×2 inverses and solve, where the module under test
-unrolls the 2×2 algebra. `tests/test_position_hough.py` checks the new one against it. Nothing
-here imports the code under test (only its vote type and settings): an oracle that did would
-agree with it by construction.
+with bounds tests (its 2×2 inverses now numpy's). `hough_position_reference` seeds the mean
+shift at its peak cell and writes the mean shift as its fixed-point equation in matrix form,
+x ← (Σ wᵢPᵢ)⁻¹ Σ wᵢPᵢμᵢ with numpy's solve, where the module under test unrolls the 2×2
+algebra. `tests/test_position_hough.py` checks the new one against it. Nothing here imports the
+code under test (only its vote type and settings): an oracle that did would agree with it by
+construction.
 """
 
 from __future__ import annotations
