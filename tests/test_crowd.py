@@ -22,17 +22,12 @@ from shared.perturbation import profile as perturbation_profile
 from shared.render import render_view
 from shared.sim_profiles import sim_profile
 from shared.simulation import SimulatedRobot
-from shared.world import World, generate_world
+from shared.world import World
 
 
 @pytest.fixture(scope="module")
-def world() -> World:
-    return generate_world(0)
-
-
-@pytest.fixture(scope="module")
-def crowd(world: World) -> Crowd:
-    return Crowd(world, seed=3)
+def crowd(world0: World) -> Crowd:
+    return Crowd(world0, seed=3)
 
 
 def box_corners(p: Pose2D, depth_m: float, width_m: float) -> np.ndarray:
@@ -41,17 +36,17 @@ def box_corners(p: Pose2D, depth_m: float, width_m: float) -> np.ndarray:
     return local @ np.array([[c, s], [-s, c]]) + [p.x_m, p.y_m]
 
 
-def test_people_never_walk_through_walls_or_furniture(world: World, crowd: Crowd):
+def test_people_never_walk_through_walls_or_furniture(world0: World, crowd: Crowd):
     assert len(crowd) == 6
     visited = []
     for t in np.arange(0.0, 400.0, 0.5):
         for p in crowd.people_at(float(t)):
             visited.append((p.x_m, p.y_m))
             for corner in box_corners(p, *PERSON_SIZE_M[:2]):
-                assert world.is_free(corner), f"a person's box in a wall at t={t}: {p}"
+                assert world0.is_free(corner), f"a person's box in a wall at t={t}: {p}"
     # they walk through much of the space, not up and down one corridor
     visited = np.array(visited)
-    rooms = {world.room_at(v) for v in visited[::50]}
+    rooms = {world0.room_at(v) for v in visited[::50]}
     assert len(rooms) >= 4
     assert np.ptp(visited[:, 0]) > 10.0 and np.ptp(visited[:, 1]) > 5.0
 
@@ -74,12 +69,12 @@ def test_people_walk_at_the_stated_speeds(crowd: Crowd):
     assert chord.min() > 0.0  # nobody stands still
 
 
-def test_a_crowd_is_a_function_of_time(world: World):
-    a, b = Crowd(world, seed=5), Crowd(world, seed=5)
+def test_a_crowd_is_a_function_of_time(world0: World):
+    a, b = Crowd(world0, seed=5), Crowd(world0, seed=5)
     late = b.people_at(200.0)  # b asked out of order
     assert a.people_at(3.0) == b.people_at(3.0)
     assert a.people_at(200.0) == late
-    assert Crowd(world, seed=6).people_at(3.0) != a.people_at(3.0)
+    assert Crowd(world0, seed=6).people_at(3.0) != a.people_at(3.0)
 
 
 def wall_world() -> World:
@@ -134,14 +129,14 @@ def test_other_robots_appear_at_their_true_poses():
     assert len(mine) >= 4 and np.all(mine[:, [1, 3]] > 240.0)
 
 
-def test_the_crowded_scene_moves_with_simulated_time(world: World):
+def test_the_crowded_scene_moves_with_simulated_time(world0: World):
     node_pose = Pose2D(10.0, 7.5, 0.0)
-    robot = SimulatedRobot(world, node_pose, perturbation_profile("paper"),
-                           np.random.default_rng(1), crowd=Crowd(world, seed=1))
-    first = robot.scene_world().segments[len(world.segments):].copy()
+    robot = SimulatedRobot(world0, node_pose, perturbation_profile("paper"),
+                           np.random.default_rng(1), crowd=Crowd(world0, seed=1))
+    first = robot.scene_world().segments[len(world0.segments):].copy()
     for _ in range(10):  # one second
         robot.command(0.0, 0.0, 0.0)
-    later = robot.scene_world().segments[len(world.segments):]
+    later = robot.scene_world().segments[len(world0.segments):]
     assert first.shape == later.shape == (6 * len(PERSON.segments), 2, 3)
     step = np.linalg.norm(later.mean(1)[:, :2] - first.mean(1)[:, :2], axis=1)
     assert 0.4 < float(np.median(step)) < 1.3  # a second of walking

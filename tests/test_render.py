@@ -12,7 +12,7 @@ from services.cli.bench.render import benchmark_view_ms, random_free_poses
 from shared.camera import CameraPose, StereoRig, camera_pose, project_points, triangulate
 from shared.geometry import Pose2D, rotation_xyz
 from shared.render import RenderParams, render_stereo, render_view
-from shared.world import World, generate_world
+from shared.world import World
 
 RIG = StereoRig()
 #: camera at the origin looking along +z: camera frame = world frame
@@ -21,13 +21,8 @@ TOWARDS_CAMERA = np.array([0.0, 0.0, -1.0])
 
 
 @pytest.fixture(scope="module")
-def world() -> World:
-    return generate_world(0)
-
-
-@pytest.fixture(scope="module")
-def poses(world) -> list[Pose2D]:
-    return random_free_poses(world, 6, np.random.default_rng(3), clearance_m=0.5)
+def poses(world0) -> list[Pose2D]:
+    return random_free_poses(world0, 6, np.random.default_rng(3), clearance_m=0.5)
 
 
 def u_of(x: float, z: float) -> float:
@@ -70,15 +65,15 @@ def test_projection_agrees_with_cv2_project_points():
     np.testing.assert_allclose(view.lines_px, want, atol=1e-6)
 
 
-def test_endpoints_lie_on_their_source_segment_and_project_to_the_lines(world, poses):
+def test_endpoints_lie_on_their_source_segment_and_project_to_the_lines(world0, poses):
     for pose in poses:
         cam = camera_pose(pose, RIG)
-        view = render_view(world, RIG, cam)
+        view = render_view(world0, RIG, cam)
         assert len(view) > 0
         np.testing.assert_allclose(project_points(view.endpoints_cam, RIG).reshape(-1, 4),
                                    view.lines_px, atol=1e-6)
         pw = cam.to_world(view.endpoints_cam)  # (K, 2, 3)
-        src = world.segments[view.source_index]
+        src = world0.segments[view.source_index]
         d = src[:, 1] - src[:, 0]
         t = np.einsum("kej,kj->ke", pw - src[:, :1], d) / np.einsum("kj,kj->k", d, d)[:, None]
         assert np.all((t > -1e-9) & (t < 1 + 1e-9))
@@ -94,10 +89,10 @@ def test_endpoints_lie_on_their_source_segment_and_project_to_the_lines(world, p
         assert z.min() >= RIG.near_m - 1e-9 and z.max() <= RIG.far_m + 1e-9
 
 
-def test_noise_free_triangulation_recovers_the_3d_points(world, poses):
+def test_noise_free_triangulation_recovers_the_3d_points(world0, poses):
     for pose in poses[:3]:
         cam = camera_pose(pose, RIG, pan_rad=1.0)
-        left, right = render_stereo(world, RIG, cam)
+        left, right = render_stereo(world0, RIG, cam)
         lp, rp = left.lines_px.reshape(-1, 2, 2), right.reshape(-1, 2, 2)
         np.testing.assert_allclose(lp[..., 1], rp[..., 1], atol=1e-9)  # rectified: same rows
         disparity = lp[..., 0] - rp[..., 0]
@@ -234,28 +229,28 @@ def test_the_far_face_of_a_thin_wall_is_hidden_up_to_the_far_plane():
         assert len(render(behind, wall)) == 0
 
 
-def test_the_world_view_agrees_with_ray_casting(world, poses):
+def test_the_world_view_agrees_with_ray_casting(world0, poses):
     """Points on the visible pieces are hidden by no face 10 cm or more in front of them
     (exact ray-quad intersection), save a few exactly behind a silhouette."""
     rng = np.random.default_rng(11)
     bad = total = 0
     for pose in poses:
         cam = camera_pose(pose, RIG)
-        view = render_view(world, RIG, cam)
+        view = render_view(world0, RIG, cam)
         frac = rng.uniform(0.1, 0.9, len(view))
         a, b = view.endpoints_cam[:, 0], view.endpoints_cam[:, 1]
         s = frac * a[:, 2] / (frac * a[:, 2] + (1 - frac) * b[:, 2])  # image fraction -> 3D
         pts = cam.to_world(a + s[:, None] * (b - a))
-        bad += int(_hidden_by_a_face(world, cam, pts, margin_m=0.1).sum())
+        bad += int(_hidden_by_a_face(world0, cam, pts, margin_m=0.1).sum())
         total += len(pts)
     assert total > 500
     assert bad / total < 0.005
 
 
-def _hidden_by_a_face(world: World, cam: CameraPose, pts: np.ndarray, margin_m: float):
+def _hidden_by_a_face(world0: World, cam: CameraPose, pts: np.ndarray, margin_m: float):
     """(P,) True where some face crosses the ray from the camera to each point more than
     `margin_m` before the point (exact ray-quad intersection)."""
-    f, n = world.faces, world.face_normals
+    f, n = world0.faces, world0.face_normals
     edges = np.roll(f, -1, axis=1) - f
     inside_ref = np.cross(edges, f.mean(1)[:, None] - f)
     ray = pts - cam.centre_m
@@ -271,21 +266,21 @@ def _hidden_by_a_face(world: World, cam: CameraPose, pts: np.ndarray, margin_m: 
     return hidden
 
 
-def test_what_the_view_leaves_out_is_hidden_by_ray_casting(world, poses):
+def test_what_the_view_leaves_out_is_hidden_by_ray_casting(world0, poses):
     """Points of segments well inside the frustum that no visible piece covers are hidden
     by some face, save a few on stretches too short to keep."""
     rng = np.random.default_rng(12)
     missed = total = 0
     for pose in poses:
         cam = camera_pose(pose, RIG)
-        view = render_view(world, RIG, cam)
-        src = world.segments[view.source_index]
+        view = render_view(world0, RIG, cam)
+        src = world0.segments[view.source_index]
         d = src[:, 1] - src[:, 0]
         pw = cam.to_world(view.endpoints_cam)
         tp = np.sort(np.einsum("kej,kj->ke", pw - src[:, :1], d) / np.einsum("kj,kj->k", d, d)[:, None])
-        si = rng.integers(len(world.segments), size=5000)
+        si = rng.integers(len(world0.segments), size=5000)
         t = rng.uniform(0.0, 1.0, 5000)
-        seg_w = world.segments[si]
+        seg_w = world0.segments[si]
         pts = seg_w[:, 0] + t[:, None] * (seg_w[:, 1] - seg_w[:, 0])
         pc = cam.to_camera(pts)
         uv = project_points(pc, RIG)
@@ -296,7 +291,7 @@ def test_what_the_view_leaves_out_is_hidden_by_ray_casting(world, poses):
         ok &= np.all(cam.to_camera(seg_w)[..., 2] > RIG.near_m, axis=1)
         covered = np.array([np.any((view.source_index == s_) & (tp[:, 0] <= t_) & (t_ <= tp[:, 1]))
                             for s_, t_ in zip(si[ok], t[ok], strict=True)])
-        shown = ~_hidden_by_a_face(world, cam, pts[ok], margin_m=0.0)
+        shown = ~_hidden_by_a_face(world0, cam, pts[ok], margin_m=0.0)
         missed += int(np.sum(shown & ~covered))
         total += int(ok.sum())
     assert total > 800
@@ -311,7 +306,7 @@ def test_an_empty_view_has_the_documented_shapes():
     assert view.cam is EYE
 
 
-def test_benchmark_reports_times_and_line_counts(world):
-    report = benchmark_view_ms(world, n=3, seed=1)
-    assert report["views"] == 3 and report["world_segments"] == len(world.segments)
+def test_benchmark_reports_times_and_line_counts(world0):
+    report = benchmark_view_ms(world0, n=3, seed=1)
+    assert report["views"] == 3 and report["world_segments"] == len(world0.segments)
     assert report["median_ms"] > 0 and report["max_lines"] >= report["median_lines"] > 0
