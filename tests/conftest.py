@@ -39,6 +39,17 @@ def world0():
 
 
 @pytest.fixture(scope="session")
+def synthetic_world0():
+    """The small synthetic scene of `tests.synthetic_scene` (seed 0), read-only: the
+    recognition and navigation tests share it."""
+    from tests.synthetic_scene import synthetic_world
+
+    segments = synthetic_world(0)
+    segments.setflags(write=False)
+    return segments
+
+
+@pytest.fixture(scope="session")
 def map0(tmp_path_factory):
     """The default map (world seed 0, `paper` profile), built through the CLI's own path."""
     from shared.mapbuild import build_map

@@ -20,13 +20,8 @@ BEHIND = compose(NODE, Pose2D(-0.3, 0.05, math.radians(1.0)))
 
 
 @pytest.fixture(scope="module")
-def world() -> np.ndarray:
-    return synthetic_world(0)
-
-
-@pytest.fixture(scope="module")
-def dbs(world: np.ndarray) -> list[R.ScaledModelDatabase]:
-    seg = model_segments(world, NODE)
+def dbs(synthetic_world0: np.ndarray) -> list[R.ScaledModelDatabase]:
+    seg = model_segments(synthetic_world0, NODE)
     return [R.build_model_database(seg, a) for a in (-3.0, 0.0, 3.0)]
 
 
@@ -71,8 +66,8 @@ def test_entry_window_picks_the_entries_in_range(dbs) -> None:
     assert entry_window(db, (5.0, 6.0)) == (0, db.n_entries)  # nothing in range: everything
 
 
-def test_narrow_search_equals_the_full_one_near_the_estimate(world, dbs) -> None:
-    scene = view_lines(world, BEHIND)
+def test_narrow_search_equals_the_full_one_near_the_estimate(synthetic_world0, dbs) -> None:
+    scene = view_lines(synthetic_world0, BEHIND)
     for db in dbs:
         full = R.run_job(scene, db)
         assert full.trusted
@@ -85,16 +80,16 @@ def test_narrow_search_equals_the_full_one_near_the_estimate(world, dbs) -> None
         assert np.all(np.isnan(np.delete(narrow.entry_scores, np.arange(lo, hi))))
 
 
-def test_a_range_away_from_the_estimate_finds_another_entry(world, dbs) -> None:
-    scene = view_lines(world, BEHIND)
+def test_a_range_away_from_the_estimate_finds_another_entry(synthetic_world0, dbs) -> None:
+    scene = view_lines(synthetic_world0, BEHIND)
     full = R.run_job(scene, dbs[1])
     away = R.run_job(scene, dbs[1], scale_range=(1.6, 2.0))
     assert away.entry_scales[away.best_entry] >= 1.6 > full.entry_scales[full.best_entry]
     assert away.score < full.score
 
 
-def test_run_jobs_locates_the_best_angle_only(world, dbs) -> None:
-    scene = R.prepare_scene(view_lines(world, BEHIND), dbs[0].pgh)
+def test_run_jobs_locates_the_best_angle_only(synthetic_world0, dbs) -> None:
+    scene = R.prepare_scene(view_lines(synthetic_world0, BEHIND), dbs[0].pgh)
     one_by_one = [R.run_job(scene, db) for db in dbs]
     batch = R.run_jobs(scene, dbs)
     best = int(np.argmax([r.score for r in one_by_one]))
@@ -121,15 +116,15 @@ def steps(nav: LN.LocalNavigator, world: np.ndarray, n: int) -> list[LN.Navigati
     return out
 
 
-def test_navigator_with_coherence_drives_as_the_full_search(world) -> None:
-    seg = model_segments(world, NODE)
+def test_navigator_with_coherence_drives_as_the_full_search(synthetic_world0) -> None:
+    seg = model_segments(synthetic_world0, NODE)
     navs = []
     for enabled in (True, False):
         params = LN.NavigatorParams(coherence=C.CoherenceParams(enabled=enabled))
         nav = LN.LocalNavigator(params)
         nav.set_model(seg, key="node0")
         navs.append(nav)
-    narrow, full = (steps(nav, world, 8) for nav in navs)
+    narrow, full = (steps(nav, synthetic_world0, 8) for nav in navs)
     for a, b in zip(narrow, full, strict=True):
         assert (a.vx_mps, a.vy_mps, a.omega_radps, a.reached) == (
             b.vx_mps, b.vy_mps, b.omega_radps, b.reached)
@@ -139,10 +134,10 @@ def test_navigator_with_coherence_drives_as_the_full_search(world) -> None:
     assert navs[1].scale_range() is None
 
 
-def test_navigator_widens_on_untrusted_steps_and_restarts_on_a_new_model(world) -> None:
+def test_navigator_widens_on_untrusted_steps_and_restarts_on_a_new_model(synthetic_world0) -> None:
     nav = LN.LocalNavigator()
-    nav.set_model(model_segments(world, NODE), key="node0")
-    nav.step(view_lines(world, BEHIND))
+    nav.set_model(model_segments(synthetic_world0, NODE), key="node0")
+    nav.step(view_lines(synthetic_world0, BEHIND))
     narrow = nav.scale_range()
     assert narrow is not None
     unrelated = view_lines(synthetic_world(7), Pose2D(0.0, 0.0, 1.0))
@@ -153,7 +148,7 @@ def test_navigator_widens_on_untrusted_steps_and_restarts_on_a_new_model(world) 
     for _ in range(2):
         nav.step(unrelated)
     assert nav.scale_range() is None
-    nav.step(view_lines(world, BEHIND))
+    nav.step(view_lines(synthetic_world0, BEHIND))
     assert nav.scale_range() is not None
-    nav.set_model(model_segments(world, NODE), key="node0")
+    nav.set_model(model_segments(synthetic_world0, NODE), key="node0")
     assert nav.scale_range() is None

@@ -30,13 +30,8 @@ CENTRE = np.array([320.0, 240.0])
 
 
 @pytest.fixture(scope="module")
-def world() -> np.ndarray:
-    return synthetic_world(0)
-
-
-@pytest.fixture(scope="module")
-def scene(world: np.ndarray) -> np.ndarray:
-    return view_lines(world, NODE)
+def scene(synthetic_world0: np.ndarray) -> np.ndarray:
+    return view_lines(synthetic_world0, NODE)
 
 
 @pytest.fixture(scope="module")
@@ -185,10 +180,11 @@ def test_scaled_scene_gives_its_scale(db: R.ScaledModelDatabase, scene: np.ndarr
     assert np.hypot(*(r.position_px - truth)) < 1.0
 
 
-def test_scale_from_a_render_behind_the_node(world: np.ndarray, db: R.ScaledModelDatabase) -> None:
+def test_scale_from_a_render_behind_the_node(synthetic_world0: np.ndarray,
+                                             db: R.ScaledModelDatabase) -> None:
     """0.3 m behind: everything looks smaller; the scale is within the depths' range."""
-    r = R.run_job(view_lines(world, Pose2D(-0.3, 0.0, 0.0)), db)
-    depths = model_segments(world, NODE)[..., 2]
+    r = R.run_job(view_lines(synthetic_world0, Pose2D(-0.3, 0.0, 0.0)), db)
+    depths = model_segments(synthetic_world0, NODE)[..., 2]
     lo, hi = (np.percentile(depths, 10) / (np.percentile(depths, 10) + 0.3),
               np.percentile(depths, 90) / (np.percentile(depths, 90) + 0.3))
     assert lo < r.scale < hi < 1.0
@@ -202,11 +198,14 @@ def test_prepared_scene_gives_the_same_result(db: R.ScaledModelDatabase, scene: 
         R.run_job(R.prepare_scene(scene, R.PGHParams(d_max_px=100.0)), db)
 
 
-def test_a_located_angle_made_unlocated_is_what_run_jobs_gives(world: np.ndarray) -> None:
+def test_a_located_angle_made_unlocated_is_what_run_jobs_gives(
+    synthetic_world0: np.ndarray,
+) -> None:
     """A pool locates one angle; when another scores best, the located one is turned into
     run_jobs' unlocated result (as_unlocated), field for field; scores_only locates none."""
-    lines = view_lines(world, Pose2D(-0.3, 0.05, 0.02))
-    dbs = [R.build_database(rotate_model_view(world, a), angle_deg=a) for a in (-3.0, 0.0, 3.0)]
+    lines = view_lines(synthetic_world0, Pose2D(-0.3, 0.05, 0.02))
+    dbs = [R.build_database(rotate_model_view(synthetic_world0, a), angle_deg=a)
+           for a in (-3.0, 0.0, 3.0)]
     every = R.run_jobs(lines, dbs, locate_all=True)
     usual = R.run_jobs(lines, dbs)
     scored = R.run_jobs(lines, dbs, scores_only=True)
@@ -243,10 +242,11 @@ def test_unrelated_scene_is_not_trusted(db: R.ScaledModelDatabase) -> None:
         assert r.margin < 0.25 and r.position_support < 0.4
 
 
-def test_noisy_scene_is_trusted_and_its_scale_close(world: np.ndarray,
+def test_noisy_scene_is_trusted_and_its_scale_close(synthetic_world0: np.ndarray,
                                                     db: R.ScaledModelDatabase) -> None:
     rng = np.random.default_rng(4)
-    scales = [R.run_job(noisy_view(world, NODE, profile("paper"), rng), db) for _ in range(4)]
+    scales = [R.run_job(noisy_view(synthetic_world0, NODE, profile("paper"), rng), db)
+              for _ in range(4)]
     assert all(r.trusted for r in scales)
     assert all(abs(r.scale - 1.0) < 0.01 for r in scales)
 
