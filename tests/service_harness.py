@@ -1,5 +1,6 @@
 """Running stereonav services for the tests: in threads against an embedded loopback router
-(`running`, `ServiceThread`), or as child processes (`service_process`, `run_service`).
+(`running`, `ServiceThread`), or as child processes (`service_process`, `run_service`); and
+the small maps of world 0 they run on (`small_map`, `corridor_stretch`).
 
 Every wait here is bounded by a timeout and ends on an event, never on a bare sleep.
 """
@@ -16,12 +17,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from services.common import SERVICE_PROCESS_ENV, ServiceSettings
 from shared.bus import keys
 from shared.bus.session import Router
 from shared.topomap import TopologicalMap
+from shared.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 WAIT_S = 20.0  #: upper bound on any wait; tests finish far sooner
@@ -154,3 +157,23 @@ def small_map() -> TopologicalMap:
     world = generate_world(0)
     return explore(world, exploration_path(world), profile=profile("paper"),
                    params=ExplorationParams(n_nodes=8, views_per_node=12))
+
+
+def mid_corridor_m(world: World) -> np.ndarray:
+    """(2,) m: 4 m into the corridor (the world's first room), on its centre line: from there
+    the robot sees depth ahead both ways (the corridor's end walls leave little to servo on)."""
+    c = world.rooms[0]
+    return np.array([c.x_min_m + 4.0, c.centre_m[1]])
+
+
+def corridor_stretch(world: World, n_nodes: int, length_m: float,
+                     **params: float) -> TopologicalMap:
+    """`n_nodes` explored eastwards along `length_m` of the corridor from `mid_corridor_m`,
+    12 views a node, under the `none` profile (`params`: other ExplorationParams fields)."""
+    from shared.exploration import ExplorationParams, explore
+    from shared.perturbation import profile
+
+    start = mid_corridor_m(world)
+    return explore(world, np.array([start, start + np.array([length_m, 0.0])]),
+                   profile=profile("none"),
+                   params=ExplorationParams(n_nodes=n_nodes, views_per_node=12, **params))

@@ -28,13 +28,11 @@ import time
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
 
 from shared.bus.session import free_tcp_port
-from shared.exploration import ExplorationParams, explore
-from shared.perturbation import profile
 from shared.topomap import save_map
+from tests.service_harness import corridor_stretch
 
 pytestmark = [pytest.mark.compose, pytest.mark.timeout(600)]
 
@@ -58,12 +56,7 @@ def engine() -> None:
 def deployment(engine, world0, tmp_path_factory):
     """The stack up with 2 workers; yields (env, gateway URL, token); down -v afterwards."""
     tmp = tmp_path_factory.mktemp("compose")
-    corridor = world0.rooms[0]
-    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
-    tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
-                   profile=profile("none"),
-                   params=ExplorationParams(n_nodes=N_NODES, views_per_node=12))
-    save_map(tmap, tmp / "corridor.snmap")
+    save_map(corridor_stretch(world0, N_NODES, 2.4), tmp / "corridor.snmap")
     (tmp / "corridor.snmap").chmod(0o644)  # the services run as an unprivileged user
     override = tmp / "compose.test.yml"
     override.write_text(json.dumps({  # YAML is a superset of JSON

@@ -14,16 +14,13 @@ import subprocess
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from shared.bus import keys
 from shared.bus.schemas import GoalGetRequest, GoalRequest, GoalStatus
-from shared.exploration import ExplorationParams, explore
-from shared.perturbation import profile
 from shared.topomap import save_map
 from tests.scripted_system import ROBOT, StatusLog, real_services
-from tests.service_harness import PYTHON, REPO, child_env
+from tests.service_harness import PYTHON, REPO, child_env, corridor_stretch
 
 INSTANCE = "controller-durable"
 STATUS_WAIT_S = 240.0  #: a whole mission on a loaded machine; far less when idle
@@ -33,13 +30,8 @@ STATUS_WAIT_S = 240.0  #: a whole mission on a loaded machine; far less when idl
 def short_corridor(tmp_path_factory, world0) -> Path:
     """Nodes 0-1-2, 0.8 m apart, mid-corridor (depth ahead both ways), edges 0-1 and 1-2
     only: a goal from one end to the other has a node on the way to kill the controller at."""
-    corridor = world0.rooms[0]
-    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
-    tmap = explore(world0, np.array([start, start + np.array([1.6, 0.0])]),
-                   profile=profile("none"),
-                   params=ExplorationParams(n_nodes=3, views_per_node=12, edge_radius_m=1.0))
     path = tmp_path_factory.mktemp("map") / "short-corridor.snmap"
-    save_map(tmap, path)
+    save_map(corridor_stretch(world0, 3, 1.6, edge_radius_m=1.0), path)
     return path
 
 

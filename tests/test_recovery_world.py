@@ -29,7 +29,13 @@ from shared.navigation import NavigationParams
 from shared.perturbation import profile
 from shared.topomap import save_map
 from tests.scripted_system import ROBOT, StatusLog
-from tests.service_harness import ServiceThread, running, settings_for, wait_ready
+from tests.service_harness import (
+    ServiceThread,
+    mid_corridor_m,
+    running,
+    settings_for,
+    wait_ready,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -38,8 +44,7 @@ BOX_M = (0.4, 0.4, 0.8)  #: the obstacle: length, width, height [m]
 
 def ladder_path(world) -> np.ndarray:
     """South row west to east, a rung north, north row back west: 8 nodes 1 m apart."""
-    c = world.rooms[0]
-    x0, y = c.x_min_m + 4.0, c.centre_m[1]  # mid-corridor: depth ahead both ways
+    x0, y = mid_corridor_m(world)
     return np.array([(x0, y - 0.5), (x0 + 3.0, y - 0.5), (x0 + 3.0, y + 0.5), (x0, y + 0.5)])
 
 

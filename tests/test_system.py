@@ -22,9 +22,8 @@ import zenoh
 from services.cli.launcher import LocalSystem, SystemConfig
 from shared.bus import keys
 from shared.bus.session import free_tcp_port
-from shared.exploration import ExplorationParams, explore
-from shared.perturbation import profile
 from shared.topomap import save_map
+from tests.service_harness import corridor_stretch
 
 ROBOT = "robot-1"
 N_NODES = 4
@@ -32,14 +31,8 @@ N_NODES = 4
 
 @pytest.fixture(scope="module")
 def corridor_map(tmp_path_factory, world0):
-    corridor = world0.rooms[0]
-    # mid-corridor: depth ahead both ways (the corridor's end walls leave little to servo on)
-    start = np.array([corridor.x_min_m + 4.0, corridor.centre_m[1]])
-    tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
-                   profile=profile("none"),
-                   params=ExplorationParams(n_nodes=N_NODES, views_per_node=12))
     path = tmp_path_factory.mktemp("map") / "corridor.snmap"
-    save_map(tmap, path)
+    save_map(corridor_stretch(world0, N_NODES, 2.4), path)
     return path
 
 

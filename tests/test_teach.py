@@ -30,7 +30,13 @@ from shared.exploration import ExplorationParams, explore
 from shared.perturbation import profile
 from shared.topomap import TopologicalMap, load_map, save_map
 from tests.scripted_system import ROBOT
-from tests.service_harness import ServiceThread, running, settings_for, wait_ready
+from tests.service_harness import (
+    ServiceThread,
+    mid_corridor_m,
+    running,
+    settings_for,
+    wait_ready,
+)
 from tests.test_gateway import client_of
 
 API = "/api/v1"
@@ -38,8 +44,7 @@ WAIT_S = 240.0
 
 
 def corridor_path(world) -> np.ndarray:
-    c = world.rooms[0]
-    start = np.array([c.x_min_m + 4.0, c.centre_m[1]])  # mid-corridor, depth both ways
+    start = mid_corridor_m(world)
     # 0.9 m between the 4 taught nodes: no edge between every other node (1.8 m > 1.6 m)
     return np.array([start, start + np.array([2.7, 0.0])])
 
