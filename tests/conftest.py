@@ -1,6 +1,7 @@
-"""Shared fixtures: the default world and its map (built once per test session), a Zenoh
-router on loopback with client sessions of it for the service tests; no test keeps state in
-the user's state directory.
+"""Shared fixtures: the default world and its map (built once per test session), the small
+synthetic scene of the recognition tests, a Zenoh router on loopback with client sessions of
+it for the service tests, a REST client of a module's launched ``system``; no test keeps
+state in the user's state directory.
 
 A test module that needs another scope or a running service declares its own ``router`` or
 ``session`` fixture, which overrides these.
@@ -72,6 +73,16 @@ def corridor_map(tmp_path_factory, world0) -> Path:
     path = tmp_path_factory.mktemp("maps") / "corridor.snmap"
     save_map(tmap, path)
     return path
+
+
+@pytest.fixture
+def http(system):
+    """A REST client of the gateway of the module's launched ``system`` (its token sent)."""
+    import httpx
+
+    with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
+                      timeout=10.0) as client:
+        yield client
 
 
 @pytest.fixture(scope="module")

@@ -40,13 +40,6 @@ def system(corridor_map, tmp_path_factory):
                         extra_env={"STEREONAV_START_UNKNOWN": "1", "STEREONAV_START_POSE": start})
 
 
-@pytest.fixture
-def http(system):
-    with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
-                      timeout=10.0) as client:
-        yield client
-
-
 def wait_localised(http, timeout_s: float = 240.0) -> dict:
     """The robot's JSON once its relocalisation ended (localized or lost); every state seen
     on the way is in `seen`."""

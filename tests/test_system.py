@@ -56,13 +56,6 @@ def launched(corridor_map, tmp_path_factory, **config):
     assert all(code == 0 for code in codes.values()), codes
 
 
-@pytest.fixture
-def http(system):
-    with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
-                      timeout=10.0) as client:
-        yield client
-
-
 def run_goal(http, target, during=None, timeout_s=120.0):
     r = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": target})
     assert r.status_code == 202, r.text
