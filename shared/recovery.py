@@ -2,15 +2,21 @@
 
 When local navigation gives up on a node (`NodeNotReached`: its step budget spent, e.g. an
 obstacle put across the edge after the map was taught), the robot backs off to the node it
-last stood on, relocalises there, and drives the same edge once more. An edge that fails
-again is blocked for this goal — the map itself is left alone, the obstacle may go — and the
-mission re-plans around it with A*. The goal fails only when no path is left
-(`astar.NoPathError`: unreachable), when the robot cannot even get back onto the node it came
-from, or when the recoveries one leg may spend are spent (`NodeNotReached` both).
+last stood on, relocalises, and drives the same edge once more. Relocalising
+(:func:`relocalise_step`) is re-approaching that node with the visual loops first; when that
+fails — the robot is not where its odometry says — the global relocalisation
+(``shared.relocalisation``, DESIGN §8) names the node it stands on, which may be another one,
+and the mission re-plans from there. An edge that fails again is blocked for this goal — the
+map itself is left alone, the obstacle may go — and the mission re-plans around it with A*.
+The goal fails only when no path is left (`astar.NoPathError`: unreachable), when the robot
+can neither get back onto the node it came from nor find itself (`NodeNotReached`, or the
+relocalisation's own error), or when the recoveries one leg may spend are spent
+(`NodeNotReached`).
 
 The policy is free of the bus: `drive` runs one planned path (``run_mission`` on the
 controller's or the simulation's ports), `recover` brings the robot back onto a node (the
-controller: back off by odometry, then relocalise on it), so it is tested with scripted ports.
+controller: back off by odometry, then :func:`relocalise_step`), so it is tested with scripted
+ports.
 """
 
 from __future__ import annotations
@@ -53,9 +59,31 @@ class RecoveryState:
 #: approaches; raises NodeNotReached (with the approaches made) or Canceled.
 Drive = Callable[[list[int], "int | None", tuple[int, ...]], list[NodeApproach]]
 #: recover(node, view, failed_node): bring the robot from wherever it stopped on the way to
-#: `failed_node` back onto `node` (reached before on model `view`); returns the view it
-#: stands on now. Raises NodeNotReached when it cannot.
-Recover = Callable[[int, "int | None", int], "int | None"]
+#: `failed_node` back onto a node of the map — `node` (reached before on model `view`), or the
+#: one relocalisation found it on; returns (the node it stands on, the model it reached it
+#: on). Raises NodeNotReached when it cannot.
+Recover = Callable[[int, "int | None", int], "tuple[int, int | None]"]
+
+
+def relocalise_step(node: int, reapproach: Callable[[], int | None],
+                    localize: Callable[[], tuple[int, int | None] | None]
+                    ) -> tuple[int, int | None]:
+    """Recovery's relocalise step: re-approach `node` visually (`reapproach`: returns the
+    model reached, raises NodeNotReached); when that fails, relocalise globally (`localize`:
+    the (node, view) the robot now stands on, or None when it is lost). Returns the node the
+    robot stands on and its view; raises NodeNotReached when it is lost."""
+    try:
+        return node, reapproach()
+    except NodeNotReached as e:
+        log.info("node %d not re-approached (%s): relocalising globally", node, e)
+        first = e
+    place = localize()
+    if place is None:
+        raise NodeNotReached(f"{first}; relocalisation found the robot lost", node=node) \
+            from None
+    log.info("relocalised on node %d (view %s) after failing to re-approach node %d",
+             place[0], place[1], node)
+    return place
 
 
 def navigate_with_recovery(
@@ -100,7 +128,15 @@ def navigate_with_recovery(
                      "backing off to try again")
             if on_recovery:
                 on_recovery(state)
-            view = recover(node, view, failed)
-            driven += path[:path.index(node)]
-            path = (tmap.plan(node, target_node, state.blocked_edges) if blocked
-                    else path[path.index(node):])
+            here, view = recover(node, view, failed)
+            if here == node:  # back where it was: the same edge once more, or around it
+                driven += path[:path.index(node)]
+                path = (tmap.plan(node, target_node, state.blocked_edges) if blocked
+                        else path[path.index(node):])
+            else:  # relocalisation put it elsewhere: a new plan from there
+                log.info("recovered onto node %d, not %d: re-planning from it", here, node)
+                driven += path[:path.index(node) + 1]
+                node = here
+                path = tmap.plan(node, target_node, state.blocked_edges)
+                if len(path) == 1:  # found itself on the target
+                    return [*driven, *path], approaches

@@ -255,22 +255,27 @@ class System:
         self.status = StatusLog(self.client)
         self.stack.callback(self.status.sub.undeclare)
         self.controller: controller.Controller | None = None
+        self._controller_ready = threading.Event()
         self.controller_settings = settings_for(self.router, "controller", state_dir=state_dir)
         self.start_controller(params, wait=planner)
 
     def start_controller(self, params: ControllerParams = FAST, *, wait: bool = True) -> None:
-        """A controller thread (another one, after ``ctl.stop()``: a restart)."""
+        """A controller thread (another one, after ``ctl.stop()``: a restart); with `wait`,
+        once it answers on the bus and `controller` is that one."""
+        self._controller_ready.clear()
         self.ctl = ServiceThread(controller.run, self.controller_settings, params=params,
                                  on_ready=self._ready)
         self.stack.callback(self.ctl.stop)
         if wait:
             wait_ready(self.client, self.ctl)
+            assert self._controller_ready.wait(WAIT_S), "the controller did not start"
 
     def start_planner(self, run) -> None:
         self.stack.enter_context(running(self.client, run, self.planner_settings))
 
     def _ready(self, c: controller.Controller) -> None:
         self.controller = c
+        self._controller_ready.set()
 
     def ask(self, key: str, msg, expected=GoalStatus):
         return request(self.client, key, msg, expected, timeout_s=5.0)

@@ -16,13 +16,20 @@ from pathlib import Path
 import pytest
 
 from services.common import ServiceError, request
+from services.controller.store import RobotAnchor
 from services.gateway.zenoh_backend import ZenohBackend
 from shared.astar import NoPathError, astar
 from shared.bus import keys
 from shared.bus.codec import FieldError
 from shared.bus.schemas import ErrorCode, Plan, PlanRequest
 from shared.navigation import NodeApproach, NodeNotReached
-from shared.recovery import RecoveryParams, RecoveryState, navigate_with_recovery
+from shared.recovery import (
+    RecoveryParams,
+    RecoveryState,
+    navigate_with_recovery,
+    relocalise_step,
+)
+from shared.relocalisation import Localisation
 from tests.scripted_system import LOOP_MAP, System
 from tests.test_gateway import OPERATOR_TOKEN, client_of
 
@@ -49,7 +56,7 @@ class Ports:
         self.log.append(("recover", node, view, failed))
         if self.recover_fails:
             raise NodeNotReached(f"node {node} not reached again", node=node)
-        return view
+        return node, view
 
 
 def test_an_edge_is_retried_once_then_blocked_and_the_path_goes_around_it() -> None:
@@ -118,6 +125,66 @@ def test_a_robot_that_cannot_get_back_fails_node_not_reached_and_budgets_hold() 
         RecoveryParams(attempts_per_edge=0)
 
 
+def test_a_robot_relocalised_onto_another_node_replans_from_that_node() -> None:
+    # the re-approach of node 0 failed and the global relocalisation found the robot on
+    # node 3 (on its model 13): the next drive starts there, node 0 counted as passed
+    ports = Ports({1})
+    found = iter([(3, 13)])
+
+    def recover(node, view, failed):
+        ports.log.append(("recover", node, view, failed))
+        return next(found)
+
+    state = RecoveryState()
+    nodes, approaches = navigate_with_recovery(LOOP_MAP, 0, 2, drive=ports.drive,
+                                               recover=recover, start_view=5, state=state)
+    assert ports.log == [
+        ("drive", (0, 1, 2), 5, ()),
+        ("recover", 0, 5, 1),
+        ("drive", (3, 4, 2), 13, (0,)),  # planned from node 3, on the model it stands on
+    ]
+    assert nodes == [0, 3, 4, 2] and [a.node for a in approaches] == [4, 2]
+    assert state.recoveries == 1 and state.blocked_edges == []  # one failure: not blocked
+
+
+def test_a_robot_relocalised_onto_its_target_is_done() -> None:
+    ports = Ports({1})
+    nodes, approaches = navigate_with_recovery(
+        LOOP_MAP, 0, 2, drive=ports.drive, recover=lambda node, view, failed: (2, 12))
+    assert nodes == [0, 2] and approaches == []
+    assert [e[0] for e in ports.log] == ["drive"]  # no second drive
+
+
+def test_relocalise_step_falls_back_to_the_global_relocalisation() -> None:
+    calls: list[str] = []
+
+    def reapproach_ok():
+        calls.append("reapproach")
+        return 7
+
+    def reapproach_fails():
+        calls.append("reapproach")
+        raise NodeNotReached("node 0: budget spent", node=0)
+
+    def localize(place):
+        def run():
+            calls.append("localize")
+            return place
+        return run
+
+    # the visual re-approach works: no global relocalisation (a turn on the spot) is spent
+    assert relocalise_step(0, reapproach_ok, localize((5, 1))) == (0, 7)
+    assert calls == ["reapproach"]
+    calls.clear()
+    # it fails: the node relocalisation names, another one here
+    assert relocalise_step(0, reapproach_fails, localize((4, 2))) == (4, 2)
+    assert calls == ["reapproach", "localize"]
+    # the robot is lost: no node is guessed, the recovery fails
+    with pytest.raises(NodeNotReached, match="lost") as e:
+        relocalise_step(0, reapproach_fails, localize(None))
+    assert e.value.node == 0
+
+
 def test_astar_plans_around_blocked_edges_in_either_direction() -> None:
     adj = LOOP_MAP.adjacency()
     assert astar(adj, 0, 2) == [0, 1, 2]
@@ -168,6 +235,35 @@ def test_a_blocked_edge_is_recovered_from_and_the_goal_reaches_its_target_around
     after = system.status.wait(back.goal_id, "succeeded")
     assert after.blocked_edges == () and after.recoveries == 0
     assert after.path_nodes == (2, 1, 0)
+
+
+def test_a_failed_reapproach_relocalises_globally_and_replans_from_the_node_found(
+        system: System, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Node 1 is walled off and node 0 cannot be re-approached either (the robot is not where
+    its odometry says): recovery asks the global relocalisation (`MissionRunner.localize`,
+    scripted here: it finds the robot on node 3, as the real one sets the robot's anchor), and
+    the mission re-plans from node 3 rather than from node 0."""
+    missions = system.controller.missions
+    asked: list[str] = []
+
+    def localize(robot_id, *, base=None, sensor=None, should_cancel=None):
+        asked.append(robot_id)
+        reading = base.stop()
+        missions.store.set_anchor(robot_id, RobotAnchor(3, 0, reading.odometry,
+                                                        reading.compass_rad,
+                                                        missions.fingerprint))
+        return Localisation(3, 0, 0.9, False, (0.0, 0.0))
+
+    monkeypatch.setattr(missions, "localize", localize)
+    system.script.unreachable = {0, 1}
+    goal = system.submit(2)
+    done = system.status.wait(goal.goal_id, "succeeded")
+    assert asked == ["robot-1"]
+    assert done.recoveries == 1 and done.blocked_edges == ()  # one failure: not blocked
+    assert done.path_nodes == (0, 3, 4, 2)
+    servoed = [n for k, n in enumerate(system.script.jobs)
+               if k == 0 or system.script.jobs[k - 1] != n]
+    assert servoed == [1, 0, 4, 2]  # node 1, node 0 again (failed), then on from node 3
 
 
 def test_no_path_left_around_the_blocked_edges_fails_unreachable(system: System) -> None:

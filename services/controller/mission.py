@@ -11,8 +11,9 @@ once its base is back (DESIGN §8), its path reading start to target across the 
 that cannot (base gone, map changed, robot too far from its anchor) fails with
 ``controller_restarted``. Goals queued before the restart, too, give their base
 ``resume_wait_s`` to come back before they fail. A node not reached within its step budget
-is recovered from (``shared.recovery``: back off to the node last reached, relocalise on it,
-try the edge once more, then block it for the goal and re-plan; the goal's feedback counts
+is recovered from (``shared.recovery``: back off to the node last reached, re-approach it —
+or, when that fails, relocalise globally and re-plan from the node found — try the edge once
+more, then block it for the goal and re-plan; the goal's feedback counts
 ``recoveries`` and lists ``blocked_edges``). Other failures: ``unreachable`` (no path, or
 none left around the blocked edges), ``node_not_reached`` (the robot could not get back onto
 the node it came from, or the leg's recoveries are spent), ``service_missing`` (base gone,
@@ -76,7 +77,7 @@ from shared.navigation import (
     servo_to,
     turn_to,
 )
-from shared.recovery import RecoveryState, navigate_with_recovery
+from shared.recovery import RecoveryState, navigate_with_recovery, relocalise_step
 from shared.relocalisation import Localisation
 from shared.topomap import TopologicalMap, map_fingerprint
 
@@ -485,20 +486,32 @@ class MissionRunner:
                                        blocked_edges=state.blocked_edges)  # step
 
     def _recover(self, goal: Goal, node: int, view: int | None, failed: int, base: BusBase,
-                 sensor: BusSensor, local: PoolLocalNavigator) -> int | None:
+                 sensor: BusSensor, local: PoolLocalNavigator) -> tuple[int, int | None]:
         """Back off from the way to ``failed`` onto ``node`` (the robot's anchor, where it
-        last stood) by odometry, then relocalise there; returns the model the robot stands
-        on. Raises NodeNotReached when the robot does not get back onto ``node``."""
+        last stood) by odometry, then relocalise (`shared.recovery.relocalise_step`): the
+        visual re-approach of ``node``, and when that fails the global relocalisation
+        (``localize``). Returns the node the robot stands on and its model; raises
+        NodeNotReached when it is on none."""
         anchor = self.store.anchor(goal.robot_id)
         reading = base.last or base.stop()
         if anchor is not None and anchor.node == node:
             back_m = return_to_anchor(base, anchor, reading, self.params.navigation)
             log.info("goal %s: backed off %.2f m towards node %d", goal.goal_id, back_m, node)
-        return self._relocalise(goal, node, view, base, sensor, local)
+        return relocalise_step(
+            node, lambda: self._reapproach(goal, node, view, base, sensor, local),
+            lambda: self._localize_for(goal, base, sensor))
 
-    def _relocalise(self, goal: Goal, node: int, view: int | None, base: BusBase,
+    def _localize_for(self, goal: Goal, base: BusBase,
+                      sensor: BusSensor) -> tuple[int, int | None] | None:
+        """The global relocalisation of the goal's robot (its anchor becomes the node found),
+        as recovery's fallback: (node, view), or None when it is lost."""
+        loc = self.localize(goal.robot_id, base=base, sensor=sensor,
+                            should_cancel=lambda: self._stopped(goal.goal_id))
+        return None if loc.lost or loc.node is None else (loc.node, loc.view)
+
+    def _reapproach(self, goal: Goal, node: int, view: int | None, base: BusBase,
                     sensor: BusSensor, local: PoolLocalNavigator) -> int:
-        """Relocalise on ``node``, the node the robot backed off to: re-approach it with the
+        """Re-approach ``node``, the node the robot backed off to, with the
         visual loops on the model it last reached it on (the best aligned with its heading
         when it has none), so the retry or the re-planned path starts from a known pose."""
         p = self.params.navigation
