@@ -208,3 +208,107 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     for r in results:
         if r.outcome == "correct":  # on the node: within a servoing residual of it
             assert r.end_distance_m is not None and r.end_distance_m < 0.15, outcomes
+
+
+def test_in_process_confirmation_equals_the_workers_full_databases(world0, map0):
+    """The confirmer's databases hold the confirming scale range only and its scenes are
+    prepared once per view: every result equals ``run_job`` on the full database (as the
+    recognition workers build it) with the same scale range."""
+    from shared.geometry import Pose2D
+    from shared.perturbation import profile
+    from shared.recognition import build_model_database, run_job
+    from shared.relocalisation import TurnViews
+    from shared.simulation import SimulatedRobot
+
+    node = map0.node(5)
+    robot = SimulatedRobot(world0, Pose2D(node.true_pose.x_m + 0.2, node.true_pose.y_m, 0.0),
+                           profile("paper"), np.random.default_rng(0))
+    turn = TurnViews(np.zeros(2), (robot.capture(), robot.capture()))
+    jobs = [ConfirmJob(5, 0, 0), ConfirmJob(5, 1, 1), ConfirmJob(6, 0, 0), ConfirmJob(5, 0, 1)]
+    confirmer = InProcessConfirmer(map0)
+    lo, hi = confirmer.params.scale_range
+    assert lo <= confirmer.database(5, 0).scales.min() and confirmer.database(5, 0).scales.max() <= hi
+    got = confirmer(turn, jobs)
+    for job, res in zip(jobs, got, strict=True):
+        full = build_model_database(map0.node(job.node).models[job.view].segments_cam_m, 0.0)
+        assert full.n_entries > confirmer.database(job.node, job.view).n_entries
+        want = run_job(turn.scenes_px[job.scene], full, scale_range=confirmer.params.scale_range)
+        assert (res.trusted, res.margin, res.scale, res.score) == (
+            want.trusted, want.margin, want.scale, want.score)
+
+
+class _Base:
+    """A holonomic base integrating its commands (period 0.1 s); the compass is its heading."""
+
+    def __init__(self, x_m: float, y_m: float, theta_rad: float) -> None:
+        self.x, self.y, self.theta = x_m, y_m, theta_rad
+
+    def command(self, vx_mps, vy_mps, omega_radps):
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        self.x += 0.1 * (c * vx_mps - s * vy_mps)
+        self.y += 0.1 * (s * vx_mps + c * vy_mps)
+        self.theta += 0.1 * omega_radps
+
+    def compass_rad(self):
+        return self.theta
+
+
+class _Sensor:
+    def __init__(self) -> None:
+        self.rng, self.captures = np.random.default_rng(0), 0
+
+    def capture(self):
+        self.captures += 1
+        return self.rng.uniform(0, 480, size=(60, 4))
+
+
+def test_a_lost_robot_with_a_hint_steps_towards_it_and_looks_again(map0, tmp_path):
+    """`locate`: the first look leaves the robot lost, but its best candidate's one trusted
+    view (scale 0.9: the robot behind that node) says where it is; it steps
+    `retry_step_m` towards the node and turns again, and the second look names the node.
+    Without a hint, or with no retries, it stays lost where it is."""
+    from shared.relocalisation import VocabularyParams, locate
+
+    tmap = small_map(map0, 3)
+    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
+                                "fp-locate", tmp_path,
+                                params=VocabularyParams(n_words=16, sample_lines=2000,
+                                                        iterations=4))
+    looks: list[list[ConfirmJob]] = []
+
+    def confirm(first_trusted, then_strong):
+        def run(turn, jobs):
+            looks.append(list(jobs))
+            strong = len(looks) > 1 and then_strong
+            hinted = next(j for j in jobs if j.node == jobs[0].node)
+            return [FakeResult(True, 0.6, 1.0) if strong and j.node == hinted.node else
+                    FakeResult(True, 0.3, 0.9) if first_trusted and j is hinted else
+                    FakeResult(False, 0.0) for j in jobs]
+        return run
+
+    start = tmap.node(1).pose
+    base = _Base(start.x_m + 0.5, start.y_m, 0.3)
+    params = RelocalisationParams(views=8)
+    loc = locate(_Sensor(), base, tmap, index, confirm(True, True), params)
+    first = looks[0][0]
+    assert len(looks) == 2 and loc.timings_s["attempts"] == 2
+    assert not loc.lost and loc.node is not None
+    # the step: from the first look's estimate towards the hinted node, retry_step_m long
+    # (the estimate is 0.1 · depth behind that node on the hinted view's line)
+    row = index.row(first.node, first.view)
+    dist = index.depth_m[row] * (1 / 0.9 - 1)
+    step = min(params.retry_step_m, dist)
+    d = index.directions_rad[row]
+    moved = math.hypot(base.x - start.x_m - 0.5, base.y - start.y_m)
+    assert moved == pytest.approx(step, abs=0.02)
+    assert (base.x - start.x_m - 0.5) * math.cos(d) + (base.y - start.y_m) * math.sin(d) == \
+        pytest.approx(step, abs=0.02)  # along the view's direction, towards the node
+
+    for first_trusted, retries in ((False, 1), (True, 0)):
+        looks.clear()
+        base = _Base(start.x_m + 0.5, start.y_m, 0.3)
+        loc = locate(_Sensor(), base, tmap, index, confirm(first_trusted, True),
+                     replace(params, retries=retries))
+        assert loc.lost and loc.node is None and len(looks) == 1
+        assert loc.timings_s["attempts"] == 1
+        assert math.hypot(base.x - start.x_m - 0.5, base.y - start.y_m) < 1e-9

@@ -54,9 +54,8 @@ from shared.relocalisation import (
     RelocalisationParams,
     TurnViews,
     approach,
-    capture_turn,
     load_or_build_index,
-    relocalise,
+    locate,
 )
 from shared.topomap import TopologicalMap
 
@@ -189,10 +188,9 @@ class Localizer:
              should_cancel: Callable[[], bool] | None) -> Localisation:
         p = self.params
         index = self.index()
-        turn = capture_turn(sensor, base, self.reloc, p.navigation)
         confirm = PoolConfirmer(self.pool, self.reloc, timeout_s=p.job_timeout_s,
                                 prefix=f"{robot_id}"[:24], counters=self.counters)
-        loc = relocalise(turn, self.map, index, confirm, self.reloc, nav_params=p.navigation)
+        loc = locate(sensor, base, self.map, index, confirm, self.reloc, nav_params=p.navigation)
         if loc.lost or loc.node is None:
             return loc
         local = PoolLocalNavigator(self.pool, self.models.model, p.navigator,

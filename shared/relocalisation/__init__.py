@@ -6,7 +6,8 @@ module                what
 ``vocabulary``        the map's bag of PGH words: k-means over its model lines; cache files
 ``shortlist``         tf-idf ranking of every model, nodes by voting over the turn's views
 ``relocalise``        turn and capture, shortlist, confirm with the full recognition, the
-                      answer (or lost) and the approach onto the node
+                      answer (or lost: step towards the hint and look again) and the
+                      approach onto the node
 ``index``             the index of a map built once and cached under its fingerprint
 ====================  ====================================================================
 """
@@ -23,6 +24,7 @@ from shared.relocalisation.relocalise import (
     capture_turn,
     confirm_jobs,
     decide,
+    locate,
     relocalise,
     shortlist,
 )
@@ -44,6 +46,7 @@ __all__ = [
     "confirm_jobs",
     "decide",
     "load_or_build_index",
+    "locate",
     "relocalise",
     "shortlist",
 ]

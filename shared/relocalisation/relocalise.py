@@ -24,9 +24,10 @@ Pure but for the ports: the confirmation runs through a callable (in process:
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,9 +49,11 @@ from shared.navigation import (
 from shared.recognition import (
     DatabaseParams,
     PGHParams,
+    PreparedScene,
     RecognitionParams,
     RecognitionResult,
     build_model_database,
+    prepare_scene,
     run_job,
 )
 from shared.relocalisation.shortlist import (
@@ -62,6 +65,8 @@ from shared.relocalisation.shortlist import (
     similarities,
 )
 from shared.topomap import Node, TopologicalMap
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,10 @@ class RelocalisationParams:
     confirm_views: int = 12
     #: the best candidate's summed trust margins below this: lost
     lost_margin: float = 0.6
+    #: a lost robot with a hint (its best candidate had trusted views, so a position) steps
+    #: this far towards that candidate's node and looks again, this many times (`locate`)
+    retry_step_m: float = 0.4
+    retries: int = 1
     #: a trusted view adds its margin over the trust threshold (True) or over the floor
     #: (False: DESIGN §8's wording; more answers, and wrong ones: see `trust_margin`)
     margin_over_trust: bool = True
@@ -242,27 +251,34 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
                                    float(sum(margin(r) for _, r in trusted)),
                                    tuple(j.view for j, _ in trusted)))
     confirmed.sort(key=lambda c: (-c.margin_sum, -c.shortlist_score))
-    if not confirmed or confirmed[0].margin_sum < params.lost_margin:
-        best = confirmed[0].margin_sum if confirmed else 0.0
-        return Localisation(None, None, _confidence(best, params), True, None, tuple(confirmed),
-                            f"lost: the best candidate's summed trust margin {best:.2f} is "
+    best = confirmed[0] if confirmed else None
+    position = None
+    if best is not None and best.trusted_views:
+        # the robot's position from the best candidate's trusted views: the answer's, or a
+        # lost robot's hint of where to step to look again (`locate`)
+        pairs = [(j, r) for j, r in by_node[best.node] if margin(r) > 0]
+        m_rows = [index.row(best.node, j.view) for j, _ in pairs]
+        forward = np.array([index.depth_m[m] * (1.0 - 1.0 / r.scale) for m, (_, r) in
+                            zip(m_rows, pairs, strict=True)])
+        offset = estimate_offset_m(index.directions_rad[m_rows], forward,
+                                   np.array([margin(r) for _, r in pairs]))
+        node = tmap.node(best.node)
+        position = np.array([node.pose.x_m, node.pose.y_m]) + offset
+    if best is None or position is None or best.margin_sum < params.lost_margin:
+        score = best.margin_sum if best is not None else 0.0
+        return Localisation(None, None, _confidence(score, params), True,
+                            None if position is None else (float(position[0]),
+                                                           float(position[1])),
+                            tuple(confirmed),
+                            f"lost: the best candidate's summed trust margin {score:.2f} is "
                             f"below {params.lost_margin:g}")
-    win = confirmed[0]
-    node = tmap.node(win.node)
-    pairs = [(j, r) for j, r in by_node[win.node] if margin(r) > 0]
-    m_rows = [index.row(win.node, j.view) for j, _ in pairs]
-    forward = np.array([index.depth_m[m] * (1.0 - 1.0 / r.scale) for m, (_, r) in
-                        zip(m_rows, pairs, strict=True)])
-    offset = estimate_offset_m(index.directions_rad[m_rows], forward,
-                               np.array([margin(r) for _, r in pairs]))
-    position = np.array([node.pose.x_m, node.pose.y_m]) + offset
     answer = tmap.node(nearest_node_id(tmap, position))
     best_view_dir = node.view_direction_rad(max(pairs, key=lambda p: p[1].margin)[0].view)
     view = approach_view(answer, position, best_view_dir, index, nav_params)
-    return Localisation(answer.id, view, _confidence(win.margin_sum, params), False,
+    return Localisation(answer.id, view, _confidence(best.margin_sum, params), False,
                         (float(position[0]), float(position[1])), tuple(confirmed),
-                        f"node {answer.id} (candidate {win.node}, summed trust margin "
-                        f"{win.margin_sum:.2f})")
+                        f"node {answer.id} (candidate {best.node}, summed trust margin "
+                        f"{best.margin_sum:.2f})")
 
 
 def _confidence(margin_sum: float, params: RelocalisationParams) -> float:
@@ -312,18 +328,73 @@ def relocalise(turn: TurnViews, tmap: TopologicalMap, index: ModelIndex, confirm
                         loc.candidates, loc.message, timings)
 
 
+def step_towards(base: Base, from_xy_m: Sequence[float], to_xy_m: Sequence[float],
+                 max_m: float, nav_params: NavigationParams) -> float:
+    """Drive open loop (holonomic, heading kept) from `from_xy_m` towards `to_xy_m` in the
+    map's frame, at most `max_m`, the compass giving the robot's heading in that frame as in
+    the turn; returns the distance driven [m]."""
+    d = np.asarray(to_xy_m, float) - np.asarray(from_xy_m, float)
+    dist = float(np.hypot(*d))
+    if dist < 1e-3 or max_m <= 0:
+        return 0.0
+    d *= min(1.0, max_m / dist)
+    theta = base.compass_rad()
+    c, s = math.cos(theta), math.sin(theta)
+    fwd, left = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+    steps = math.ceil(min(dist, max_m) / (nav_params.approach_speed_mps * nav_params.period_s))
+    for _ in range(steps):
+        base.command(fwd / (steps * nav_params.period_s), left / (steps * nav_params.period_s),
+                     0.0)
+    return min(dist, max_m)
+
+
+def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
+           confirm: Confirm, params: RelocalisationParams | None = None, *,
+           pgh: PGHParams | None = None, nav_params: NavigationParams | None = None,
+           clock: Callable[[], float] | None = None) -> Localisation:
+    """Steps 1–3 with a second look: turn and capture, then :func:`relocalise`; a robot that
+    comes out lost but with a hint — its best candidate's trusted views put it somewhere —
+    steps `retry_step_m` towards that candidate's node (a view from nearer a node is a
+    clearer one: the lost robots stood ~0.6 m beside one) and tries again, `retries` times.
+    The threshold is the same each time: a second look never lowers the bar. Timings add up
+    over the attempts (and count them)."""
+    params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
+    total: dict[str, float] = {}
+    for attempt in range(params.retries + 1):
+        turn = capture_turn(sensor, base, params, nav_params)
+        loc = relocalise(turn, tmap, index, confirm, params, pgh=pgh, nav_params=nav_params,
+                         clock=clock)
+        for k, v in loc.timings_s.items():
+            total[k] = total.get(k, 0.0) + v
+        total["attempts"] = attempt + 1.0
+        if not loc.lost or attempt == params.retries or loc.position_m is None:
+            break
+        target = tmap.node(loc.candidates[0].node).pose
+        moved = step_towards(base, loc.position_m, (target.x_m, target.y_m),
+                             params.retry_step_m, nav_params)
+        log.info("lost (%s): stepped %.2f m towards node %d to look again", loc.message, moved,
+                 loc.candidates[0].node)
+    return replace(loc, timings_s=total)
+
+
 class InProcessConfirmer:
     """:data:`Confirm` in this process: ``run_job`` at view angle 0 on each model's scaled
-    database (built as the recognition workers build them, cached)."""
+    database, cached. A database holds the entries of the confirming scale range only
+    (`RelocalisationParams.scale_range`; the job labels against those and no others, so the
+    results equal those on the full database of the recognition workers: tested), and each
+    turn's view is prepared (its PGHs) once for every job on it."""
 
     def __init__(self, tmap: TopologicalMap, *, rig: StereoRig | None = None,
                  database_params: DatabaseParams | None = None,
                  recognition: RecognitionParams | None = None,
                  params: RelocalisationParams | None = None, cache_size: int = 96) -> None:
         self.map, self.rig = tmap, rig or StereoRig()
-        self.database_params = database_params or DatabaseParams()
-        self.recognition = recognition or RecognitionParams()
         self.params = params or RelocalisationParams()
+        lo, hi = self.params.scale_range
+        base = database_params or DatabaseParams()
+        self.database_params = replace(base, scale_min=max(base.scale_min, lo),
+                                       scale_max=min(base.scale_max, hi))
+        self.recognition = recognition or RecognitionParams()
         self.cache = DatabaseCache(cache_size)
 
     def database(self, node: int, view: int):
@@ -332,8 +403,16 @@ class InProcessConfirmer:
             seg, 0.0, self.database_params, rig=self.rig))
 
     def __call__(self, turn: TurnViews, jobs: Sequence[ConfirmJob]) -> list[RecognitionResult]:
-        return [run_job(turn.scenes_px[j.scene], self.database(j.node, j.view), self.recognition,
-                        scale_range=self.params.scale_range) for j in jobs]
+        prepared: dict[int, PreparedScene] = {}
+        out = []
+        for j in jobs:
+            if j.scene not in prepared:
+                prepared[j.scene] = prepare_scene(turn.scenes_px[j.scene],
+                                                  self.database_params.pgh,
+                                                  self.recognition.max_scene_lines)
+            out.append(run_job(prepared[j.scene], self.database(j.node, j.view),
+                               self.recognition, scale_range=self.params.scale_range))
+        return out
 
 
 def approach(loc: Localisation, tmap: TopologicalMap, sensor: Sensor, base: Base,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import cast
 
 import numpy as np
@@ -29,8 +29,7 @@ from shared.relocalisation.relocalise import (
     InProcessConfirmer,
     RelocalisationParams,
     approach,
-    capture_turn,
-    relocalise,
+    locate,
 )
 from shared.relocalisation.shortlist import ModelIndex
 from shared.simulation import SimulatedRobot
@@ -81,10 +80,12 @@ class TrialResult:
     start_nearest: bool
     end_nearest: int | None
     end_distance_m: float | None
-    compute_s: float  #: relocalisation (shortlist + confirm), the renders excluded
+    compute_s: float  #: the relocalisation (turns, shortlist, confirm), renders excluded
     approach_s: float  #: the approach's wall time, the renders excluded
     shortlist: list[int]
     message: str
+    attempts: int = 1  #: looks taken (a lost robot with a hint steps and looks again)
+    timings_s: dict = field(default_factory=dict)  #: shortlist_s, confirm_s, jobs, attempts
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -116,14 +117,14 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
     sensor = _TimedCaptures(robot)
     t0 = time.perf_counter()
-    turn = capture_turn(sensor, robot, params, nav_params)
-    loc = relocalise(turn, tmap, index, confirmer, params, nav_params=nav_params)
+    loc = locate(sensor, robot, tmap, index, confirmer, params, nav_params=nav_params)
     compute_s = time.perf_counter() - t0 - sensor.render_s
     short = [c.node for c in loc.candidates]
+    attempts = int(loc.timings_s.get("attempts", 1))
     if loc.lost or loc.node is None:
         return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad], "lost", None,
                            None, loc.confidence, False, None, None, compute_s, 0.0, short,
-                           loc.message)
+                           loc.message, attempts, loc.timings_s)
     start_nearest = true_nearest(tmap, start)[0] == loc.node
     rendered = sensor.render_s
     t1 = time.perf_counter()
@@ -142,7 +143,8 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     ok = end_node == loc.node if approach_node else start_nearest
     return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad],
                        "correct" if ok else "wrong", loc.node, loc.view, loc.confidence,
-                       start_nearest, end_node, end_m, compute_s, approach_s, short, message)
+                       start_nearest, end_node, end_m, compute_s, approach_s, short, message,
+                       attempts, loc.timings_s)
 
 
 def summary(results: list[TrialResult]) -> dict:
