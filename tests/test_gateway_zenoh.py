@@ -11,6 +11,7 @@ import queue
 import signal
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -91,6 +92,30 @@ def test_goal_submitted_over_rest_runs_and_reports_feedback(gateway) -> None:
     assert robot["pose"] is None  # nothing published odometry yet
     r = client.post(f"{API}/goals/{goal_id}/cancel")
     assert r.status_code == 409 and "succeeded" in r.json()["detail"]
+
+
+def test_a_restarted_base_is_no_longer_on_its_last_goals_node(gateway) -> None:
+    """A base that restarts puts its robot where it starts, not on its last goal's node: the
+    gateway stops showing that node once it sees the base's token go and come back, and
+    shows the node nearest the new base's odometry instead (the controller's start rule)."""
+    system, backend, client = gateway
+    r = client.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 2})
+    system.status.wait(r.json()["goal_id"], "succeeded")
+    assert client.get(f"{API}/robots/{ROBOT}").json()["current_node"] == 2
+    key = f"{keys.ROOT}/service/base/{ROBOT}"
+    system.robot.token.undeclare()
+    system.robot.token = declare_service_token(system.robot_session, "base", ROBOT)
+    seen, deadline = threading.Event(), time.monotonic() + WAIT_S
+    while not seen.wait(0.05):  # the gateway's subscriber sees the token go and come back
+        if backend._services.back_since(key) is not None:
+            break
+        assert time.monotonic() < deadline, "the restart was not seen"
+    assert client.get(f"{API}/robots/{ROBOT}").json()["current_node"] is None  # no pose yet
+    system.robot_session.put(keys.robot_odom(ROBOT), encode(
+        Odometry(x_m=0.9, y_m=0.1, theta_rad=0.0, stamp_s=0.0)))
+    assert backend.wait_for_pose(ROBOT, WAIT_S) is not None
+    robot = client.get(f"{API}/robots/{ROBOT}").json()
+    assert (robot["state"], robot["current_node"]) == ("idle", 1)
 
 
 def test_idempotent_submission_and_pages_over_the_bus(gateway) -> None:

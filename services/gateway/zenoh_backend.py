@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import TypeVar
@@ -110,12 +111,14 @@ def _valid(value: str) -> bool:
 
 
 class LivelinessSet:
-    """The keys of live tokens matching ``key_expr`` (a subscriber plus an initial get)."""
+    """The keys of live tokens matching ``key_expr`` (a subscriber plus an initial get), and
+    when each came back after it had gone (a restart seen while subscribed: `back_since`)."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, timeout_s: float = 1.0) -> None:
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._gone: set[str] = set()
+        self._back: dict[str, float] = {}
         self._sub = session.liveliness().declare_subscriber(key_expr, self._on, history=True)
         for reply in session.liveliness().get(key_expr, timeout=timeout_s):
             if reply.ok is not None:
@@ -128,6 +131,8 @@ class LivelinessSet:
         key = str(sample.key_expr)
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                if key in self._gone:  # back after it had gone: restarted, now
+                    self._back[key] = time.time()
                 self._alive.add(key)
                 self._gone.discard(key)
             else:
@@ -137,6 +142,12 @@ class LivelinessSet:
     def live(self) -> set[str]:
         with self._lock:
             return set(self._alive)
+
+    def back_since(self, key: str) -> float | None:
+        """Unix time [s] the token `key` came back after it had gone; None if it never did
+        while this set listened."""
+        with self._lock:
+            return self._back.get(key)
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -254,15 +265,20 @@ class ZenohBackend:
             loc = located.get(robot)
             state = robot_state(robot in alive, any(g.state == GoalState.ACTIVE for g in mine),
                                 loc)
-            reached = [g for g in mine if g.current_node is not None]
+            # what was known before its base last restarted says nothing of where it is now
+            restarted = self._services.back_since(f"{self._service_prefix}base/{robot}")
+            def fresh(t: float, restarted: float | None = restarted) -> bool:
+                return restarted is None or t >= restarted
+            reached = [g for g in mine if g.current_node is not None and fresh(g.updated_at)]
             last = max(reached, key=lambda g: g.updated_at) if reached else None
             node = last.current_node if last is not None else None
-            if loc is not None and loc.state == "localized" and (
-                    last is None or loc.updated_at_s >= last.updated_at):
-                node = loc.node  # relocalised since its last goal: the node it was put on
-            elif node is None and loc is None:  # before its first goal: the node nearest
-                node = self._nearest_node(poses.get(robot))  # its pose, as the controller
-            infos.append(RobotInfo(robot, state, node, poses.get(robot), loc))  # starts from
+            known = loc if loc is not None and fresh(loc.updated_at_s) else None
+            if known is not None and known.state == "localized" and (
+                    last is None or known.updated_at_s >= last.updated_at):
+                node = known.node  # relocalised since its last goal: the node it was put on
+            elif node is None and known is None:  # before its first goal (or since its base
+                node = self._nearest_node(poses.get(robot))  # restarted): the node nearest
+            infos.append(RobotInfo(robot, state, node, poses.get(robot), loc))  # its pose
         return infos
 
     def _localisations(self) -> dict[str, LocalisationInfo]:
