@@ -3,7 +3,8 @@
 The world's map is loaded or built (cached), its relocalisation index loaded or built (cached
 beside the maps under the map's fingerprint), then `trials` trials
 (``shared.relocalisation.trial``: a random free pose within 1 m of a random node, a random
-heading) run on `jobs` processes, each loading the world, map and index once. The JSON holds
+heading) run on `jobs` processes (fresh ones with one BLAS thread each, as the services run),
+each loading the world, map and index once. The JSON holds
 the rates, `median_s` (the relocalisation's compute per trial: shortlist and confirmation,
 the renders of the simulated camera excluded), the load average before and after, and every
 trial.
@@ -18,6 +19,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from services.common.settings import SERVICE_PROCESS_ENV
 from shared.mapbuild import cache_dir, load_or_build
 from shared.relocalisation import (
     InProcessConfirmer,
@@ -86,12 +88,24 @@ def evaluate(config: LocalizeEvalConfig, progress=None) -> dict:
             if progress:
                 progress(results[-1])
     else:
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ctx.Pool(config.jobs, initializer=_init, initargs=(config,)) as pool:
-            for r in pool.imap(_trial, tasks):
-                results.append(r)
-                if progress:
-                    progress(r)
+        # fresh processes with one BLAS thread each, as the system's services run (the
+        # trials are the parallelism: two processes of two spinning OpenBLAS threads each on
+        # 2 cores took 2.1x the compute of one thread each, measured side by side)
+        ctx = mp.get_context("spawn")
+        saved = {k: os.environ.get(k) for k in SERVICE_PROCESS_ENV}
+        os.environ.update(SERVICE_PROCESS_ENV)
+        try:
+            with ctx.Pool(config.jobs, initializer=_init, initargs=(config,)) as pool:
+                for r in pool.imap(_trial, tasks):
+                    results.append(r)
+                    if progress:
+                        progress(r)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
     trials = [TrialResult(**r) for r in results]
     return {**summary(trials), "world_seed": config.world_seed, "profile": config.profile,
             "seed": config.seed, "jobs": config.jobs, "params": asdict(config.params), "wall_s": time.perf_counter() - t0,

@@ -135,7 +135,8 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
     from services.cli.localize_eval import LocalizeEvalConfig, evaluate, write_json
     from shared.relocalisation import RelocalisationParams
 
-    params = RelocalisationParams(confirm_views=args.confirm_views,
+    params = RelocalisationParams(confirm_views=args.confirm_views, shortlist=args.shortlist,
+                                  retries=args.retries,
                                   margin_over_trust=not args.margin_over_floor)
     config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
                                 jobs=args.jobs, map_path=args.map, params=params)
@@ -371,6 +372,10 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("--jobs", type=int, default=2, help="trial processes")
     lo.add_argument("--confirm-views", type=int, default=12,
                     help="models confirmed per shortlisted node (the shortlist's best)")
+    lo.add_argument("--shortlist", type=int, default=3,
+                    help="nodes of the shortlist confirmed with the full recognition")
+    lo.add_argument("--retries", type=int, default=1,
+                    help="looks again after a step towards the hint when lost")
     lo.add_argument("--margin-over-floor", action="store_true",
                     help="a trusted view adds its margin over the floor, not over the trust "
                          "threshold (DESIGN §8's wording; more answers, some wrong)")

@@ -5,7 +5,7 @@
    captures a scene at each, keeping the compass heading of each.
 2. **Shortlist** (:mod:`shared.relocalisation.shortlist`): every model of the map ranked by
    tf-idf over bags of PGH words; the nodes by voting over the views with one view offset.
-3. **Confirm** (:func:`confirm_jobs`, :func:`decide`): the best `shortlist` nodes (5) with the
+3. **Confirm** (:func:`confirm_jobs`, :func:`decide`): the best `shortlist` nodes (3) with the
    full recognition (paper §3.2, ``run_job``) on every model of theirs with at least
    `min_model_lines` lines (or the `confirm_views` the shortlist scored best), each against the turn's view that looked the same way. "Some view
    trusted" is no evidence on its own (DESIGN §8: 14 % of jobs against far-away nodes came back
@@ -75,8 +75,11 @@ class RelocalisationParams:
 
     #: views of the turn on the spot (24: every 15°)
     views: int = 24
-    #: nodes of the shortlist confirmed with the full recognition
-    shortlist: int = 5
+    #: nodes of the shortlist confirmed with the full recognition. 3: on worlds 0 and 1
+    #: (42 starts, `paper`) the true nearest node was in the shortlist's first 3 in 40, in
+    #: its first 6 in 40, and the answers from the first 3 equalled those from the first 5
+    #: but for one start named a neighbour 0.6 m off (40 % fewer jobs)
+    shortlist: int = 3
     #: view offsets (in turn steps) the shortlist searches: the compass error and the map's
     #: heading drift are a few degrees, under half a step
     offsets: tuple[int, ...] = (-1, 0, 1)
