@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.camera import StereoRig
-from shared.recognition import PGHParams, model_view
+from shared.recognition import DatabaseParams, PGHParams, model_view
 from shared.recognition.lines import clip_lines, longest_lines, reference_point, scale_lines
 
 log = logging.getLogger(__name__)
@@ -38,9 +38,10 @@ class VocabularyParams:
     sample_lines: int = 40_000
     iterations: int = 12
     seed: int = 0
-    #: the model lines described: the K longest of each model view, as the recognition does
-    max_model_lines: int = 300
-    min_length_px: float = 10.0
+    #: the model lines described: the K longest of each model view, kept (and clipped after
+    #: scaling) as the recognition's model database keeps them
+    max_model_lines: int = DatabaseParams.max_lines
+    min_length_px: float = DatabaseParams.min_length_px
 
 
 def model_lines_px(segments_cam_m: np.ndarray, rig: StereoRig, params: VocabularyParams,
