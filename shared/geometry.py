@@ -1,4 +1,5 @@
-"""Frames and rigid transforms (DESIGN §2).
+"""Frames and rigid transforms (DESIGN §2), and the Liang–Barsky interval every clipper of
+segments to half-spaces uses (image, view frustum, depth range, a face's quad).
 
 World frame: x east, y north, z up. Robot frame: x forward, y left, z up (REP-103).
 Camera frame: OpenCV convention, z along the optical axis, x right, y down.
@@ -71,6 +72,19 @@ def relative_pose(reference: Pose2D, pose: Pose2D) -> Pose2D:
     """`pose` expressed in the frame of `reference` (reference ⊖ pose)."""
     dx, dy = world_to_robot(np.array([pose.x_m, pose.y_m]), reference)
     return Pose2D(float(dx), float(dy), float(wrap_angle(pose.theta_rad - reference.theta_rad)))
+
+
+def clip_interval(g0: np.ndarray, dg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Liang–Barsky: the interval [t_lo, t_hi] ⊂ [0, 1] of each segment p(t) = p0 + t·d that
+    lies in every half-space g(p) >= 0, given g along the segment, g0 + t·dg (N, K): a row a
+    segment, a column a half-space linear in the point. Empty (t_hi <= t_lo) where none of
+    the segment is inside; t_hi = -1 where a half-space's border is parallel to the segment
+    and the segment is outside it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -g0 / dg
+    t_lo = np.max(np.where(dg > 0, t, 0.0), axis=1, initial=0.0)
+    t_hi = np.min(np.where(dg < 0, t, 1.0), axis=1, initial=1.0)
+    return t_lo, np.where(np.any((dg == 0) & (g0 < 0), axis=1), -1.0, t_hi)
 
 
 def rotation_xyz(rx_rad: float, ry_rad: float, rz_rad: float) -> np.ndarray:

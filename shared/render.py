@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from shared.camera import CameraPose, StereoRig
+from shared.geometry import clip_interval
 from shared.world import World
 
 
@@ -69,34 +70,16 @@ DEFAULT_PARAMS = RenderParams()
 def _clip_z(p0: np.ndarray, p1: np.ndarray, near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
     """Parameter interval [lo, hi] of each 3D segment p0 + t (p1 - p0) with near <= z <= far."""
     z0, dz = p0[:, 2], p1[:, 2] - p0[:, 2]
-    lo = np.zeros(len(p0))
-    hi = np.ones(len(p0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for bound, sign in ((near, 1.0), (far, -1.0)):
-            # sign * (z0 + t dz - bound) >= 0
-            num = sign * (bound - z0)
-            den = sign * dz
-            t = num / den
-            lo = np.where(den > 0, np.maximum(lo, t), lo)
-            hi = np.where(den < 0, np.minimum(hi, t), hi)
-            bad = (den == 0) & (num > 0)
-            hi = np.where(bad, -1.0, hi)
-    return lo, hi
+    # z - near >= 0 and far - z >= 0, along the segment
+    return clip_interval(np.stack([z0 - near, far - z0], axis=1), np.stack([dz, -dz], axis=1))
 
 
 def _clip_rect(q0: np.ndarray, q1: np.ndarray, w: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Liang-Barsky: parameter interval of q0 + s (q1 - q0) inside [0, w] x [0, h]."""
+    """Parameter interval [lo, hi] of each 2D segment q0 + s (q1 - q0) inside [0, w] x [0, h]."""
     d = q1 - q0
-    lo = np.zeros(len(q0))
-    hi = np.ones(len(q0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for p, qv in ((-d[:, 0], q0[:, 0]), (d[:, 0], w - q0[:, 0]),
-                      (-d[:, 1], q0[:, 1]), (d[:, 1], h - q0[:, 1])):
-            r = qv / p
-            lo = np.where(p < 0, np.maximum(lo, r), lo)
-            hi = np.where(p > 0, np.minimum(hi, r), hi)
-            hi = np.where((p == 0) & (qv < 0), -1.0, hi)
-    return lo, hi
+    # x >= 0, w - x >= 0, y >= 0, h - y >= 0, along the segment
+    g0 = np.stack([q0[:, 0], w - q0[:, 0], q0[:, 1], h - q0[:, 1]], axis=1)
+    return clip_interval(g0, np.stack([d[:, 0], -d[:, 0], d[:, 1], -d[:, 1]], axis=1))
 
 
 def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:

@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from shared.geometry import clip_interval
+
 
 def longest_lines(lines: np.ndarray, k: int) -> np.ndarray:
     """Indices (≤ k,) of the k longest lines, in their original order."""
@@ -129,11 +131,8 @@ def clip_lines(
     # constraints: x >= 0, x <= w, y >= 0, y <= h as g0 + t dg >= 0
     g0 = np.stack([p0[:, 0], w - p0[:, 0], p0[:, 1], h - p0[:, 1]], axis=1)
     dg = np.stack([d[:, 0], -d[:, 0], d[:, 1], -d[:, 1]], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -g0 / dg
-    t_lo = np.max(np.where(dg > 0, t, 0.0), axis=1, initial=0.0)
-    t_hi = np.min(np.where(dg < 0, t, 1.0), axis=1, initial=1.0)
-    ok = (t_hi > t_lo) & ~np.any((dg == 0) & (g0 < 0), axis=1)
+    t_lo, t_hi = clip_interval(g0, dg)
+    ok = t_hi > t_lo
     out = np.concatenate([p0 + t_lo[:, None] * d, p0 + t_hi[:, None] * d], axis=1)
     ok &= np.hypot(out[:, 2] - out[:, 0], out[:, 3] - out[:, 1]) >= min_length_px
     idx = np.flatnonzero(ok)

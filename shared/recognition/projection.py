@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from shared.camera import StereoRig, project_points
+from shared.geometry import clip_interval
 
 
 def clip_to_view(segments_cam: np.ndarray, rig: StereoRig) -> tuple[np.ndarray, np.ndarray]:
@@ -36,12 +37,8 @@ def clip_to_view(segments_cam: np.ndarray, rig: StereoRig) -> tuple[np.ndarray, 
     )
     g0 = p0 @ planes[:, :3].T + planes[:, 3]  # (N, 5)
     dg = p1 @ planes[:, :3].T + planes[:, 3] - g0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -g0 / dg
-    t_lo = np.max(np.where(dg > 0, t, 0.0), axis=1, initial=0.0)
-    t_hi = np.min(np.where(dg < 0, t, 1.0), axis=1, initial=1.0)
-    ok = (t_hi > t_lo) & ~np.any((dg == 0) & (g0 < 0), axis=1)
-    idx = np.flatnonzero(ok)
+    t_lo, t_hi = clip_interval(g0, dg)
+    idx = np.flatnonzero(t_hi > t_lo)
     d = p1[idx] - p0[idx]
     out = np.stack([p0[idx] + t_lo[idx, None] * d, p0[idx] + t_hi[idx, None] * d], axis=1)
     return out, idx

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.geometry import clip_interval
+
 ON_FACE_M = 0.03  #: a segment this close in front of a face (or 1 cm behind) lies on it [m]
 
 
@@ -41,12 +43,8 @@ def supporting_faces(segments: np.ndarray, faces: np.ndarray, normals: np.ndarra
         m, v = inward[fi], faces[fi]  # (P, 4, 3)
         alpha = np.einsum("pkj,pkj->pk", m, p0[:, None] - v) + 1e-3  # >= 0 inside
         beta = np.einsum("pkj,pj->pk", m, d)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = -alpha / beta
-        t_lo = np.max(np.where(beta > 0, r, 0.0), axis=1, initial=0.0)
-        t_hi = np.min(np.where(beta < 0, r, 1.0), axis=1, initial=1.0)
-        miss = np.any((beta == 0) & (alpha < 0), axis=1)
-        keep = ~miss & ((t_hi - t_lo) * np.linalg.norm(d, axis=1) > 1e-3)
+        t_lo, t_hi = clip_interval(alpha, beta)
+        keep = (t_hi - t_lo) * np.linalg.norm(d, axis=1) > 1e-3
         rows.append(si[keep] + lo)
         cols.append(fi[keep])
     r_all = np.concatenate(rows) if rows else np.zeros(0, np.int64)
