@@ -158,6 +158,14 @@ def residual(true_pose: Pose2D, node: Node, view: int) -> tuple[float, float, fl
     return rel.x_m, rel.y_m, rel.theta_rad
 
 
+def hop_reference_view(here: Node, there: Node, params: NavigationParams) -> int:
+    """The reference model of the hop `here` → `there`: the view of `there` best aligned with
+    the travel direction (among those with enough segments, deep enough)."""
+    travel = math.atan2(there.pose.y_m - here.pose.y_m, there.pose.x_m - here.pose.x_m)
+    return there.best_aligned_view(travel, min_segments=params.min_model_segments,
+                                   min_depth_m=params.min_model_depth_m)
+
+
 def turn_to(base: Base, heading_rad: float, params: NavigationParams,
             period_s: float = 0.1, max_omega_radps: float = 0.5) -> None:
     """Rotate in place by compass until within tolerance of `heading_rad`."""
@@ -306,9 +314,7 @@ def run_mission(
     for here, there in zip(path, path[1:], strict=False):
         a, b = tmap.node(here), tmap.node(there)
         # step 1: the reference is the next node's model best aligned with the travel direction
-        travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
-        view = b.best_aligned_view(travel, min_segments=params.min_model_segments,
-                                   min_depth_m=params.min_model_depth_m)
+        view = hop_reference_view(a, b, params)
         turn_to(base, b.view_direction_rad(view) + offset, params)
         hopped = dead_reckon(base, a, b, view, params, offset) > 0
         # step 2: local navigation until the three constraints are met

@@ -54,7 +54,13 @@ from shared.bus.schemas import CaptureReply, CaptureRequest, RecognitionJob
 from shared.bus.session import open_session, start_router
 from shared.exploration import ExplorationParams, exploration_path, explore
 from shared.local_navigation import LocalNavigator, NavigatorParams
-from shared.navigation import MissionEvents, NavigationError, NavigationParams, run_mission
+from shared.navigation import (
+    MissionEvents,
+    NavigationError,
+    NavigationParams,
+    hop_reference_view,
+    run_mission,
+)
 from shared.perturbation import profile as perturbation_profile
 from shared.simulation import SimulatedRobot
 from shared.topomap import save_map
@@ -203,10 +209,7 @@ def _warm_up(pool: WorkerPool, tmap, params: NavigationParams, scene: np.ndarray
     angles = [math.radians(a) for a in (-3.0, -1.5, -1.0, 0.0, 1.0, 1.5, 3.0)]
     path = tmap.plan(0, len(tmap.nodes) - 1)
     for k, (here, there) in enumerate(zip(path, path[1:], strict=False)):
-        a, b = tmap.node(here), tmap.node(there)
-        travel = math.atan2(b.pose.y_m - a.pose.y_m, b.pose.x_m - a.pose.x_m)
-        view = b.best_aligned_view(travel, min_segments=params.min_model_segments,
-                                   min_depth_m=params.min_model_depth_m)
+        view = hop_reference_view(tmap.node(here), tmap.node(there), params)
         pool.map([RecognitionJob(job_id=f"warm-{k}-{w}", scene_lines_px=scene, node_id=there,
                                  view=view, angle_rad=angles[0],
                                  more_angles_rad=tuple(angles[1:]), locate_best_only=True)
