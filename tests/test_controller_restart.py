@@ -42,7 +42,9 @@ def _active_and_queued(s: System) -> tuple[str, str]:
     first = s.submit(1)
     s.status.wait(first.goal_id, "active")
     second = s.submit(2)
-    s.script.wait(lambda sc: len(sc.commands) >= 3)  # it drives
+    # it drives, and has looked for node 1 (the scripted odometry then believes it there: the
+    # first commands, the compass turn and the hop, come before any recognition job)
+    s.script.wait(lambda sc: len(sc.commands) >= 3 and sc.last_job is not None)
     return first.goal_id, second.goal_id
 
 
