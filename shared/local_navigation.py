@@ -13,9 +13,10 @@ One control step:
 
        U_X = λ · (a_p − 1)        a_p = 1 / scale, the paper's d/p scale (forward when behind)
        U_Y = −μ · a_est           a_est > 0 when the robot is LEFT of the node (move right)
-       U_θ = ν · (x_m − x_s)      scene right of the model → the robot turned left → turn right
+       U_θ = ν · (x_m − x_s) + I  scene right of the model → the robot turned left → turn right
 
    in robot-frame velocity units (vx, vy in m/s, ω in rad/s; robot x forward, y left).
+   I is the heading loop's integral action (below, "Heading drift").
 4. :func:`node_reached` — all three below their thresholds, at the finest view angle;
    :func:`advance_reached` applies it over steps to the smoothed errors, `reached_after`
    steps in a row (one noisy draw must not end the approach).
@@ -38,6 +39,26 @@ loop is therefore gated — U_Y is held at zero and the coarse-to-fine level fro
 |x_m − x_s| exceeds `heading_gate_px` (heading first) — and a reading that is small only slows
 the lateral loop, it does not move its fixed point. At the node all three errors vanish
 together.
+
+Heading drift. The base turns by its own heading drift whenever it moves (DESIGN §3: a
+per-robot bias N(0, 0.002 rad/s) plus a random walk of 0.0005 rad/s per √s, twice that under
+`double`), and the drift is a bias, not white noise: a proportional heading loop holds the
+robot at the error where its command cancels the drift, (x_m − x_s) = −drift / ν. At
+ν = 0.005 rad/s per px that is 2 px (the reached threshold) for a drift of 0.01 rad/s, which
+the random walk alone reaches within a few minutes of a mission: world 114, experiment 2
+(paper noise) sat on node 18 at −2.3 to −3.4 px for 540 steps and was never reached. So the
+heading loop has integral action, I_k+1 = I_k + ν_i · (x_m − x_s) · T, an estimate of the
+drift (rad/s) the command cancels. Its gain is chosen from the loop, not tuned: with the
+heading error's dynamics θ' = ω + drift the PI loop's characteristic polynomial is
+s² + k_θ s + k_i, critically damped at k_i = k_θ² / 4 (1.56 /s² for k_θ = 2.5 /s: a double
+pole at 1.25 /s; sampled at T = 0.1 s the loop's poles are 0.82 and 0.91 per step, the drift
+learnt in ~10 control periods of the 16–116 an approach takes). Anti-windup: I
+integrates only on trusted steps inside the heading gate (outside it the error is the
+approach's, not the drift's), is held over untrusted steps (the drift it estimates does not
+change while the robot cannot see; a held robot is at rest, and a zero command has no drift),
+is clamped to `heading_integral_max_radps`, and starts from zero with every new reference
+(node or view: `set_model`), so neither the compass turn nor the dead-reckoned hop, both open
+loop, ever reaches it.
 
 Measured (this module's defaults; start 0.3 m behind, 0.1 m left, 2° turned; a plain
 integrator, no base noise): on 48 views of generated worlds 0 and 1 with occlusion, the paper
@@ -85,19 +106,25 @@ class ControlGains:
     lambda_mps: float = 4.0
     #: U_Y = −mu_mps_per_rad · a_est [m/s per rad of out-of-plane angle]
     mu_mps_per_rad: float = 4.0
-    #: U_θ = nu_radps_per_px · (x_m − x_s) [rad/s per px]
+    #: U_θ = nu_radps_per_px · (x_m − x_s) + I [rad/s per px]
     nu_radps_per_px: float = 0.005
     max_speed_mps: float = 0.4
     max_omega_radps: float = 0.5
+    #: the heading loop's integral action: I grows by nu_i · (x_m − x_s) per second
+    #: [rad/s per px per s]; 0: proportional only. Default: critically damped with
+    #: nu_radps_per_px at f = 500 px (k_i = k_θ² / 4, see the module docstring)
+    nu_i_radps_per_px_s: float = 2.5**2 / 4.0 / 500.0
 
     @staticmethod
     def for_depth(
         depth_m: float, *, rate_x: float = 1.0, rate_y: float = 1.0, rate_theta: float = 2.5,
         focal_px: float = 500.0, max_speed_mps: float = 0.4, max_omega_radps: float = 0.5,
+        rate_theta_i: float = 2.5**2 / 4.0,
     ) -> ControlGains:
-        """Gains giving the loops the rates (1/s) for a model whose centroid is `depth_m` deep."""
+        """Gains giving the loops the rates (1/s; the heading integral 1/s²) for a model whose
+        centroid is `depth_m` deep."""
         return ControlGains(rate_x * depth_m, rate_y * depth_m, rate_theta / focal_px,
-                            max_speed_mps, max_omega_radps)
+                            max_speed_mps, max_omega_radps, rate_theta_i / focal_px)
 
 
 @dataclass(frozen=True)
@@ -157,6 +184,14 @@ class NavigatorParams:
     #: twice rate_x: under noise the out-of-plane angle reads about half the orbit angle
     rate_y: float = 2.0
     rate_theta: float = 2.5
+    #: the heading loop's integral rate k_i [1/s²]: critically damped with rate_theta,
+    #: rate_theta² / 4 (see "Heading drift" above); 0: the proportional loop alone
+    rate_theta_i: float = 2.5**2 / 4.0
+    #: the integral's clamp [rad/s]: the drift it may cancel. 25× the per-robot drift bias σ
+    #: of the paper's base (12× under `double`), twice the random walk's σ over 10 min of a
+    #: doubled base (0.001 · √600 = 0.024 rad/s); two thirds of the proportional command at
+    #: the heading gate (0.075 rad/s), which it never outweighs
+    heading_integral_max_radps: float = 0.05
     gains: ControlGains = field(default_factory=ControlGains)
     thresholds: Thresholds = field(default_factory=Thresholds)
     #: search only the scale entries near the last trusted estimate (shared.coherence)
@@ -182,6 +217,8 @@ class NavigatorState:
     searched_m: float = 0.0
     #: a_p − 1 of the latest trusted step (None before the first)
     last_scale_error: float | None = None
+    #: the heading loop's integral I [rad/s]: the base's drift it cancels
+    heading_integral_radps: float = 0.0
 
     @staticmethod
     def initial(params: NavigatorParams) -> NavigatorState:
@@ -254,16 +291,18 @@ def combine(
     if not best.trusted or not math.isfinite(est.dx_px):
         sig, held = _search(state, params, gains)
         return sig, est, held
-    stepped = replace(next_state, steps=state.steps + 1, untrusted_steps=0,
-                      last_scale_error=est.scale_error)
     # step: the heading loop always runs; the lateral loop waits for the heading (gate)
-    u_theta = gains.nu_radps_per_px * est.dx_px
-    u_x = gains.lambda_mps * est.scale_error
     gated = abs(est.dx_px) > params.heading_gate_px
+    u_theta, integral = heading_command(est.dx_px, state.heading_integral_radps, gated,
+                                        params, gains)
+    u_x = gains.lambda_mps * est.scale_error
+    stepped = replace(next_state, steps=state.steps + 1, untrusted_steps=0,
+                      last_scale_error=est.scale_error, heading_integral_radps=integral)
     if gated:
         u_y = 0.0
         stepped = replace(state, steps=state.steps + 1, untrusted_steps=0,
-                          last_scale_error=est.scale_error)  # freeze the level
+                          last_scale_error=est.scale_error,
+                          heading_integral_radps=integral)  # freeze the level
     else:
         u_y = -gains.mu_mps_per_rad * math.radians(oop.angle_deg)
     sig = ControlSignals(
@@ -271,6 +310,20 @@ def combine(
         _clip(u_theta, gains.max_omega_radps),
     )
     return sig, est, stepped
+
+
+def heading_command(dx_px: float, integral_radps: float, gated: bool,
+                    params: NavigatorParams, gains: ControlGains) -> tuple[float, float]:
+    """U_θ = ν · (x_m − x_s) + I of one trusted step, and the integral I after it [rad/s].
+
+    I integrates only inside the heading gate (`gated` False), clamped to
+    `params.heading_integral_max_radps`; it is always applied (module docstring, "Heading
+    drift")."""
+    if not gated:
+        limit = params.heading_integral_max_radps
+        integral_radps = _clip(integral_radps + gains.nu_i_radps_per_px_s * dx_px
+                               * params.period_s, limit)
+    return gains.nu_radps_per_px * dx_px + integral_radps, integral_radps
 
 
 def _search(
@@ -424,7 +477,7 @@ class LocalNavigator:
             self.gains = ControlGains.for_depth(
                 depth, rate_x=p.rate_x, rate_y=p.rate_y, rate_theta=p.rate_theta,
                 focal_px=self.rig.fx_px, max_speed_mps=p.gains.max_speed_mps,
-                max_omega_radps=p.gains.max_omega_radps,
+                max_omega_radps=p.gains.max_omega_radps, rate_theta_i=p.rate_theta_i,
             )
         else:
             self.gains = self.params.gains
@@ -474,6 +527,7 @@ class LocalNavigator:
             "trusted": est.trusted,
             "confidence": est.confidence,
             "searched_m": new_state.searched_m,
+            "heading_integral_radps": new_state.heading_integral_radps,
         }
         if reached:
             sig = ControlSignals.zero()

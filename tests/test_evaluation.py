@@ -99,3 +99,4 @@ def test_paper_mode_switches_every_addition_off():
     assert default_nav.map_frame_turns and not nav.map_frame_turns
     assert (nav.min_model_segments, nav.min_model_depth_m) == (0, 0.0)
     assert default_local.search_distance_m > 0.0 and local.search_distance_m == 0.0
+    assert default_local.rate_theta_i > 0.0 and local.rate_theta_i == 0.0

@@ -150,6 +150,83 @@ def test_untrusted_steps_in_a_row_creep_forward_within_the_search_distance() -> 
         assert sig.u_x_mps == pytest.approx(0.1 if creeps else 0.0)
 
 
+def seen_at(dx_px: float, trusted: bool = True) -> list[R.RecognitionResult]:
+    """Three results at (−1°, 0, +1°), b0 on top, the scene `dx_px` = x_m − x_s off."""
+    base = fake(0.9).as_dict()
+    res = [R.RecognitionResult(**{**base, "score": b, "trusted": trusted,
+                                  "position_px": np.array([320.0 - dx_px, 240.0])})
+           for b in (0.95, 0.97, 0.95)]
+    return res
+
+
+def drive_heading(params: LN.NavigatorParams, drift_radps: float, steps: int,
+                  theta0_rad: float = 0.0) -> tuple[list[float], LN.NavigatorState]:
+    """The heading loop alone on a base whose turn rate has a constant drift (DESIGN §3's
+    biased base): θ' = ω + drift, and the scene reads x_m − x_s = −f · tan θ (f = 500 px,
+    as rendered in `test_heading_off_turns_back`). Returns x_m − x_s at every step."""
+    gains = LN.ControlGains.for_depth(4.0, rate_theta=params.rate_theta,
+                                      rate_theta_i=params.rate_theta_i)
+    state, theta, seen = LN.NavigatorState(a_deg=1.0), theta0_rad, []
+    for _ in range(steps):
+        dx = -500.0 * math.tan(theta)
+        seen.append(dx)
+        sig, _, state = LN.combine(seen_at(dx), state, params, gains)
+        theta += (sig.u_theta_radps + drift_radps) * params.period_s
+    return seen, state
+
+
+@pytest.mark.parametrize("drift_radps", [0.012, -0.02])
+def test_heading_integral_cancels_a_constant_drift(drift_radps: float) -> None:
+    """World 114, experiment 2 (paper noise) sat 540 steps on node 18 at x_m − x_s of −2.3 to
+    −3.4 px, over the 2 px threshold: a proportional loop settles where ν·(x_m − x_s) cancels
+    the drift. The integral drives the error to zero and learns the drift."""
+    threshold = PARAMS.thresholds.position_px
+    proportional, _ = drive_heading(dataclasses.replace(PARAMS, rate_theta_i=0.0),
+                                    drift_radps, 300)
+    assert abs(proportional[-1]) > threshold
+    assert proportional[-1] == pytest.approx(-drift_radps / LN.ControlGains().nu_radps_per_px,
+                                             rel=0.02)
+    seen, state = drive_heading(PARAMS, drift_radps, 300)
+    assert max(abs(v) for v in seen[60:]) < 0.1 * threshold
+    assert state.heading_integral_radps == pytest.approx(-drift_radps, rel=0.01)
+    # from a heading error inside the gate, with no drift: settled, overshooting < 20 %
+    seen, _ = drive_heading(PARAMS, 0.0, 100, theta0_rad=math.radians(1.5))
+    overshoot = max(-v * math.copysign(1.0, seen[0]) for v in seen)
+    assert abs(seen[-1]) < 0.01 and 0.0 < overshoot < 0.2 * abs(seen[0])
+
+
+def test_heading_integral_winds_up_only_inside_the_gate_and_is_clamped() -> None:
+    gains = LN.ControlGains()
+    s = LN.NavigatorState(a_deg=1.0)
+    # outside the heading gate: proportional only, the integral stays
+    sig, _, s = LN.combine(seen_at(-40.0), s, PARAMS, gains)
+    assert s.heading_integral_radps == 0.0
+    assert sig.u_theta_radps == pytest.approx(-40.0 * gains.nu_radps_per_px)
+    # inside: it grows, and is applied
+    _, _, s = LN.combine(seen_at(10.0), s, PARAMS, gains)
+    first = 10.0 * gains.nu_i_radps_per_px_s * PARAMS.period_s
+    assert s.heading_integral_radps == pytest.approx(first)
+    # untrusted steps hold it (and the robot); a gated step keeps and applies it
+    _, _, s = LN.combine(seen_at(10.0, trusted=False), s, PARAMS, gains)
+    assert s.heading_integral_radps == pytest.approx(first)
+    sig, _, s = LN.combine(seen_at(30.0), s, PARAMS, gains)
+    assert s.heading_integral_radps == pytest.approx(first)
+    assert sig.u_theta_radps == pytest.approx(30.0 * gains.nu_radps_per_px + first)
+    # a persistent error cannot wind it past the clamp
+    for _ in range(500):
+        _, _, s = LN.combine(seen_at(14.0), s, PARAMS, gains)
+    assert s.heading_integral_radps == pytest.approx(PARAMS.heading_integral_max_radps)
+
+
+def test_a_new_reference_clears_the_heading_integral(world: np.ndarray) -> None:
+    nav = LN.LocalNavigator()
+    nav.set_model(model_segments(world, NODE), key="node0")
+    nav.state = dataclasses.replace(nav.state, heading_integral_radps=0.03)
+    nav.set_model(model_segments(world, NODE), key="node0")
+    assert nav.state.heading_integral_radps == 0.0
+    assert nav.gains.nu_i_radps_per_px_s == pytest.approx(PARAMS.rate_theta_i / 500.0)
+
+
 def test_combine_needs_three_results() -> None:
     with pytest.raises(ValueError):
         LN.combine([fake(0.9)], LN.NavigatorState(), PARAMS)
