@@ -149,6 +149,12 @@ def test_decide_says_lost_without_enough_trusted_evidence(map0):
     assert not loc.lost and loc.node == 30 and loc.confidence == 1.0
     assert loc.candidates[0].node == 30 and loc.candidates[0].trusted_views == (0, 1, 2, 3)
     assert math.dist(loc.position_m, (map0.node(30).pose.x_m, map0.node(30).pose.y_m)) < 1e-6
+    # the same views at scale 0.5: the robot 4 m behind node 30, beyond where the confirming
+    # scales reach (max_offset_m): lost, and no hint to step towards
+    far = [FakeResult(False, 0.1)] * 4 + [FakeResult(True, 0.6, 0.5)] * 4
+    loc = decide(map0, index, cands, jobs, far, params)
+    assert loc.lost and loc.node is None and loc.position_m is None
+    assert "not credible" in loc.message
 
 
 # --- the index cache ------------------------------------------------------------------------
@@ -312,3 +318,19 @@ def test_a_lost_robot_with_a_hint_steps_towards_it_and_looks_again(map0, tmp_pat
         assert loc.lost and loc.node is None and len(looks) == 1
         assert loc.timings_s["attempts"] == 1
         assert math.hypot(base.x - start.x_m - 0.5, base.y - start.y_m) < 1e-9
+
+
+def test_a_trial_is_on_the_node_it_named_when_another_lies_at_the_same_place():
+    """Two nodes 1 cm apart (a path through a junction twice, as world 11's 44 and 48): a
+    robot stopped on them is on either; a node 0.4 m off is not the one it is on."""
+    from shared.geometry import Pose2D
+    from shared.relocalisation.trial import on_node
+    from tests.scripted_system import synthetic_map
+
+    tmap = synthetic_map(((0.0, 0.0), (0.01, 0.0), (0.4, 0.0)), ((0, 1), (1, 2)))
+    x0, y0 = tmap.node(0).true_pose.x_m, tmap.node(0).true_pose.y_m  # (the truth is offset)
+    here = Pose2D(x0 + 0.012, y0, 0.0)  # nearest node 1, 1.2 cm from node 0
+    assert on_node(tmap, 1, here) and on_node(tmap, 0, here)
+    assert not on_node(tmap, 2, here)
+    between = Pose2D(x0 + 0.25, y0, 0.0)  # 0.15 m from node 2, 0.24 m from node 1
+    assert on_node(tmap, 2, between) and not on_node(tmap, 1, between)

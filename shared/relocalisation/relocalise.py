@@ -92,6 +92,11 @@ class RelocalisationParams:
     confirm_views: int = 12
     #: the best candidate's summed trust margins below this: lost
     lost_margin: float = 0.6
+    #: a position estimated farther than this from the candidate whose views gave it is no
+    #: answer (lost, and no hint): the confirming scale range is a robot within ~1.2 m of a
+    #: node. Measured (worlds 0 and 1, 80 trials, `paper`): the answers that stood on their
+    #: node came from candidates ≤ 1.21 m from it; the one that did not, 2.98 m
+    max_offset_m: float = 2.0
     #: a lost robot with a hint (its best candidate had trusted views, so a position) steps
     #: this far towards that candidate's node and looks again, this many times (`locate`)
     retry_step_m: float = 0.4
@@ -267,6 +272,12 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
                                    np.array([margin(r) for _, r in pairs]))
         node = tmap.node(best.node)
         position = np.array([node.pose.x_m, node.pose.y_m]) + offset
+        if float(np.hypot(*offset)) > params.max_offset_m:
+            return Localisation(None, None, _confidence(best.margin_sum, params), True, None,
+                                tuple(confirmed),
+                                f"lost: the views of candidate {best.node} put the robot "
+                                f"{float(np.hypot(*offset)):.2f} m from it, beyond "
+                                f"{params.max_offset_m:g} m: not credible")
     if best is None or position is None or best.margin_sum < params.lost_margin:
         score = best.margin_sum if best is not None else 0.0
         return Localisation(None, None, _confidence(score, params), True,

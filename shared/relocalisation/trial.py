@@ -5,8 +5,11 @@ the node it names; the trial is judged on the ground truth.
 Outcomes (DESIGN §8: "correct = after relocalising and servoing onto the node it named, the
 robot is on that node"): **correct** when the node it ends on is the true nearest node of the
 map to where it ends (true capture poses) — a robot that servoed onto the node it named is on
-it, one that named a node it could not reach stops elsewhere; **wrong** when it named a node
-and is not on it (or its approach failed); **lost** when it said it did not know.
+it, one that named a node it could not reach stops elsewhere; a map may hold two nodes at one
+place (a path through a junction twice: world 11's nodes 44 and 48 lie 1 cm apart), so the
+named node counts as the nearest when it is within `SAME_PLACE_M` of the nearest's distance;
+**wrong** when it named a node and is not on it (or its approach failed); **lost** when it said
+it did not know.
 `start_nearest` says, for comparison, whether the named node was the true nearest to the
 start (ill-posed where nodes lie 0.4 m apart: DESIGN §8).
 """
@@ -38,6 +41,8 @@ from shared.world import World
 
 #: a start keeps this far from anything blocked (the robot's footprint) [m]
 START_CLEARANCE_M = 0.3
+#: nodes this much nearer than the named one to where the robot stopped are the same place
+SAME_PLACE_M = 0.05
 
 
 def draw_starts(world: World, tmap: TopologicalMap, n: int, seed: int,
@@ -67,6 +72,14 @@ def true_nearest(tmap: TopologicalMap, pose: Pose2D) -> tuple[int, float]:
     d = np.hypot(xy[:, 0] - pose.x_m, xy[:, 1] - pose.y_m)
     k = int(np.argmin(d))
     return tmap.nodes[k].id, float(d[k])
+
+
+def on_node(tmap: TopologicalMap, node_id: int, pose: Pose2D) -> bool:
+    """Whether `pose` is on node `node_id` as the trials judge it: that node is the true
+    nearest, or as near as the nearest but for `SAME_PLACE_M` (two nodes at one place)."""
+    named = tmap.node(node_id).true_pose
+    return math.hypot(named.x_m - pose.x_m, named.y_m - pose.y_m) <= (
+        true_nearest(tmap, pose)[1] + SAME_PLACE_M)
 
 
 @dataclass
@@ -140,7 +153,7 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     approach_s = time.perf_counter() - t1 - (sensor.render_s - rendered)
     end = robot.truth()
     end_node, end_m = true_nearest(tmap, end)
-    ok = end_node == loc.node if approach_node else start_nearest
+    ok = on_node(tmap, loc.node, end) if approach_node else start_nearest
     return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad],
                        "correct" if ok else "wrong", loc.node, loc.view, loc.confidence,
                        start_nearest, end_node, end_m, compute_s, approach_s, short, message,
