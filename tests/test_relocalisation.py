@@ -199,7 +199,10 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     others say lost) and at most one wrong: when this test was written, one was (a start by
     node 18 named node 12, 1.1 m off and in sight, and the approach ended nearest node 18), a
     known failure of the method, left visible here; the issue's bounds (wrong <= 1 %) are the
-    full evaluation's (`stereonav localize-eval`, tests marked slow)."""
+    full evaluation's (`stereonav localize-eval`, tests marked slow). With the second look
+    (`locate`: a lost robot with a hint steps towards it and looks again) and 3 nodes
+    confirmed: 7 correct (one after a second look), 2 lost (no hint: summed margins 0.00 and
+    0.06), the same one wrong; it asked 6 correct before."""
     from shared.perturbation import profile
 
     tmap = small_map(map0, 24)
@@ -210,7 +213,7 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
                for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3))]
     outcomes = [(r.start_node, r.outcome, r.node, r.end_nearest) for r in results]
     assert sum(r.outcome == "wrong" for r in results) <= 1, outcomes
-    assert sum(r.outcome == "correct" for r in results) >= 6, outcomes
+    assert sum(r.outcome == "correct" for r in results) >= 7, outcomes
     for r in results:
         if r.outcome == "correct":  # on the node: within a servoing residual of it
             assert r.end_distance_m is not None and r.end_distance_m < 0.15, outcomes
