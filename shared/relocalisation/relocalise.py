@@ -14,6 +14,9 @@
    ``depth · (1 − 1/scale)`` ahead of the node along each view direction, least squares), and
    the answer is the node nearest that estimate. Below `lost_margin` the answer is **lost**:
    never a guessed node.
+   A position more than `max_offset_m` from its candidate is no answer either. A robot lost
+   with a hint (a position) steps `retry_step_m` towards its best candidate and looks again,
+   `retries` times (:func:`locate`: steps 1–3 with the second look).
 4. **Approach** (:func:`approach`): turn to the chosen view of the answer, drive open loop to
    the approach standoff from the estimated position, and servo onto the node with the
    visual loops (:func:`shared.navigation.servo_to`).
