@@ -82,3 +82,17 @@ def test_several_worlds_under_paper_and_crowded_meet_the_bounds():
         assert paper[key]["p95"] <= 3.0 * paper[key]["mean"], (key, paper)
         assert crowded[key]["mean"] <= 2.0 * paper[key]["mean"], (key, crowded)
     assert crowded["reached_rate"] >= 0.95, crowded
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(7200)
+@pytest.mark.xfail(strict=True, reason="issue 9, open: under double world 102's first "
+                   "experiment (57 -> 16) stops at node 9, not reached in 600 steps "
+                   "(README, 'The table'); strict, so that it reports when it is fixed")
+def test_several_worlds_under_double_reach_every_target():
+    from services.cli.evaluate import EvalConfig, as_results, evaluate_worlds, load_maps
+
+    config = EvalConfig((100, 101, 102), experiments=2, profile="double", jobs=2)
+    raw, _ = evaluate_worlds(config, load_maps(config))
+    double = summary(as_results(raw))
+    assert double["reached_rate"] == 1.0, double
