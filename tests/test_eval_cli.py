@@ -63,3 +63,54 @@ def test_eval_over_several_worlds_writes_the_summary(tmp_path):
         assert set(s[key]) == {"mean", "p50", "p95", "max"}
     assert data["profile"] == "crowded" and data["world_seeds"] == [0, 1]
     assert "Table 1 — world seed 1" in out.stdout, out.stderr
+
+
+def _scripted_runs(monkeypatch, map0, fail_on_call: int | None) -> None:
+    """Experiments that return at once (the `fail_on_call`-th raising): the pool, the files
+    and the command around them are the real ones."""
+    import shared.mapbuild
+    from services.cli import evaluate
+
+    monkeypatch.setattr(shared.mapbuild, "load_or_build", lambda *a, **k: map0)
+    calls = []
+
+    def run_task(config, world, tmap, k, start, target, world_seed, on_node_reached=None):
+        calls.append(k)  # each worker process counts its own
+        if len(calls) == fail_on_call:
+            raise RuntimeError("the machine went down")
+        path = tmap.plan(start, target)
+        r = ExperimentResult(start, target, path, True, len(path) - 1, 1.0, 0.5, 1.2, 0.4,
+                             0.2, 0.1, 300, approaches=[{"node": path[1], "view": 0, "steps": 20,
+                                                         "dx_cm": float(k), "dy_cm": 1.0,
+                                                         "dtheta_deg": 0.2}])
+        return {"world_seed": world_seed, "wall_s": 0.0, **r.to_dict()}
+
+    monkeypatch.setattr(evaluate, "run_task", run_task)
+
+
+def test_a_run_stopped_early_keeps_the_experiments_that_finished(map0, tmp_path, monkeypatch):
+    from services.cli.main import main
+
+    _scripted_runs(monkeypatch, map0, fail_on_call=3)
+    out = tmp_path / "e.json"
+    with pytest.raises(RuntimeError, match="went down"):
+        main(["eval", "--world-seed", "0", "--experiments", "3", "--jobs", "1",
+              "--json", str(out)])
+    data = json.loads(out.read_text())
+    assert data["complete"] is False and data["experiments_planned"] == 3
+    assert len(data["experiments"]) == 2 and data["summary"]["experiments"] == 2
+    assert not list(tmp_path.glob(".*.tmp"))  # renamed into place, nothing half-written
+
+
+def test_a_finished_run_is_marked_complete_in_task_order(map0, tmp_path, monkeypatch):
+    from services.cli.main import main
+    from shared.evaluation import choose_experiments
+
+    _scripted_runs(monkeypatch, map0, fail_on_call=None)
+    out = tmp_path / "e.json"
+    assert main(["eval", "--world-seed", "0", "--experiments", "3", "--jobs", "2",
+                 "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["complete"] is True and data["experiments_planned"] == 3
+    assert [(e["start_node"], e["target_node"]) for e in data["experiments"]] == \
+        choose_experiments(map0, 3, 0)

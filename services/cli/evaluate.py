@@ -107,12 +107,12 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
     return {"world_seed": world_seed, "wall_s": time.perf_counter() - t0, **result.to_dict()}
 
 
-def _run(task: tuple[int, int, int, int]) -> dict:
-    world_seed, k, start, target = task
+def _run(indexed: tuple[int, tuple[int, int, int, int]]) -> tuple[int, dict]:
+    i, (world_seed, k, start, target) = indexed
     world, tmap = _world_and_map(world_seed)
     queue = _STATE["queue"]
-    return run_task(_STATE["config"], world, tmap, k, start, target, world_seed,
-                    on_node_reached=lambda a: queue.put(1))
+    return i, run_task(_STATE["config"], world, tmap, k, start, target, world_seed,
+                       on_node_reached=lambda a: queue.put(1))
 
 
 def load_maps(config: EvalConfig, map_path: str | None = None,
@@ -128,10 +128,13 @@ def load_maps(config: EvalConfig, map_path: str | None = None,
 
 
 def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
-                    map_path: str | None = None) -> tuple[list[dict], float]:
+                    map_path: str | None = None,
+                    on_result: Callable[[list[dict], int], None] | None = None,
+                    ) -> tuple[list[dict], float]:
     """Run `config.experiments` reproducible start/target pairs in every world; returns the
     results (dicts of ExperimentResult's fields plus `world_seed`, `wall_s`) and the wall
-    seconds."""
+    seconds. `on_result(finished, planned)` is called after every experiment, with those
+    finished so far in task order: a run stopped early keeps them."""
     tasks = [(ws, k, s, t) for ws in config.world_seeds
              for k, (s, t) in enumerate(choose_experiments(maps[ws], config.experiments,
                                                            config.seed))]
@@ -158,17 +161,19 @@ def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
     pumper = threading.Thread(target=pump, daemon=True)
     pumper.start()
     paths = {ws: map_path for ws in config.world_seeds}
+    raw: list[dict | None] = [None] * len(tasks)
     try:
         with ctx.Pool(max(1, min(config.jobs, len(tasks))), initializer=_init,
                       initargs=(config, paths, queue)) as pool:
-            done = pool.map(_run, [tasks[i] for i in order], chunksize=1)
+            for i, result in pool.imap_unordered(_run, [(i, tasks[i]) for i in order],
+                                                 chunksize=1):
+                raw[i] = result
+                if on_result is not None:
+                    on_result([r for r in raw if r is not None], len(tasks))
     finally:
         stop.set()
         pumper.join()
         bar.close()
-    raw = [None] * len(tasks)
-    for i, r in zip(order, done, strict=True):
-        raw[i] = r
     return raw, time.perf_counter() - t0
 
 
@@ -179,11 +184,14 @@ def as_results(raw: list[dict]) -> list[ExperimentResult]:
 
 def write_json(path: Path, results: list[ExperimentResult] | list[dict], meta: dict) -> None:
     """`meta`, `summary` (over every approached node) and `experiments` (each with its
-    `world_seed` when it came from `evaluate_worlds`)."""
+    `world_seed` when it came from `evaluate_worlds`). Written to a temporary file and
+    renamed, so a reader (or a run killed while writing) never sees half a file."""
     rows = [r if isinstance(r, dict) else r.to_dict() for r in results]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({**meta, "summary": summary(as_results(rows)), "experiments": rows},
-                               indent=1))
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps({**meta, "summary": summary(as_results(rows)), "experiments": rows},
+                              indent=1))
+    os.replace(tmp, path)
 
 
 def write_figures(out_dir: Path, tmap: TopologicalMap, world_seed: int, profile: str,

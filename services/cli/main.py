@@ -95,7 +95,26 @@ def cmd_eval(args: argparse.Namespace) -> int:
     with bar:
         maps = load_maps(config, map_path=args.map, progress=update)
     maps_s = time.perf_counter() - t0
-    raw, _ = evaluate_worlds(config, maps, map_path=args.map)
+
+    def meta(planned: int, finished: int) -> dict:
+        doc = {"world_seeds": seeds, "profile": args.profile, "paper_mode": args.paper_mode,
+               "base_noise": args.base_noise, "seed": args.seed, "jobs": args.jobs,
+               "wall_s": time.perf_counter() - t0, "maps_s": maps_s, "maps_built": built,
+               "load_avg_before": list(load_before),
+               "load_avg_after": list(os.getloadavg()),
+               "command": " ".join(["stereonav", *sys.argv[1:]]),
+               # a long run stopped early keeps what finished: `complete` false until the
+               # last, and the longest experiments run first, so a partial file is no sample
+               "complete": finished == planned, "experiments_planned": planned}
+        if len(seeds) == 1:
+            doc["world_seed"] = seeds[0]
+        return doc
+
+    def keep(finished: list[dict], planned: int) -> None:
+        if args.json and len(finished) < planned:
+            write_json(args.json, finished, meta(planned, len(finished)))
+
+    raw, _ = evaluate_worlds(config, maps, map_path=args.map, on_result=keep)
     wall_s = time.perf_counter() - t0
     mode = ", paper mode" if args.paper_mode else ""
     for ws in seeds:
@@ -110,16 +129,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
           f"(maps included: {maps_s:.0f} s, {len(built)} built), base noise "
           f"{args.base_noise}, {args.jobs} jobs")
     print(summary_table([(label, stats, wall_s)]))
-    meta = {"world_seeds": seeds, "profile": args.profile, "paper_mode": args.paper_mode,
-            "base_noise": args.base_noise, "seed": args.seed, "jobs": args.jobs,
-            "wall_s": wall_s, "maps_s": maps_s, "maps_built": built,
-            "load_avg_before": list(load_before),
-            "load_avg_after": list(os.getloadavg()),
-            "command": " ".join(["stereonav", *sys.argv[1:]])}
-    if len(seeds) == 1:
-        meta["world_seed"] = seeds[0]
     if args.json:
-        write_json(args.json, raw, meta)
+        write_json(args.json, raw, {**meta(len(raw), len(raw)), "wall_s": wall_s})
         print(f"wrote {args.json}")
     if args.mcap:
         print(f"wrote {len(results)} recordings into {args.mcap}")
