@@ -40,15 +40,18 @@ class PGHParams:
     d_max_px: float = 150.0
     blur: tuple[float, float] | None = None
 
+    def histograms(self, lines: np.ndarray) -> np.ndarray:
+        """PGHs (N, A, D) float64 of a line set (N, 4) px, with these bins, range and blur."""
+        return pgh.pairwise_histograms(
+            lines, angle_bins=self.angle_bins, dist_bins=self.dist_bins,
+            d_max_px=self.d_max_px, blur=self.blur,
+        )
+
     def sqrt_pgh(self, lines: np.ndarray) -> np.ndarray:
         """sqrt-PGHs (N, A·D) float32 of a line set (N, 4) px."""
         if len(lines) == 0:
             return np.zeros((0, self.angle_bins * self.dist_bins), np.float32)
-        h = pgh.pairwise_histograms(
-            lines, angle_bins=self.angle_bins, dist_bins=self.dist_bins,
-            d_max_px=self.d_max_px, blur=self.blur,
-        )
-        return pgh.sqrt_histograms(h)
+        return pgh.sqrt_histograms(self.histograms(lines))
 
 
 @dataclass(frozen=True)
@@ -171,18 +174,14 @@ def _noise_matched_sqrt(
         seg, src = seg[keep], pert.source_index[keep]
         if len(seg) == 0:
             continue
-        h = pgh.pairwise_histograms(
-            seg, angle_bins=a, dist_bins=d, d_max_px=p.d_max_px, blur=p.blur
-        ).reshape(len(seg), -1)
+        h = p.histograms(seg).reshape(len(seg), -1)
         per = np.zeros((n, a * d))
         np.add.at(per, src, h)
         k = np.bincount(src, minlength=n)
         has = k > 0
         acc[has] += per[has] / k[has, None]
         cnt[has] += 1
-    clean = pgh.pairwise_histograms(
-        lines, angle_bins=a, dist_bins=d, d_max_px=p.d_max_px, blur=p.blur
-    ).reshape(n, -1)
+    clean = p.histograms(lines).reshape(n, -1)
     hist = np.where(cnt[:, None] > 0, acc / np.maximum(cnt, 1)[:, None], clean)
     return pgh.sqrt_histograms(hist)
 
