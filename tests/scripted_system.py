@@ -295,20 +295,33 @@ class System:
 
 
 @contextmanager
-def real_services(map_path: Path, world, sensor_profile: str):
-    """Router, planner, base, sensor and two recognition workers; yields (router, client)."""
+def real_services(map_path: Path, world, sensor_profile: str | None = None, *,
+                  profile: str | None = None, planner_state_dir: Path | None = None,
+                  base_noise: str | None = None, blocked=None):
+    """Router, planner, base, sensor and two recognition workers; yields (router, client).
+
+    ``profile``: the simulation profile of the planner, the base and the sensor (None: the
+    settings' default), ``sensor_profile`` the sensor's over it; ``planner_state_dir`` where
+    the planner keeps taught maps; ``base_noise`` and ``blocked`` (where the robot bumps into
+    something) go to the base."""
     from services import base, planner, recognition, sensor
 
     with ExitStack() as stack:
         router = stack.enter_context(start_router())
         client = stack.enter_context(open_session(router.client_settings()))
-        kw = {"map_path": str(map_path)}
-        stack.enter_context(running(client, planner.run, settings_for(router, "planner", **kw)))
+        kw: dict = {"map_path": str(map_path)}
+        if profile is not None:
+            kw["profile"] = profile
+        stack.enter_context(running(client, planner.run, settings_for(
+            router, "planner", state_dir=planner_state_dir, **kw)))
+        noise = {} if base_noise is None else {"base_noise": base_noise}
         stack.enter_context(running(client, base.run,
-                                    settings_for(router, "base", instance=ROBOT, **kw)))
-        stack.enter_context(running(
-            client, sensor.run, settings_for(router, "sensor", profile=sensor_profile, **kw),
-            world=world))
+                                    settings_for(router, "base", instance=ROBOT, **kw, **noise),
+                                    blocked=blocked))
+        sensor_kw = dict(kw) if sensor_profile is None else {**kw, "profile": sensor_profile}
+        stack.enter_context(running(client, sensor.run, settings_for(router, "sensor",
+                                                                     **sensor_kw),
+                                    world=world))
         for k in range(2):
             stack.enter_context(running(client, recognition.run,
                                         settings_for(router, "recognition", instance=f"w{k}")))

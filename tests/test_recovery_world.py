@@ -16,23 +16,21 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 
-from services import base, controller, planner, recognition, sensor
+from services import controller
 from services.common import request
 from services.controller import ControllerParams
 from shared.bus import keys
 from shared.bus.schemas import GoalRequest, GoalStatus
-from shared.bus.session import open_session, start_router
 from shared.crowd import box, bumps_into, place, with_obstacles
 from shared.exploration import ExplorationParams, explore
 from shared.geometry import Pose2D
 from shared.navigation import NavigationParams
 from shared.perturbation import profile
 from shared.topomap import save_map
-from tests.scripted_system import ROBOT, StatusLog
+from tests.scripted_system import ROBOT, StatusLog, real_services
 from tests.service_harness import (
     ServiceThread,
     mid_corridor_m,
-    running,
     settings_for,
     wait_ready,
 )
@@ -65,18 +63,8 @@ def test_an_obstacle_across_an_edge_the_goal_goes_around_it(world0, tmp_path) ->
     params = ControllerParams(sensor_timeout_s=20.0, job_timeout_s=60.0,
                               navigation=NavigationParams(max_steps_per_node=60))
     with ExitStack() as stack:
-        router = stack.enter_context(start_router())
-        client = stack.enter_context(open_session(router.client_settings()))
-        kw = {"map_path": str(map_path), "profile": "none"}
-        stack.enter_context(running(client, planner.run, settings_for(router, "planner", **kw)))
-        stack.enter_context(running(client, base.run,
-                                    settings_for(router, "base", instance=ROBOT, **kw),
-                                    blocked=hit))
-        stack.enter_context(running(client, sensor.run, settings_for(router, "sensor", **kw),
-                                    world=scene))
-        for k in range(2):
-            stack.enter_context(running(client, recognition.run,
-                                        settings_for(router, "recognition", instance=f"w{k}")))
+        router, client = stack.enter_context(real_services(map_path, scene, profile="none",
+                                                           blocked=hit))
         status = StatusLog(client)
         stack.callback(status.sub.undeclare)
         ctl = ServiceThread(controller.run, settings_for(router, "controller"), params=params)

@@ -22,18 +22,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services import base, controller, planner, recognition, sensor
+from services import controller
 from services.controller import ControllerParams
 from services.gateway.zenoh_backend import ZenohBackend
-from shared.bus.session import open_session, start_router
 from shared.exploration import ExplorationParams, explore
 from shared.perturbation import profile
 from shared.topomap import TopologicalMap, load_map, save_map
-from tests.scripted_system import ROBOT
+from tests.scripted_system import ROBOT, real_services
 from tests.service_harness import (
     ServiceThread,
     mid_corridor_m,
-    running,
     settings_for,
     wait_ready,
 )
@@ -54,19 +52,8 @@ class TaughtSystem:
 
     def __init__(self, stack: ExitStack, start_map: Path, state: Path, world, sim: str,
                  params: ControllerParams, base_noise: str | None = None) -> None:
-        router = stack.enter_context(start_router())
-        client = stack.enter_context(open_session(router.client_settings()))
-        kw = {"map_path": str(start_map), "profile": sim}
-        stack.enter_context(running(client, planner.run,
-                                    settings_for(router, "planner", state_dir=state, **kw)))
-        noise = {} if base_noise is None else {"base_noise": base_noise}
-        stack.enter_context(running(client, base.run,
-                                    settings_for(router, "base", instance=ROBOT, **kw, **noise)))
-        stack.enter_context(running(client, sensor.run, settings_for(router, "sensor", **kw),
-                                    world=world))
-        for k in range(2):
-            stack.enter_context(running(client, recognition.run,
-                                        settings_for(router, "recognition", instance=f"w{k}")))
+        router, client = stack.enter_context(real_services(
+            start_map, world, profile=sim, planner_state_dir=state, base_noise=base_noise))
         ctl = ServiceThread(controller.run, settings_for(router, "controller", profile=sim,
                                                          state_dir=state / "controller"),
                             params=params)
