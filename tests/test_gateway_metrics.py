@@ -7,10 +7,10 @@ import warnings
 
 from prometheus_client.parser import text_string_to_metric_families
 
+from services.common.telemetry import DurationHistogram
 from services.controller.store import GoalStore
 from services.gateway.backend import InProcessBackend, MapInfo, RobotSnapshot, Telemetry
 from services.gateway.main import create_app
-from services.telemetry import DurationHistogram
 from shared.bus.schemas import MetricsReport
 from shared.geometry import Pose2D
 from shared.missions import GoalErrorCode

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from services.supervisor import Backoff, ChildSpec, Supervisor, describe_exit
+from services.cli.supervisor import Backoff, ChildSpec, Supervisor, describe_exit
 
 
 class Clock:
@@ -194,7 +194,7 @@ def test_a_child_that_cannot_start_is_retried_and_reported() -> None:
 def test_restart_is_logged_with_the_last_lines(caplog: pytest.LogCaptureFixture) -> None:
     f = Fakes("a")
     f.sup.start_all()
-    with caplog.at_level(logging.WARNING, logger="services.supervisor"):
+    with caplog.at_level(logging.WARNING, logger="services.cli.supervisor"):
         f.crash("a", code=-signal.SIGKILL, after_s=3.0)
     assert "a exited (killed by SIGKILL) after 3.0 s up; restarting in 0.5 s" in caplog.text
     assert "| a died" in caplog.text

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 
 from services.common import MessageCounters
-from services.telemetry import DurationHistogram, message_counts, timed_steps
+from services.common.telemetry import DurationHistogram, message_counts, timed_steps
 from shared.navigation import MissionEvents
 
 

@@ -3,7 +3,7 @@
 The launcher starts the Zenoh router and every service as child processes, exactly as docker
 compose would start its containers: the router (``python -m services.router``) first, then
 planner, one sensor and one base per robot, `workers` recognition workers, the controller and
-the gateway. A :class:`~services.supervisor.Supervisor` restarts any child that exits, the
+the gateway. A :class:`~services.cli.supervisor.Supervisor` restarts any child that exits, the
 router included: every service's session is a Zenoh client of it, and a client whose router
 went away keeps retrying its endpoint and, once connected again, declares its subscribers,
 queryables and liveliness tokens anew by itself (tests/test_system.py kills the router
@@ -41,9 +41,9 @@ from pathlib import Path
 import httpx
 import zenoh
 
+from services.cli.supervisor import ChildSpec, Supervisor, terminate
 from services.common.settings import SERVICE_PROCESS_ENV
 from services.gateway.auth import ApiTokens, operator_token
-from services.supervisor import ChildSpec, Supervisor, terminate
 from shared.bus import acl, keys
 from shared.bus.session import BusSettings, BusUnavailableError, open_session
 

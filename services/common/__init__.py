@@ -28,7 +28,8 @@ stop_event)`` opens its session with ``with open_session(settings.bus)`` and ret
 Queries are served by :class:`QueryServer`: Zenoh's callback only queues the query, the
 service's own thread decodes it (a bad payload is logged, counted and answered with an
 ``ErrorReply``), runs the handler and replies. One slow handler therefore never blocks the
-session's other callbacks, and a handler may itself query other services.
+session's other callbacks, and a handler may itself query other services. Each service's
+metrics go on the bus through :mod:`services.common.telemetry`.
 """
 
 from services.common.entry import (

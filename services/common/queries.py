@@ -213,8 +213,8 @@ def serving(session: zenoh.Session, server: QueryServer, name: str, instance: st
     """The readiness token of ``name``/``instance`` for the ``with`` block: declared on entry
     (so enter once every queryable of ``server`` is up); on exit the token goes, the server
     closes and its counters are logged. Meanwhile the counters are published every second
-    (``services.telemetry``: the gateway's /metrics)."""
-    from services.telemetry import server_metrics  # telemetry builds on this module
+    (``services.common.telemetry``: the gateway's /metrics)."""
+    from services.common.telemetry import server_metrics  # telemetry builds on this module
 
     token = declare_service_token(session, name, instance)
     metrics = server_metrics(session, name, instance, server.counters)

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import zenoh
 
+from services.common.telemetry import DurationHistogram, timed_steps
 from services.controller.adapters import (
     MISSING_CODES,
     BadReply,
@@ -58,7 +59,6 @@ from services.controller.params import ControllerParams
 from services.controller.step_reports import StepReports
 from services.controller.store import GoalStore, RobotAnchor
 from services.controller.tracker import RobotTracker
-from services.telemetry import DurationHistogram, timed_steps
 from shared.astar import NoPathError
 from shared.bus.pool import JobFailedError, JobTimeoutError, NoWorkersError, WorkerPool
 from shared.missions import (

@@ -53,6 +53,12 @@ from services.common import (
     declare_service_token,
     request,
 )
+from services.common.telemetry import (
+    CONTROL_STEP_BOUNDS_S,
+    DurationHistogram,
+    MetricsPublisher,
+    message_counts,
+)
 from services.controller.adapters import (
     BadReply,
     BusCounters,
@@ -72,12 +78,6 @@ from services.controller.store import (
 from services.controller.teach import Teacher
 from services.controller.tracker import RobotTracker
 from services.controller.wire import goal_to_wire
-from services.telemetry import (
-    CONTROL_STEP_BOUNDS_S,
-    DurationHistogram,
-    MetricsPublisher,
-    message_counts,
-)
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.map_schemas import (

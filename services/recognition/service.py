@@ -23,7 +23,7 @@ import numpy as np
 import zenoh
 
 from services.common import ServiceError, ServiceSettings, declare_service_token, request
-from services.telemetry import RECOGNITION_JOB_BOUNDS_S, DurationHistogram, MetricsPublisher
+from services.common.telemetry import RECOGNITION_JOB_BOUNDS_S, DurationHistogram, MetricsPublisher
 from shared.bus import keys
 from shared.bus.pool import WorkerStats, serve_worker
 from shared.bus.schemas import ErrorCode, RecognitionJob, StereoModel

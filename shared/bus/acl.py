@@ -85,7 +85,7 @@ def _own_token(role: str) -> tuple[str, ...]:
 
 
 def _own_metrics(role: str) -> str:
-    """The MetricsReports of the role's instances (services.telemetry)."""
+    """The MetricsReports of the role's instances (services.common.telemetry)."""
     return every(lambda instance: keys.service_metrics(role, instance))
 
 

@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import zenoh
 
-from services.common import MessageCounters
+from services.common.queries import MessageCounters
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import HistogramSnapshot, MetricsReport
