@@ -188,9 +188,11 @@ def paper_mode() -> tuple[NavigationParams, NavigatorParams]:
     """The paper's own scheme: every addition of the README switched off. Pure visual
     servoing from node to node (no dead-reckoned approach), turns to the map's headings by
     raw compass, no forward search after untrusted views, the best-aligned model whatever
-    its content, the paper's proportional heading loop (no integral of the drift)."""
+    its content and no other view of a node tried, the paper's proportional heading loop
+    (no integral of the drift)."""
     nav = NavigationParams(approach_standoff_m=None, map_frame_turns=False,
-                           min_model_segments=0, min_model_depth_m=0.0)
+                           min_model_segments=0, min_model_depth_m=0.0,
+                           view_patience_steps=None)
     return nav, NavigatorParams(search_distance_m=0.0, rate_theta_i=0.0)
 
 

@@ -27,12 +27,21 @@ residual at the node is the visual loops' alone. The displacement comes from the
 believed node poses, which are locally consistent (their odometry drift between two
 neighbouring nodes is millimetres); no distance to the scene is ever used. Set
 `approach_standoff_m=None` for the paper's pure visual servoing from node to node.
+
+Another view when one cannot be reached (an addition, on with the dead-reckoned approach). A
+reference view whose readings cannot place the node is not reached however long it is
+tried: world 119 node 62 (trusted on a fifth of the steps, scale 0.93–1.10 from step to
+step), world 113 node 53 (scale stuck near 0.95 until the loops drove 14 cm past, then lost),
+worlds 102 and 110 (the hop ended 7° and 4° turned, never trusted, crept forward turning
+further). After `view_patience_steps` the runner gives the view up for the node's next usable
+view best aligned with the travel direction (:func:`approach_node`).
 """
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -40,6 +49,8 @@ import numpy as np
 
 from shared.geometry import Pose2D, relative_pose
 from shared.topomap import Node, TopologicalMap
+
+logger = logging.getLogger(__name__)
 
 
 class Sensor(Protocol):
@@ -124,6 +135,10 @@ class NavigationParams:
     #: commands covered less than the standoff less this [m] is doubted once (see
     #: `run_mission`); None: every declaration stands
     doubt_short_m: float | None = 0.1
+    #: a reference view not reached within this many control steps is given up for the
+    #: node's next-best usable view, approached afresh from its standoff (see
+    #: `approach_node`); None: one view for all `max_steps_per_node` (the paper)
+    view_patience_steps: int | None = 200
 
 
 @dataclass(frozen=True)
@@ -166,6 +181,20 @@ def hop_reference_view(here: Node, there: Node, params: NavigationParams) -> int
                                    min_depth_m=params.min_model_depth_m)
 
 
+def next_reference_view(here: Node, there: Node, tried: Sequence[int],
+                        params: NavigationParams) -> int | None:
+    """The view of `there` to fall back on once the views `tried` were given up: the usable
+    one (enough segments, deep enough) best aligned with the travel direction; None when no
+    other is usable."""
+    travel = math.atan2(there.pose.y_m - here.pose.y_m, there.pose.x_m - here.pose.x_m)
+    left = [k for k in range(len(there.models)) if k not in tried
+            and there.usable_view(k, params.min_model_segments, params.min_model_depth_m)]
+    if not left:
+        return None
+    return min(left, key=lambda k: abs(math.remainder(there.view_direction_rad(k) - travel,
+                                                      math.tau)))
+
+
 def turn_to(base: Base, heading_rad: float, params: NavigationParams,
             period_s: float = 0.1, max_omega_radps: float = 0.5) -> None:
     """Rotate in place by compass until within tolerance of `heading_rad`."""
@@ -188,19 +217,34 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
     """
     if params.approach_standoff_m is None:
         return 0
-    heading = there.view_direction_rad(view)
-    goal = np.array([there.pose.x_m - params.approach_standoff_m * math.cos(heading),
-                     there.pose.y_m - params.approach_standoff_m * math.sin(heading)])
-    d_world = goal - np.array([here.pose.x_m, here.pose.y_m])
     theta = base.compass_rad() - heading_offset_rad
-    c, s = math.cos(theta), math.sin(theta)
-    d_robot = np.array([c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1]])
-    dist = float(np.hypot(*d_robot))
     # a hop shorter than the standoff: nothing to gain open loop, let vision work. Any other
     # direction is fine: the base is holonomic and the reference view may point away from
     # the travel direction (see `min_model_depth_m`)
     hop_m = math.hypot(there.pose.x_m - here.pose.x_m, there.pose.y_m - here.pose.y_m)
-    if dist < 1e-3 or hop_m <= params.approach_standoff_m:
+    if hop_m <= params.approach_standoff_m:
+        return 0
+    return _drive(base, (here.pose.x_m, here.pose.y_m), standoff_xy(there, view, params),
+                  theta, params)
+
+
+def standoff_xy(node: Node, view: int, params: NavigationParams) -> tuple[float, float]:
+    """Where the dead-reckoned approach to model `view` of `node` ends (map frame, m):
+    `approach_standoff_m` short of the node along the view direction."""
+    heading = node.view_direction_rad(view)
+    d = params.approach_standoff_m or 0.0
+    return (node.pose.x_m - d * math.cos(heading), node.pose.y_m - d * math.sin(heading))
+
+
+def _drive(base: Base, from_xy: tuple[float, float], goal_xy: tuple[float, float],
+           heading_rad: float, params: NavigationParams) -> int:
+    """Drive open loop from `from_xy` to `goal_xy` (map frame, m) keeping the heading, the
+    robot's map heading being `heading_rad`. Returns the commands sent."""
+    d_world = np.asarray(goal_xy, dtype=float) - np.asarray(from_xy, dtype=float)
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    d_robot = np.array([c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1]])
+    dist = float(np.hypot(*d_robot))
+    if dist < 1e-3:
         return 0
     steps = math.ceil(dist / (params.approach_speed_mps * params.period_s))
     v = d_robot / (steps * params.period_s)
@@ -212,9 +256,10 @@ def dead_reckon(base: Base, here: Node, there: Node, view: int, params: Navigati
 def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavigator,
              params: NavigationParams, events: MissionEvents,
              approaches: list[NodeApproach] | None = None, from_node: int | None = None,
-             *, hopped: bool = False) -> int:
+             *, hopped: bool = False, max_steps: int | None = None) -> int:
     """The three visual loops onto model `view` of `node` until it is reached; returns the
-    control steps taken. Raises NodeNotReached after `max_steps_per_node`, Canceled when
+    control steps taken. Raises NodeNotReached after `max_steps` (None:
+    `max_steps_per_node`), Canceled when
     `events.should_cancel` says so (both carry `approaches`, the nodes reached before).
 
     `hopped`: the robot was just dead-reckoned to `approach_standoff_m` short of the node.
@@ -232,7 +277,8 @@ def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavi
     standoff_m = params.approach_standoff_m if hopped else None
     doubt_m = params.doubt_short_m if standoff_m is not None else None
     covered_m = 0.0
-    for steps in range(1, params.max_steps_per_node + 1):
+    limit = params.max_steps_per_node if max_steps is None else max_steps
+    for steps in range(1, limit + 1):
         if events.should_cancel and events.should_cancel():
             raise Canceled(f"canceled on the way to node {node.id}", approaches)
         out = local.step(sensor.capture())
@@ -250,7 +296,7 @@ def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavi
         covered_m += out.vx_mps * params.period_s
         base.command(out.vx_mps, out.vy_mps, out.omega_radps)
     raise NodeNotReached(
-        f"node {node.id} not reached within {params.max_steps_per_node} control steps",
+        f"node {node.id} not reached within {limit} control steps",
         approaches, node=node.id, from_node=from_node)
 
 
@@ -318,8 +364,8 @@ def run_mission(
         turn_to(base, b.view_direction_rad(view) + offset, params)
         hopped = dead_reckon(base, a, b, view, params, offset) > 0
         # step 2: local navigation until the three constraints are met
-        steps = servo_to(b, view, sensor, base, local, params, events, approaches, here,
-                         hopped=hopped)
+        view, steps = approach_node(a, b, view, sensor, base, local, params, events,
+                                    approaches, offset, hopped=hopped)
         if params.map_frame_turns:
             offset = math.remainder(base.compass_rad() - b.view_direction_rad(view), math.tau)
         approach = NodeApproach(there, view, steps)
@@ -330,3 +376,83 @@ def run_mission(
         if events.on_node_reached:
             events.on_node_reached(approach)
     return approaches
+
+
+def approach_node(here: Node, there: Node, view: int, sensor: Sensor, base: Base,
+                  local: LocalNavigator, params: NavigationParams, events: MissionEvents,
+                  approaches: list[NodeApproach], heading_offset_rad: float, *,
+                  hopped: bool) -> tuple[int, int]:
+    """Servo onto `there` from wherever the hop from `here` left the robot (facing model
+    `view`); returns (the view it was reached on, the control steps taken).
+
+    A view whose readings cannot place the node (trusted on a few steps in ten, its scale
+    stuck near one database entry, or lost once the loops drove past) is not reached however
+    long it is tried, while reached approaches took 13–68 control steps on worlds 0–9 (157 of
+    them, paper and double noise). So after `view_patience_steps` on one view the robot gives
+    it up for the next usable view best aligned with the travel direction: it turns to that
+    view's direction by compass and drives open loop from where its own commands since the
+    hop put it (odometry: cm over the decimetres of a servo) to that view's standoff, and
+    servos there afresh. The node's budget stays `max_steps_per_node` over all its views.
+    """
+    patience = params.view_patience_steps
+    budget = params.max_steps_per_node
+    tried = [view]
+    start_xy = (standoff_xy(there, view, params) if hopped
+                else (here.pose.x_m, here.pose.y_m))
+    spent = 0
+    while True:
+        fallback = (None if patience is None or params.approach_standoff_m is None
+                    else next_reference_view(here, there, tried, params))
+        limit = budget - spent if fallback is None else min(patience, budget - spent)
+        # the odometry starts in the frame the robot faced; its heading is read once, by
+        # compass, only if the view is given up (no compass draw on an approach that works)
+        odometry = CommandOdometry(base, params.period_s)
+        try:
+            return view, spent + servo_to(there, view, sensor, odometry, local, params, events,
+                                          approaches, here.id, hopped=hopped,
+                                          max_steps=limit)
+        except NodeNotReached as e:
+            spent += limit
+            if fallback is None or spent >= budget:
+                raise NodeNotReached(
+                    f"node {there.id} not reached within {spent} control steps",
+                    e.approaches, node=there.id, from_node=here.id) from None
+        # where the robot stands, in the map's frame, by its own commands since `start_xy`
+        heading_now = base.compass_rad() - heading_offset_rad
+        dx, dy = odometry.displacement_m(heading_now - odometry.turned_rad)
+        at_xy = (start_xy[0] + dx, start_xy[1] + dy)
+        logger.info("node %d: view %d not reached in %d steps, falling back on view %d",
+                    there.id, view, limit, fallback)
+        view = fallback
+        tried.append(view)
+        turn_to(base, there.view_direction_rad(view) + heading_offset_rad, params)
+        start_xy = standoff_xy(there, view, params)
+        heading = base.compass_rad() - heading_offset_rad
+        hopped = _drive(base, at_xy, start_xy, heading, params) > 0
+
+
+class CommandOdometry:
+    """A base that passes commands through and integrates them: the robot's displacement
+    since it was made, from the commands alone, in the frame it then faced."""
+
+    def __init__(self, base: Base, period_s: float = 0.1) -> None:
+        self._base = base
+        self._period_s = period_s
+        self.turned_rad = 0.0
+        self.x_m = 0.0
+        self.y_m = 0.0
+
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
+        c, s = math.cos(self.turned_rad), math.sin(self.turned_rad)
+        self.x_m += (c * vx_mps - s * vy_mps) * self._period_s
+        self.y_m += (s * vx_mps + c * vy_mps) * self._period_s
+        self.turned_rad += omega_radps * self._period_s
+        self._base.command(vx_mps, vy_mps, omega_radps)
+
+    def compass_rad(self) -> float:
+        return self._base.compass_rad()
+
+    def displacement_m(self, start_heading_rad: float) -> tuple[float, float]:
+        """The displacement in a frame where the start heading was `start_heading_rad`."""
+        c, s = math.cos(start_heading_rad), math.sin(start_heading_rad)
+        return (c * self.x_m - s * self.y_m, s * self.x_m + c * self.y_m)

@@ -100,3 +100,4 @@ def test_paper_mode_switches_every_addition_off():
     assert (nav.min_model_segments, nav.min_model_depth_m) == (0, 0.0)
     assert default_local.search_distance_m > 0.0 and local.search_distance_m == 0.0
     assert default_local.rate_theta_i > 0.0 and local.rate_theta_i == 0.0
+    assert default_nav.view_patience_steps is not None and nav.view_patience_steps is None

@@ -276,3 +276,87 @@ def test_a_truly_short_hop_costs_steps_not_the_mission():
     out = run_mission(tmap, 0, 1, robot, robot, servo, truth=lambda: robot.base.true_pose)
     assert servo.begun == [(1, 0), (1, 0)]
     assert abs(out[0].dx_m) < 0.01 and abs(out[0].dy_m) < 0.01
+
+
+def servable_map(n=3, spacing_m=1.2):
+    """A line map whose 12 models are all usable (60 segments, 3 m deep): the runner may
+    fall back on any of them."""
+    seg = np.zeros((60, 2, 3), np.float32)
+    seg[..., 2] = 3.0
+    nodes = tuple(
+        Node(k, Pose2D(k * spacing_m, 0.0, 0.0), Pose2D(k * spacing_m, 0.0, 0.0),
+             tuple(StereoModel(seg, v * math.pi / 6) for v in range(12)))
+        for k in range(n)
+    )
+    return TopologicalMap(nodes, tuple((k, k + 1) for k in range(n - 1)))
+
+
+class WeakViewServo(TruthServo):
+    """A vision loop that cannot place the node on the views in `weak`: it wanders (forward,
+    sideways and turning, as loops acting on biased readings do) and never declares the node
+    reached; on any other view it servos on the truth. Records, at each `begin`, the robot's
+    pose relative to the view's pose."""
+
+    def __init__(self, robot, weak):
+        super().__init__(robot)
+        self.weak = set(weak)
+        self.starts = []
+        self.steps = 0
+
+    def begin(self, node, view):
+        super().begin(node, view)
+        self.view = (node.id, view)
+        self.starts.append(relative_pose(self.ref, self.robot.base.true_pose))
+
+    def step(self, scene):
+        self.steps += 1
+        if self.view in self.weak:
+            return LocalStep(0.02, -0.01, 0.004, False)
+        return super().step(scene)
+
+
+def test_a_view_that_is_never_reached_is_given_up_for_the_next_best_one():
+    """Node 1's best-aligned view (0) cannot be servoed on: after `view_patience_steps` the
+    robot turns to the next usable view (30 deg off), is driven by its own odometry from
+    where the wandering left it to that view's standoff, and reaches the node there."""
+    tmap = servable_map()
+    robot = Robot(tmap.node(0).true_pose)
+    servo = WeakViewServo(robot, weak={(1, 0)})
+    params = NavigationParams(turn_tolerance_rad=math.radians(0.1))
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose,
+                      params=params)
+    assert [b for b in servo.begun if b[0] == 1][:2] == [(1, 0), (1, 1)]
+    assert out[0].node == 1 and out[0].view == 1
+    assert out[0].steps > params.view_patience_steps
+    assert abs(out[0].dx_m) < 0.01 and abs(out[0].dy_m) < 0.01
+    # the wandering took the robot 0.4 m forward, 0.2 m aside and 4.6 deg turned; the
+    # fallback starts on view 1's axis, 0.3 m short, facing it
+    rel = servo.starts[1]
+    assert rel.x_m == pytest.approx(-0.3, abs=0.01) and abs(rel.y_m) < 0.01
+    assert abs(math.degrees(rel.theta_rad)) < 0.2
+    assert out[1].view == 0  # node 2's best view is fine: no fallback there
+
+
+def test_without_view_patience_one_weak_view_fails_the_node():
+    """The paper's scheme (view_patience_steps None): the best-aligned view is the only one,
+    and the node is not reached within its budget."""
+    tmap = servable_map()
+    robot = Robot(tmap.node(0).true_pose)
+    servo = WeakViewServo(robot, weak={(1, 0)})
+    with pytest.raises(NodeNotReached, match="within 600 control steps"):
+        run_mission(tmap, 0, 2, robot, robot, servo,
+                    params=NavigationParams(view_patience_steps=None))
+    assert servo.begun == [(1, 0)] and servo.steps == 600
+
+
+def test_a_node_whose_every_view_is_weak_fails_within_its_budget():
+    """Fallbacks share the node's `max_steps_per_node`: 600 steps over three views, then
+    NodeNotReached with the node and the node the robot came from."""
+    tmap = servable_map()
+    robot = Robot(tmap.node(0).true_pose)
+    servo = WeakViewServo(robot, weak={(1, v) for v in range(12)})
+    with pytest.raises(NodeNotReached, match="within 600 control steps") as e:
+        run_mission(tmap, 0, 2, robot, robot, servo)
+    assert (e.value.node, e.value.from_node) == (1, 0)
+    assert servo.steps == 600
+    assert [v for _, v in servo.begun] == [0, 1, 11]
