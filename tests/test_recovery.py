@@ -9,6 +9,7 @@ controller, planner and gateway against the scripted robot and workers of
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import closing
 from pathlib import Path
@@ -291,3 +292,57 @@ def test_the_planner_takes_blocked_edges_and_refuses_bad_ones(system: System) ->
         PlanRequest(start_node=0, target_node=2, blocked_edges=((0, 1, 2),))
     # the planner still answers after the refusals
     assert plan(start_node=2, target_node=0).path_nodes == (2, 1, 0)
+
+
+def test_a_goal_canceled_during_its_recoverys_relocalisation_leaves_the_robot_not_lost(
+        system: System, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Node 1 is walled off and node 0 cannot be re-approached: recovery asks the global
+    relocalisation (`Localizer.run`), and the goal is canceled while it runs (scripted: the
+    relocalisation cancels the goal, then stops as `should_cancel` tells it, with Canceled,
+    as the real turn and approach do). The robot was not found lost — it was stopped: its
+    state is the one it had before (none), and its next goal is driven, not failed `lost`."""
+    from services.controller import localize as localize_module
+    from shared.bus.schemas import CancelRequest
+    from shared.navigation import Canceled
+
+    missions = system.controller.missions
+    seen: list[bool] = []
+    stopped = threading.Event()
+
+    def locate(*args, should_cancel=None, **kwargs):
+        goal = missions.store.active("robot-1")
+        system.ask(keys.CONTROLLER_GOAL_CANCEL, CancelRequest(goal_id=goal.goal_id))
+        seen.append(bool(should_cancel and should_cancel()))
+        stopped.set()
+        raise Canceled("relocalisation canceled")
+
+    monkeypatch.setattr(localize_module, "locate", locate)
+    system.script.unreachable = {0, 1}
+    goal = system.submit(2)
+    system.status.wait(goal.goal_id, "canceled")
+    assert stopped.wait(10.0) and seen == [True]
+    system.script.unreachable = set()
+    after = system.submit(2)  # (runs once the canceled goal's mission has ended)
+    done = system.status.wait(after.goal_id, "succeeded")
+    assert done.path_nodes[-1] == 2
+    assert missions.localizer.states.get("robot-1") is None  # as before: never lost
+
+
+def test_an_abandoned_relocalisation_gives_the_robot_its_state_from_before() -> None:
+    """`Localisations`: a relocalisation asked for (``localizing``), then run (``localizing``
+    again), then stopped, gives back the state from before the first — a robot localised on
+    node 7 is so again; one without a state has none; a finished one keeps its result."""
+    from services.controller.localize import LOCALIZED, LOCALIZING, LOST, Localisations
+
+    states = Localisations()
+    states.set("r", LOCALIZED, node=7, view=2, confidence=0.9)
+    states.set("r", LOCALIZING)
+    states.set("r", LOCALIZING)
+    back = states.abandon("r")
+    assert back is not None and states.get("r") == back
+    assert (back.state, back.node, back.view) == (LOCALIZED, 7, 2)
+    states.set("new", LOCALIZING)
+    assert states.abandon("new") is None and states.get("new") is None
+    states.set("r", LOCALIZING)
+    states.set("r", LOST, error="lost: no evidence")
+    assert states.abandon("r").state == LOST  # nothing under way: the result stands

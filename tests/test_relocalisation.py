@@ -337,3 +337,21 @@ def test_a_trial_is_on_the_node_it_named_when_another_lies_at_the_same_place():
     assert not on_node(tmap, 2, here)
     between = Pose2D(x0 + 0.25, y0, 0.0)  # 0.15 m from node 2, 0.24 m from node 1
     assert on_node(tmap, 2, between) and not on_node(tmap, 1, between)
+
+
+def test_a_canceled_relocalisation_stops_between_the_turns_steps(map0, tmp_path):
+    """`locate` checks `should_cancel` before each capture of the turn: Canceled, no
+    confirmation asked."""
+    from shared.navigation import Canceled
+    from shared.relocalisation import VocabularyParams, locate
+
+    tmap = small_map(map0, 3)
+    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
+                                "fp-cancel", tmp_path,
+                                params=VocabularyParams(n_words=16, sample_lines=2000,
+                                                        iterations=4))
+    sensor, asked = _Sensor(), []
+    with pytest.raises(Canceled):
+        locate(sensor, _Base(0.0, 0.0, 0.0), tmap, index, lambda t, j: asked.append(j),
+               RelocalisationParams(views=8), should_cancel=lambda: sensor.captures >= 3)
+    assert sensor.captures == 3 and asked == []

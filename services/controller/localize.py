@@ -45,7 +45,7 @@ from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import LocalisationStatus, Odometry, RecognitionJob
-from shared.navigation import MissionEvents, NavigationError
+from shared.navigation import Canceled, MissionEvents, NavigationError
 from shared.recognition import RecognitionResult
 from shared.relocalisation import (
     ConfirmJob,
@@ -84,17 +84,39 @@ class RobotLocalisation:
 
 
 class Localisations:
-    """Every robot's latest relocalisation (thread-safe; in memory)."""
+    """Every robot's latest relocalisation (thread-safe; in memory). While one is
+    ``localizing``, the state it had before is kept: a relocalisation stopped half way
+    (:meth:`abandon`) gives it back, so a canceled one leaves the robot as it was, never
+    ``lost``."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._items: dict[str, RobotLocalisation] = {}
+        self._before: dict[str, RobotLocalisation | None] = {}
 
     def set(self, robot_id: str, state: str, **fields) -> RobotLocalisation:
         item = RobotLocalisation(robot_id, state, updated_at_s=time.time(), **fields)
         with self._lock:
+            if state == LOCALIZING:
+                if robot_id not in self._before:  # (asked for, then run: the first counts)
+                    self._before[robot_id] = self._items.get(robot_id)
+            else:
+                self._before.pop(robot_id, None)
             self._items[robot_id] = item
         return item
+
+    def abandon(self, robot_id: str) -> RobotLocalisation | None:
+        """End a relocalisation that was stopped before it found anything: the robot's state
+        is again the one it had before it began (none, when it had none)."""
+        with self._lock:
+            if robot_id not in self._before:
+                return self._items.get(robot_id)
+            before = self._before.pop(robot_id)
+            if before is None:
+                self._items.pop(robot_id, None)
+            else:
+                self._items[robot_id] = before
+            return before
 
     def get(self, robot_id: str) -> RobotLocalisation | None:
         with self._lock:
@@ -163,14 +185,21 @@ class Localizer:
     def run(self, robot_id: str, base: BusBase, sensor: BusSensor,
             should_cancel: Callable[[], bool] | None = None) -> Localisation:
         """Relocalise the robot: turn and capture, shortlist, confirm, approach the node; the
-        anchor becomes that node. A lost robot's anchor is cleared. Raises what the ports and
-        the pool raise (ServiceMissing, NoWorkersError, ...): the state is then ``lost`` too.
-        """
+        anchor becomes that node. Raises what the ports and the pool raise (ServiceMissing,
+        NoWorkersError, ...): the state is then ``lost`` too. Raises Canceled when
+        `should_cancel` says so (the goal whose recovery asked was canceled or paused, the
+        controller stops): the robot's state is then the one it had before, and its anchor
+        is untouched — it was not found lost, its odometry from that anchor still holds."""
         self.states.set(robot_id, LOCALIZING)
         log.info("robot %s: relocalising (turning on the spot, %d views)", robot_id,
                  self.reloc.views)
         try:
             loc = self._run(robot_id, base, sensor, should_cancel)
+        except Canceled:
+            before = self.states.abandon(robot_id)
+            log.info("robot %s: relocalisation stopped; its state is %s again", robot_id,
+                     before.state if before is not None else "none")
+            raise
         except Exception as e:
             self.states.set(robot_id, LOST, error=f"relocalisation failed: {e}")
             raise
@@ -190,7 +219,8 @@ class Localizer:
         index = self.index()
         confirm = PoolConfirmer(self.pool, self.reloc, timeout_s=p.job_timeout_s,
                                 prefix=f"{robot_id}"[:24], counters=self.counters)
-        loc = locate(sensor, base, self.map, index, confirm, self.reloc, nav_params=p.navigation)
+        loc = locate(sensor, base, self.map, index, confirm, self.reloc, nav_params=p.navigation,
+                     should_cancel=should_cancel)
         if loc.lost or loc.node is None:
             return loc
         local = PoolLocalNavigator(self.pool, self.models.model, p.navigator,

@@ -243,9 +243,8 @@ class MissionRunner:
             return
         try:
             self.localize(robot_id)
-        except Canceled:
-            self.localizer.states.set(robot_id, LOST, error="relocalisation stopped: the "
-                                      "controller is stopping")
+        except Canceled:  # the controller stops: the state is the one from before
+            log.info("robot %s: relocalisation stopped: the controller is stopping", robot_id)
         except Exception as e:  # the state says lost, with the error; the loop goes on
             log.warning("robot %s: relocalisation failed: %s", robot_id, e)
 

@@ -40,6 +40,7 @@ from shared.geometry import Pose2D
 from shared.local_navigation import DatabaseCache
 from shared.navigation import (
     Base,
+    Canceled,
     LocalNavigator,
     MissionEvents,
     NavigationParams,
@@ -122,19 +123,27 @@ class TurnViews:
 
 
 def capture_turn(sensor: Sensor, base: Base, params: RelocalisationParams | None = None,
-                 nav_params: NavigationParams | None = None) -> TurnViews:
+                 nav_params: NavigationParams | None = None,
+                 should_cancel: Callable[[], bool] | None = None) -> TurnViews:
     """Turn on the spot by compass through `params.views` even steps from the heading the
-    robot has, capturing a scene after each turn (the first where it stands)."""
+    robot has, capturing a scene after each turn (the first where it stands). Raises
+    Canceled before a step when `should_cancel` says so."""
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
     start = base.compass_rad()
     step = math.tau / params.views
     headings, scenes = [], []
     for k in range(params.views):
+        _check_cancel(should_cancel)
         if k:
             turn_to(base, start + k * step, nav_params)
         headings.append(base.compass_rad())
         scenes.append(np.asarray(sensor.capture(), dtype=np.float64).reshape(-1, 4))
     return TurnViews(np.array(headings), tuple(scenes))
+
+
+def _check_cancel(should_cancel: Callable[[], bool] | None) -> None:
+    if should_cancel is not None and should_cancel():
+        raise Canceled("relocalisation canceled")
 
 
 def shortlist(turn: TurnViews, index: ModelIndex, pgh: PGHParams,
@@ -368,17 +377,19 @@ def step_towards(base: Base, from_xy_m: Sequence[float], to_xy_m: Sequence[float
 def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
            confirm: Confirm, params: RelocalisationParams | None = None, *,
            pgh: PGHParams | None = None, nav_params: NavigationParams | None = None,
-           clock: Callable[[], float] | None = None) -> Localisation:
+           clock: Callable[[], float] | None = None,
+           should_cancel: Callable[[], bool] | None = None) -> Localisation:
     """Steps 1–3 with a second look: turn and capture, then :func:`relocalise`; a robot that
     comes out lost but with a hint — its best candidate's trusted views put it somewhere —
     steps `retry_step_m` towards that candidate's node (a view from nearer a node is a
     clearer one: the lost robots stood ~0.6 m beside one) and tries again, `retries` times.
     The threshold is the same each time: a second look never lowers the bar. Timings add up
-    over the attempts (and count them)."""
+    over the attempts (and count them). Raises Canceled between steps when `should_cancel`
+    says so."""
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
     total: dict[str, float] = {}
     for attempt in range(params.retries + 1):
-        turn = capture_turn(sensor, base, params, nav_params)
+        turn = capture_turn(sensor, base, params, nav_params, should_cancel)
         loc = relocalise(turn, tmap, index, confirm, params, pgh=pgh, nav_params=nav_params,
                          clock=clock)
         for k, v in loc.timings_s.items():
@@ -386,6 +397,7 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
         total["attempts"] = attempt + 1.0
         if not loc.lost or attempt == params.retries or loc.position_m is None:
             break
+        _check_cancel(should_cancel)
         target = tmap.node(loc.candidates[0].node).pose
         moved = step_towards(base, loc.position_m, (target.x_m, target.y_m),
                              params.retry_step_m, nav_params)
