@@ -202,7 +202,9 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     full evaluation's (`stereonav localize-eval`, tests marked slow). With the second look
     (`locate`: a lost robot with a hint steps towards it and looks again) and 3 nodes
     confirmed: 7 correct (one after a second look), 2 lost (no hint: summed margins 0.00 and
-    0.06), the same one wrong; it asked 6 correct before."""
+    0.06), the same one wrong; it asked 6 correct before. With the probe (a lost robot
+    servos onto its best candidate before the second look): 8 correct (two after a second
+    look), 1 lost (0.33 summed after the probe reached its node), the same one wrong."""
     from shared.perturbation import profile
 
     tmap = small_map(map0, 24)
@@ -213,7 +215,7 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
                for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3))]
     outcomes = [(r.start_node, r.outcome, r.node, r.end_nearest) for r in results]
     assert sum(r.outcome == "wrong" for r in results) <= 1, outcomes
-    assert sum(r.outcome == "correct" for r in results) >= 7, outcomes
+    assert sum(r.outcome == "correct" for r in results) >= 8, outcomes
     for r in results:
         if r.outcome == "correct":  # on the node: within a servoing residual of it
             assert r.end_distance_m is not None and r.end_distance_m < 0.15, outcomes
@@ -337,6 +339,97 @@ def test_a_trial_is_on_the_node_it_named_when_another_lies_at_the_same_place():
     assert not on_node(tmap, 2, here)
     between = Pose2D(x0 + 0.25, y0, 0.0)  # 0.15 m from node 2, 0.24 m from node 1
     assert on_node(tmap, 2, between) and not on_node(tmap, 1, between)
+
+
+def test_a_lost_robot_with_a_probe_servos_onto_its_best_candidate_and_looks_again(
+        map0, tmp_path):
+    """`locate` with a probe: the first look leaves the robot lost with a hint (two trusted
+    views of its best candidate, margins 0.45 and 0.5: 0.55 over the trust threshold, under
+    the bar); rather than stepping towards the
+    estimate it probes that candidate on the view with the larger margin — once, between the
+    looks, the base left to the probe — and the second look (strong) names the node. A probe
+    that does not get there still leads to the second look, judged by the same bar; with no
+    retries there is no probe."""
+    from shared.relocalisation import VocabularyParams, locate
+
+    tmap = small_map(map0, 3)
+    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
+                                "fp-probe", tmp_path,
+                                params=VocabularyParams(n_words=16, sample_lines=2000,
+                                                        iterations=4))
+    looks: list[list[ConfirmJob]] = []
+    hinted: list[ConfirmJob] = []
+
+    def confirm(turn, jobs):
+        looks.append(list(jobs))
+        if len(looks) == 1:
+            mine = [j for j in jobs if j.node == jobs[0].node]
+            hinted[:] = mine[:2]
+            return [FakeResult(True, 0.45, 0.95) if j is mine[0] else
+                    FakeResult(True, 0.5, 0.95) if j is mine[1] else
+                    FakeResult(False, 0.0) for j in jobs]
+        return [FakeResult(True, 0.6, 1.0) if j.node == hinted[0].node else
+                FakeResult(False, 0.0) for j in jobs]
+
+    probes: list[tuple[int, int]] = []
+
+    def probe(reached):
+        def run(node, view):
+            probes.append((node, view))
+            return reached
+        return run
+
+    params = RelocalisationParams(views=8)
+    start = tmap.node(1).pose
+    for reached in (True, False):
+        looks.clear()
+        probes.clear()
+        base = _Base(start.x_m + 0.5, start.y_m, 0.3)
+        loc = locate(_Sensor(), base, tmap, index, confirm, params, probe=probe(reached))
+        assert len(looks) == 2 and loc.timings_s["attempts"] == 2
+        assert probes == [(hinted[0].node, hinted[1].view)]  # the larger margin's view
+        assert loc.timings_s["probes_reached"] == float(reached)
+        assert not loc.lost and loc.node is not None
+        # no step of its own: the probe (here, one that stays) moved the robot
+        assert math.hypot(base.x - start.x_m - 0.5, base.y - start.y_m) < 1e-9
+    looks.clear()
+    probes.clear()
+    loc = locate(_Sensor(), _Base(start.x_m, start.y_m, 0.3), tmap, index, confirm,
+                 replace(params, retries=0), probe=probe(True))
+    assert loc.lost and probes == [] and len(looks) == 1
+
+
+class _ScriptedLoops:
+    """A local navigator that drives forward and says `reached` at its `reach_at`-th step."""
+
+    def __init__(self, reach_at: int | None) -> None:
+        self.reach_at, self.steps, self.begun = reach_at, 0, []
+
+    def begin(self, node, view):
+        self.begun.append((node.id, view))
+
+    def step(self, scene_lines_px):
+        from shared.navigation import LocalStep
+
+        self.steps += 1
+        return LocalStep(0.1, 0.0, 0.0, self.steps == self.reach_at)
+
+
+def test_servo_probe_turns_to_the_view_and_gives_up_after_its_steps(map0):
+    """`servo_probe`: the robot turns by compass to the view's direction, servos onto the node
+    on that view, and says whether it got there; loops that never get there stop after
+    `probe_steps` control steps (not the mission's budget), the robot left where they were."""
+    from shared.relocalisation import servo_probe
+
+    node = map0.node(4)
+    params = RelocalisationParams(probe_steps=7)
+    for reach_at, want in ((3, True), (None, False)):
+        base, loops = _Base(0.0, 0.0, 0.0), _ScriptedLoops(reach_at)
+        probe = servo_probe(map0.node, _Sensor(), base, loops, params)
+        assert probe(4, 5) is want
+        assert loops.begun[0] == (4, 5)
+        assert abs(math.remainder(base.theta - node.view_direction_rad(5), math.tau)) < 0.05
+        assert loops.steps == (3 if want else params.probe_steps)
 
 
 def test_a_canceled_relocalisation_stops_between_the_turns_steps(map0, tmp_path):

@@ -143,12 +143,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_localize_eval(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from services.cli.localize_eval import LocalizeEvalConfig, evaluate, write_json
     from shared.relocalisation import RelocalisationParams
 
     params = RelocalisationParams(confirm_views=args.confirm_views, shortlist=args.shortlist,
                                   retries=args.retries,
                                   margin_over_trust=not args.margin_over_floor)
+    if args.probe_steps is not None:
+        params = replace(params, probe_steps=args.probe_steps)
     config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
                                 jobs=args.jobs, map_path=args.map, params=params)
 
@@ -387,6 +391,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="nodes of the shortlist confirmed with the full recognition")
     lo.add_argument("--retries", type=int, default=1,
                     help="looks again after a step towards the hint when lost")
+    lo.add_argument("--probe-steps", type=int, default=None,
+                    help="a lost robot servos onto its best candidate for at most this many "
+                         "control steps before it looks again (0: steps towards it instead; "
+                         "default: RelocalisationParams.probe_steps)")
     lo.add_argument("--margin-over-floor", action="store_true",
                     help="a trusted view adds its margin over the floor, not over the trust "
                          "threshold (DESIGN §8's wording; more answers, some wrong)")

@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import zenoh
@@ -45,7 +46,7 @@ from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import LocalisationStatus, Odometry, RecognitionJob
-from shared.navigation import Canceled, MissionEvents, NavigationError
+from shared.navigation import Canceled, LocalNavigator, MissionEvents, NavigationError
 from shared.recognition import RecognitionResult
 from shared.relocalisation import (
     ConfirmJob,
@@ -56,6 +57,7 @@ from shared.relocalisation import (
     approach,
     load_or_build_index,
     locate,
+    servo_probe,
 )
 from shared.topomap import TopologicalMap
 
@@ -219,16 +221,20 @@ class Localizer:
         index = self.index()
         confirm = PoolConfirmer(self.pool, self.reloc, timeout_s=p.job_timeout_s,
                                 prefix=f"{robot_id}"[:24], counters=self.counters)
+        # (its steps are richer NavigationSteps: the navigation port's protocol, structurally)
+        local = cast(LocalNavigator, PoolLocalNavigator(
+            self.pool, self.models.model, p.navigator, job_timeout_s=p.job_timeout_s,
+            job_prefix=f"{robot_id}"[:24], counters=self.counters))
+        events = MissionEvents(should_cancel=should_cancel)
+        probe = servo_probe(self._node_with_models, sensor, base, local, self.reloc,
+                            p.navigation, events) if self.reloc.probe_steps > 0 else None
         loc = locate(sensor, base, self.map, index, confirm, self.reloc, nav_params=p.navigation,
-                     should_cancel=should_cancel)
+                     should_cancel=should_cancel, probe=probe)
         if loc.lost or loc.node is None:
             return loc
-        local = PoolLocalNavigator(self.pool, self.models.model, p.navigator,
-                                   job_timeout_s=p.job_timeout_s, job_prefix=f"{robot_id}"[:24],
-                                   counters=self.counters)
         try:
             approach(loc, self.models.map_along([loc.node, loc.node]), sensor, base, local,
-                     p.navigation, MissionEvents(should_cancel=should_cancel))
+                     p.navigation, events)
         except NavigationError as e:
             return Localisation(None, None, loc.confidence, True, loc.position_m,
                                 loc.candidates, f"lost: named node {loc.node} but could not "
@@ -237,6 +243,10 @@ class Localizer:
         self.store.set_anchor(robot_id, RobotAnchor(loc.node, loc.view, reading.odometry,
                                                     reading.compass_rad, self.fingerprint))
         return loc
+
+    def _node_with_models(self, node_id: int):
+        """The map's node with its models (the loops' reference), fetched from the planner."""
+        return self.models.map_along([node_id, node_id]).node(node_id)
 
 
 class UnknownFrameWatcher:

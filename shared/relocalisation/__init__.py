@@ -26,6 +26,7 @@ from shared.relocalisation.relocalise import (
     decide,
     locate,
     relocalise,
+    servo_probe,
     shortlist,
 )
 from shared.relocalisation.shortlist import ModelIndex, build_index
@@ -48,5 +49,6 @@ __all__ = [
     "load_or_build_index",
     "locate",
     "relocalise",
+    "servo_probe",
     "shortlist",
 ]

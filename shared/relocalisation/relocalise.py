@@ -45,6 +45,7 @@ from shared.navigation import (
     MissionEvents,
     NavigationParams,
     NodeApproach,
+    NodeNotReached,
     Sensor,
     dead_reckon,
     servo_to,
@@ -105,6 +106,13 @@ class RelocalisationParams:
     #: this far towards that candidate's node and looks again, this many times (`locate`)
     retry_step_m: float = 0.4
     retries: int = 1
+    #: a lost robot given a probe (`locate`) servos onto its best candidate instead, on that
+    #: candidate's best trusted view, for at most this many control steps, and looks again
+    #: from there: the hint's position is a poor guide (world 2, `paper`: the first looks of
+    #: the lost robots put them 0.8–1.6 m from where they stood, and the step towards the
+    #: node took three of five farther from it), where the visual loops home onto the node,
+    #: whose views then match its models as in the exploration
+    probe_steps: int = 80
     #: a trusted view adds its margin over the trust threshold (True) or over the floor
     #: (False: DESIGN §8's wording; more answers, and wrong ones: see `trust_margin`)
     margin_over_trust: bool = True
@@ -194,10 +202,13 @@ class Candidate:
     shortlist_score: float
     margin_sum: float
     trusted_views: tuple[int, ...]
+    #: the trusted view with the largest margin (None without any)
+    best_view: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {"node": self.node, "shortlist_score": round(self.shortlist_score, 4),
-                "margin_sum": round(self.margin_sum, 4), "trusted_views": list(self.trusted_views)}
+                "margin_sum": round(self.margin_sum, 4), "trusted_views": list(self.trusted_views),
+                "best_view": self.best_view}
 
 
 @dataclass(frozen=True)
@@ -269,7 +280,9 @@ def decide(tmap: TopologicalMap, index: ModelIndex, candidates: Sequence[NodeSco
         trusted = [(j, r) for j, r in pairs if margin(r) > 0]
         confirmed.append(Candidate(c.node, c.score,
                                    float(sum(margin(r) for _, r in trusted)),
-                                   tuple(j.view for j, _ in trusted)))
+                                   tuple(j.view for j, _ in trusted),
+                                   max(trusted, key=lambda p: margin(p[1]))[0].view
+                                   if trusted else None))
     confirmed.sort(key=lambda c: (-c.margin_sum, -c.shortlist_score))
     best = confirmed[0] if confirmed else None
     position = None
@@ -374,18 +387,50 @@ def step_towards(base: Base, from_xy_m: Sequence[float], to_xy_m: Sequence[float
     return min(dist, max_m)
 
 
+Probe = Callable[[int, int], bool]
+"""probe(node, view): bring the robot onto `node` by its model `view` with the visual loops
+(:func:`servo_probe`); whether it got there. Raises Canceled."""
+
+
+def servo_probe(node_of: Callable[[int], Node], sensor: Sensor, base: Base,
+                local: LocalNavigator, params: RelocalisationParams | None = None,
+                nav_params: NavigationParams | None = None,
+                events: MissionEvents | None = None) -> Probe:
+    """The :data:`Probe` of a lost robot: turn to the view's direction (the compass reads the
+    map's frame, as in the turn) and servo onto the node (`node_of`: the node with its models)
+    for at most `params.probe_steps` control steps. Where it does not get there it stays
+    where the loops left it; the next look is taken from there."""
+    params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
+    bounded = replace(nav_params, max_steps_per_node=params.probe_steps)
+
+    def probe(node_id: int, view: int) -> bool:
+        node = node_of(node_id)
+        turn_to(base, node.view_direction_rad(view), nav_params)
+        try:
+            servo_to(node, view, sensor, base, local, bounded, events or MissionEvents())
+        except NodeNotReached as e:
+            log.info("probe of node %d (view %d) did not reach it: %s", node_id, view, e)
+            return False
+        return True
+
+    return probe
+
+
 def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
            confirm: Confirm, params: RelocalisationParams | None = None, *,
            pgh: PGHParams | None = None, nav_params: NavigationParams | None = None,
            clock: Callable[[], float] | None = None,
-           should_cancel: Callable[[], bool] | None = None) -> Localisation:
+           should_cancel: Callable[[], bool] | None = None,
+           probe: Probe | None = None) -> Localisation:
     """Steps 1–3 with a second look: turn and capture, then :func:`relocalise`; a robot that
     comes out lost but with a hint — its best candidate's trusted views put it somewhere —
-    steps `retry_step_m` towards that candidate's node (a view from nearer a node is a
-    clearer one: the lost robots stood ~0.6 m beside one) and tries again, `retries` times.
-    The threshold is the same each time: a second look never lowers the bar. Timings add up
-    over the attempts (and count them). Raises Canceled between steps when `should_cancel`
-    says so."""
+    moves and tries again, `retries` times: with a `probe`, it servos onto that candidate on
+    its best trusted view (`RelocalisationParams.probe_steps`); without, it steps
+    `retry_step_m` towards the candidate's node from the estimated position. The threshold
+    is the same each time: a second look never lowers the bar, and the answer is the node
+    the last look's evidence names wherever the robot went. Timings add up over the attempts
+    (and count them, and the probes that reached their node). Raises Canceled between steps
+    when `should_cancel` says so."""
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
     total: dict[str, float] = {}
     for attempt in range(params.retries + 1):
@@ -398,11 +443,19 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
         if not loc.lost or attempt == params.retries or loc.position_m is None:
             break
         _check_cancel(should_cancel)
-        target = tmap.node(loc.candidates[0].node).pose
+        best = loc.candidates[0]
+        if probe is not None and best.best_view is not None:
+            reached = probe(best.node, best.best_view)
+            total["probes_reached"] = total.get("probes_reached", 0.0) + float(reached)
+            log.info("lost (%s): servoed towards node %d on view %d (%s) to look again",
+                     loc.message, best.node, best.best_view,
+                     "reached" if reached else "not reached")
+            continue
+        target = tmap.node(best.node).pose
         moved = step_towards(base, loc.position_m, (target.x_m, target.y_m),
                              params.retry_step_m, nav_params)
         log.info("lost (%s): stepped %.2f m towards node %d to look again", loc.message, moved,
-                 loc.candidates[0].node)
+                 best.node)
     return replace(loc, timings_s=total)
 
 

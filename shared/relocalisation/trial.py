@@ -33,6 +33,7 @@ from shared.relocalisation.relocalise import (
     RelocalisationParams,
     approach,
     locate,
+    servo_probe,
 )
 from shared.relocalisation.shortlist import ModelIndex
 from shared.simulation import SimulatedRobot
@@ -129,8 +130,13 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
     sensor = _TimedCaptures(robot)
+    # a lost robot servos onto its best candidate to look again (`probe_steps` 0: steps)
+    probe = servo_probe(tmap.node, sensor, robot, cast(NavigationPort, LocalNavigator(
+        rng=np.random.default_rng([seed, 13, start_node]), profile=profile)), params,
+        nav_params) if params.probe_steps > 0 else None
     t0 = time.perf_counter()
-    loc = locate(sensor, robot, tmap, index, confirmer, params, nav_params=nav_params)
+    loc = locate(sensor, robot, tmap, index, confirmer, params, nav_params=nav_params,
+                 probe=probe)
     compute_s = time.perf_counter() - t0 - sensor.render_s
     short = [c.node for c in loc.candidates]
     attempts = int(loc.timings_s.get("attempts", 1))
