@@ -248,6 +248,16 @@ def test_in_process_confirmation_equals_the_workers_full_databases(world0, map0)
             want.trusted, want.margin, want.scale, want.score)
 
 
+def three_node_index(map0: TopologicalMap, fingerprint: str, cache_dir):
+    """The first 3 nodes of the default map and a small index of them (16 words)."""
+    from shared.relocalisation import VocabularyParams
+
+    tmap = small_map(map0, 3)
+    return tmap, load_or_build_index(
+        tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m, fingerprint, cache_dir,
+        params=VocabularyParams(n_words=16, sample_lines=2000, iterations=4))
+
+
 class _Base:
     """A holonomic base integrating its commands (period 0.1 s); the compass is its heading."""
 
@@ -278,13 +288,9 @@ def test_a_lost_robot_with_a_hint_steps_towards_it_and_looks_again(map0, tmp_pat
     view (scale 0.9: the robot behind that node) says where it is; it steps
     `retry_step_m` towards the node and turns again, and the second look names the node.
     Without a hint, or with no retries, it stays lost where it is."""
-    from shared.relocalisation import VocabularyParams, locate
+    from shared.relocalisation import locate
 
-    tmap = small_map(map0, 3)
-    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
-                                "fp-locate", tmp_path,
-                                params=VocabularyParams(n_words=16, sample_lines=2000,
-                                                        iterations=4))
+    tmap, index = three_node_index(map0, "fp-locate", tmp_path)
     looks: list[list[ConfirmJob]] = []
 
     def confirm(first_trusted, then_strong):
@@ -350,13 +356,9 @@ def test_a_lost_robot_with_a_probe_servos_onto_its_best_candidate_and_looks_agai
     looks, the base left to the probe — and the second look (strong) names the node. A probe
     that does not get there still leads to the second look, judged by the same bar; with no
     retries there is no probe."""
-    from shared.relocalisation import VocabularyParams, locate
+    from shared.relocalisation import locate
 
-    tmap = small_map(map0, 3)
-    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
-                                "fp-probe", tmp_path,
-                                params=VocabularyParams(n_words=16, sample_lines=2000,
-                                                        iterations=4))
+    tmap, index = three_node_index(map0, "fp-probe", tmp_path)
     looks: list[list[ConfirmJob]] = []
     hinted: list[ConfirmJob] = []
 
@@ -436,13 +438,9 @@ def test_a_canceled_relocalisation_stops_between_the_turns_steps(map0, tmp_path)
     """`locate` checks `should_cancel` before each capture of the turn: Canceled, no
     confirmation asked."""
     from shared.navigation import Canceled
-    from shared.relocalisation import VocabularyParams, locate
+    from shared.relocalisation import locate
 
-    tmap = small_map(map0, 3)
-    index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
-                                "fp-cancel", tmp_path,
-                                params=VocabularyParams(n_words=16, sample_lines=2000,
-                                                        iterations=4))
+    tmap, index = three_node_index(map0, "fp-cancel", tmp_path)
     sensor, asked = _Sensor(), []
     with pytest.raises(Canceled):
         locate(sensor, _Base(0.0, 0.0, 0.0), tmap, index, lambda t, j: asked.append(j),
