@@ -401,13 +401,13 @@ def servo_probe(node_of: Callable[[int], Node], sensor: Sensor, base: Base,
     for at most `params.probe_steps` control steps. Where it does not get there it stays
     where the loops left it; the next look is taken from there."""
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
-    bounded = replace(nav_params, max_steps_per_node=params.probe_steps)
 
     def probe(node_id: int, view: int) -> bool:
         node = node_of(node_id)
         turn_to(base, node.view_direction_rad(view), nav_params)
         try:
-            servo_to(node, view, sensor, base, local, bounded, events or MissionEvents())
+            servo_to(node, view, sensor, base, local, nav_params, events or MissionEvents(),
+                     max_steps=params.probe_steps)
         except NodeNotReached as e:
             log.info("probe of node %d (view %d) did not reach it: %s", node_id, view, e)
             return False
