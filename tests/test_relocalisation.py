@@ -204,7 +204,9 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     confirmed: 7 correct (one after a second look), 2 lost (no hint: summed margins 0.00 and
     0.06), the same one wrong; it asked 6 correct before. With the probe (a lost robot
     servos onto its best candidate before the second look): 8 correct (two after a second
-    look), 1 lost (0.33 summed after the probe reached its node), the same one wrong."""
+    look), 1 lost (0.33 summed after the probe reached its node), the same one wrong. With
+    weak answers probed too (`weak_margin`): that one (0.70 summed, for candidate 17) is
+    probed and then correct (5.26 on node 17): 9 correct, 1 lost, none wrong."""
     from shared.perturbation import profile
 
     tmap = small_map(map0, 24)
@@ -214,8 +216,8 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     results = [run_trial(world0, tmap, index, confirmer, node, start, profile("paper"), seed=k)
                for k, (node, start) in enumerate(draw_starts(world0, tmap, 10, seed=3))]
     outcomes = [(r.start_node, r.outcome, r.node, r.end_nearest) for r in results]
-    assert sum(r.outcome == "wrong" for r in results) <= 1, outcomes
-    assert sum(r.outcome == "correct" for r in results) >= 8, outcomes
+    assert sum(r.outcome == "wrong" for r in results) == 0, outcomes
+    assert sum(r.outcome == "correct" for r in results) >= 9, outcomes
     for r in results:
         if r.outcome == "correct":  # on the node: within a servoing residual of it
             assert r.end_distance_m is not None and r.end_distance_m < 0.15, outcomes
@@ -446,3 +448,43 @@ def test_a_canceled_relocalisation_stops_between_the_turns_steps(map0, tmp_path)
         locate(sensor, _Base(0.0, 0.0, 0.0), tmap, index, lambda t, j: asked.append(j),
                RelocalisationParams(views=8), should_cancel=lambda: sensor.captures >= 3)
     assert sensor.captures == 3 and asked == []
+
+
+def test_a_weak_answer_is_probed_and_the_look_from_the_candidate_decides(map0, tmp_path):
+    """`locate` with a probe: a first look that answers with a summed margin under
+    `weak_margin` (two trusted views of 0.55: 0.7 over the trust threshold, over the bar but
+    weak) does not answer yet: the robot probes the candidate and the second look decides —
+    here it sees nothing, so the robot is lost, not named on the weak evidence. Without a
+    probe, or with `weak_margin` 0, the first look's answer stands."""
+    from shared.relocalisation import locate
+
+    tmap, index = three_node_index(map0, "fp-weak", tmp_path)
+    looks: list[int] = []
+
+    def confirm(turn, jobs):
+        looks.append(len(jobs))
+        if len(looks) > 1:
+            return [FakeResult(False, 0.0) for _ in jobs]
+        mine = [j for j in jobs if j.node == jobs[0].node][:2]
+        return [FakeResult(True, 0.55, 1.0) if j in mine else FakeResult(False, 0.0)
+                for j in jobs]
+
+    probes: list[tuple[int, int]] = []
+
+    def probe(node, view):
+        probes.append((node, view))
+        return True
+
+    params = RelocalisationParams(views=8)
+    assert params.weak_margin > 0.7
+    start = tmap.node(1).pose
+    loc = locate(_Sensor(), _Base(start.x_m, start.y_m, 0.3), tmap, index, confirm, params,
+                 probe=probe)
+    assert len(looks) == 2 and len(probes) == 1 and loc.lost and loc.node is None
+    for kwargs, p in (({}, params), ({"probe": probe}, replace(params, weak_margin=0.0))):
+        looks.clear()
+        probes.clear()
+        loc = locate(_Sensor(), _Base(start.x_m, start.y_m, 0.3), tmap, index, confirm, p,
+                     **kwargs)
+        assert len(looks) == 1 and probes == [] and not loc.lost and loc.node is not None
+        assert loc.candidates[0].margin_sum == pytest.approx(0.7)

@@ -113,6 +113,13 @@ class RelocalisationParams:
     #: node took three of five farther from it), where the visual loops home onto the node,
     #: whose views then match its models as in the exploration
     probe_steps: int = 80
+    #: an answer whose summed margin is below this is probed too (given a probe and a retry
+    #: left), and the look from where the loops leave the robot decides (the same bar). 1.0:
+    #: of the 18 answers under it in 160 starts of worlds 0–3 (`paper`), 2 were wrong (world
+    #: 3: 0.80 and 0.77, the true node third in the shortlist); probed, 17 were correct
+    #: (margins 0.77–6.7 on the second look) and one of the two wrong became lost, the other
+    #: correct (the robot servoed onto the node it named); 0 keeps every answer
+    weak_margin: float = 1.0
     #: a trusted view adds its margin over the trust threshold (True) or over the floor
     #: (False: DESIGN §8's wording; more answers, and wrong ones: see `trust_margin`)
     margin_over_trust: bool = True
@@ -424,7 +431,8 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
            probe: Probe | None = None) -> Localisation:
     """Steps 1–3 with a second look: turn and capture, then :func:`relocalise`; a robot that
     comes out lost but with a hint — its best candidate's trusted views put it somewhere —
-    moves and tries again, `retries` times: with a `probe`, it servos onto that candidate on
+    or, given a probe, with an answer under `weak_margin`, moves and tries again, `retries`
+    times: with a `probe`, it servos onto that candidate on
     its best trusted view (`RelocalisationParams.probe_steps`); without, it steps
     `retry_step_m` towards the candidate's node from the estimated position. The threshold
     is the same each time: a second look never lowers the bar, and the answer is the node
@@ -440,7 +448,9 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
         for k, v in loc.timings_s.items():
             total[k] = total.get(k, 0.0) + v
         total["attempts"] = attempt + 1.0
-        if not loc.lost or attempt == params.retries or loc.position_m is None:
+        weak = (not loc.lost and probe is not None and bool(loc.candidates)
+                and loc.candidates[0].margin_sum < params.weak_margin)
+        if (not loc.lost and not weak) or attempt == params.retries or loc.position_m is None:
             break
         _check_cancel(should_cancel)
         best = loc.candidates[0]
