@@ -360,3 +360,22 @@ def test_a_node_whose_every_view_is_weak_fails_within_its_budget():
     assert (e.value.node, e.value.from_node) == (1, 0)
     assert servo.steps == 600
     assert [v for _, v in servo.begun] == [0, 1, 11]
+
+
+def test_the_fallback_view_is_the_next_usable_one_best_aligned():
+    """Views too poor to servo on (view 1: 10 segments) are never fallen back on; among the
+    usable ones the best aligned with the travel direction comes first."""
+    from shared.navigation import next_reference_view
+
+    tmap = servable_map()
+    poor = np.zeros((10, 2, 3), np.float32)
+    poor[..., 2] = 3.0
+    b = tmap.node(1)
+    models = list(b.models)
+    models[1] = StereoModel(poor, models[1].pan_rad)
+    b = Node(b.id, b.pose, b.true_pose, tuple(models))
+    params = NavigationParams()
+    a = tmap.node(0)
+    assert next_reference_view(a, b, [0], params) == 11
+    assert next_reference_view(a, b, [0, 11], params) in (2, 10)  # 60 deg off, either side
+    assert next_reference_view(a, b, [k for k in range(12) if k != 1], params) is None
