@@ -108,9 +108,10 @@ def test_a_finished_run_is_marked_complete_in_task_order(map0, tmp_path, monkeyp
 
     _scripted_runs(monkeypatch, map0, fail_on_call=None)
     out = tmp_path / "e.json"
-    assert main(["eval", "--world-seed", "0", "--experiments", "3", "--jobs", "2",
-                 "--json", str(out)]) == 0
+    words = ["eval", "--world-seed", "0", "--experiments", "3", "--jobs", "2", "--json", str(out)]
+    assert main(words) == 0
     data = json.loads(out.read_text())
     assert data["complete"] is True and data["experiments_planned"] == 3
+    assert data["command"] == " ".join(["stereonav", *words])  # not pytest's own argv
     assert [(e["start_node"], e["target_node"]) for e in data["experiments"]] == \
         choose_experiments(map0, 3, 0)

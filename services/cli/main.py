@@ -102,7 +102,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                "wall_s": time.perf_counter() - t0, "maps_s": maps_s, "maps_built": built,
                "load_avg_before": list(load_before),
                "load_avg_after": list(os.getloadavg()),
-               "command": " ".join(["stereonav", *sys.argv[1:]]),
+               "command": args.command_line,
                # a long run stopped early keeps what finished: `complete` false until the
                # last, and the longest experiments run first, so a partial file is no sample
                "complete": finished == planned, "experiments_planned": planned}
@@ -167,7 +167,7 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
           f"(p95 {doc['p95_s']:.2f} s) a trial; {doc['wall_s']:.0f} s wall, load "
           f"{doc['load_avg_before'][0]:.1f} -> {doc['load_avg_after'][0]:.1f}")
     if args.json:
-        write_json(args.json, doc, " ".join(["stereonav", *sys.argv[1:]]))
+        write_json(args.json, doc, args.command_line)
         print(f"wrote {args.json}")
     return 0
 
@@ -443,7 +443,11 @@ def main(argv: list[str] | None = None) -> int:
     from services.viz.replay import RecordingError
     from shared.topomap import MapFormatError
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    # what the JSON files say produced them: this call's words (sys.argv is the caller's
+    # when main is called in-process, e.g. from a test)
+    args.command_line = " ".join(["stereonav", *argv])
     try:
         return int(args.func(args) or 0)
     except (MapFormatError, RecordingError, FileExistsError) as e:
