@@ -13,6 +13,7 @@ from services.cli.main import main
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # 100 trials: ~3 min on an idle machine, far more under load
 def test_localize_eval_meets_the_bounds(tmp_path):
     out = tmp_path / "localize.json"
     assert main(["localize-eval", "--world-seed", "0", "--trials", "100", "--profile", "paper",
