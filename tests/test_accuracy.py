@@ -86,9 +86,6 @@ def test_several_worlds_under_paper_and_crowded_meet_the_bounds():
 
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
-@pytest.mark.xfail(strict=True, reason="issue 9, open: under double world 102's first "
-                   "experiment (57 -> 16) stops at node 9, not reached in 600 steps "
-                   "(README, 'The table'); strict, so that it reports when it is fixed")
 def test_several_worlds_under_double_reach_every_target():
     from services.cli.evaluate import EvalConfig, as_results, evaluate_worlds, load_maps
 
