@@ -488,3 +488,26 @@ def test_a_weak_answer_is_probed_and_the_look_from_the_candidate_decides(map0, t
                      **kwargs)
         assert len(looks) == 1 and probes == [] and not loc.lost and loc.node is not None
         assert loc.candidates[0].margin_sum == pytest.approx(0.7)
+
+
+def test_a_trial_whose_approach_fails_is_judged_lost_as_the_controller_answers(
+        world0, map0, monkeypatch):
+    """The controller answers `lost` when it cannot reach the node it named (it never names
+    such a node); the trial judges what the system says, so the same case is lost, not
+    wrong."""
+    from shared.navigation import NodeNotReached
+    from shared.perturbation import profile
+    from shared.relocalisation import trial
+    from shared.relocalisation.relocalise import Localisation
+
+    node, start = draw_starts(world0, map0, 1, seed=3)[0]
+    named = next(n.id for n in map0.nodes if n.id != node)
+    monkeypatch.setattr(trial, "locate", lambda *a, **k: Localisation(named, 0, 0.9, False))
+
+    def unreachable(loc, *a, **k):
+        raise NodeNotReached(f"node {loc.node} not reached within 600 control steps")
+
+    monkeypatch.setattr(trial, "approach", unreachable)
+    r = trial.run_trial(world0, map0, None, None, node, start, profile("paper"), seed=0)
+    assert r.outcome == "lost" and r.node is None, r
+    assert f"named node {named} but could not reach it" in r.message

@@ -8,8 +8,8 @@ map to where it ends (true capture poses) — a robot that servoed onto the node
 it, one that named a node it could not reach stops elsewhere; a map may hold two nodes at one
 place (a path through a junction twice: world 11's nodes 44 and 48 lie 1 cm apart), so the
 named node counts as the nearest when it is within `SAME_PLACE_M` of the nearest's distance;
-**wrong** when it named a node and is not on it (or its approach failed); **lost** when it said
-it did not know.
+**wrong** when it named a node and is not on it; **lost** when it said it did not know, or
+named a node its approach could not reach (the controller then answers `lost` too).
 `start_nearest` says, for comparison, whether the named node was the true nearest to the
 start (ill-posed where nodes lie 0.4 m apart: DESIGN §8).
 """
@@ -155,7 +155,13 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
         try:
             approach(loc, tmap, sensor, robot, local, nav_params)
         except NavigationError as e:
-            message = f"{message}; approach failed: {e}"
+            # the controller answers this robot `lost` (it names no node it could not reach:
+            # services/controller/localize.py), so the trial judges what the system says
+            return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad], "lost",
+                               None, None, loc.confidence, start_nearest, None, None,
+                               compute_s, time.perf_counter() - t1 - (sensor.render_s - rendered),
+                               short, f"lost: named node {loc.node} but could not reach it: "
+                               f"{e} ({message})", attempts, loc.timings_s)
     approach_s = time.perf_counter() - t1 - (sensor.render_s - rendered)
     end = robot.truth()
     end_node, end_m = true_nearest(tmap, end)
