@@ -401,9 +401,13 @@ def approach_node(here: Node, there: Node, view: int, sensor: Sensor, base: Base
                 else (here.pose.x_m, here.pose.y_m))
     spent = 0
     while True:
-        fallback = (None if patience is None or params.approach_standoff_m is None
-                    else next_reference_view(here, there, tried, params))
-        limit = budget - spent if fallback is None else min(patience, budget - spent)
+        # no patience or no standoff to drive to: one view for the whole budget
+        fallback = None
+        limit = budget - spent
+        if patience is not None and params.approach_standoff_m is not None:
+            fallback = next_reference_view(here, there, tried, params)
+            if fallback is not None:
+                limit = min(patience, limit)
         # the odometry starts in the frame the robot faced; its heading is read once, by
         # compass, only if the view is given up (no compass draw on an approach that works)
         odometry = CommandOdometry(base, params.period_s)
