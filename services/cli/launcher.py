@@ -376,10 +376,17 @@ class LocalSystem:
                 session.close()
         raise LaunchError(f"{service} not ready after {timeout_s:.0f} s")
 
+    def _spawned(self) -> list[tuple[Child, subprocess.Popen]]:
+        """The unsupervised children `spawn` started, each with its process."""
+        return [(c, c.proc) for c in self.children if not c.supervised and c.proc is not None]
+
+    def _exited(self) -> list[tuple[Child, subprocess.Popen]]:
+        """`dead_children`, each with the process that exited."""
+        return [(c, proc) for c, proc in self._spawned() if proc.poll() is not None]
+
     def dead_children(self) -> list[Child]:
         """Unsupervised children that exited (a supervised one is restarted, never dead)."""
-        return [c for c in self.children if not c.supervised and c.proc is not None
-                and c.proc.poll() is not None]
+        return [c for c, _ in self._exited()]
 
     def raise_if_dead(self, when: str) -> None:
         """LaunchError naming the first unsupervised child that exited, or the first
@@ -388,10 +395,10 @@ class LocalSystem:
         if looping:
             raise LaunchError(f"{looping[0]} keeps failing {when}:\n"
                               f"{self.tail(self.child(looping[0]))}")
-        dead = self.dead_children()
+        dead = self._exited()
         if dead:
-            c = dead[0]
-            raise LaunchError(f"{c.name} exited with status {c.proc.returncode} {when}:\n"
+            c, proc = dead[0]
+            raise LaunchError(f"{c.name} exited with status {proc.returncode} {when}:\n"
                               f"{self.tail(c)}")
 
     def wait_ready(self, timeout_s: float) -> dict:
@@ -453,11 +460,11 @@ class LocalSystem:
 
     def _stop_unsupervised(self) -> dict[str, int | None]:
         """SIGTERM, then SIGKILL after grace_s, the children `spawn` started."""
-        own = [c for c in self.children if not c.supervised and c.proc is not None]
+        own = self._spawned()
         for last in (False, True):  # the router after the services that talk through it
-            terminate([(c.name, c.proc) for c in own
-                       if c.stop_last == last and c.proc.poll() is None], self.grace_s)
-        return {c.name: c.proc.returncode for c in own}
+            terminate([(c.name, proc) for c, proc in own
+                       if c.stop_last == last and proc.poll() is None], self.grace_s)
+        return {c.name: proc.returncode for c, proc in own}
 
     def __enter__(self) -> LocalSystem:
         try:

@@ -246,15 +246,16 @@ def request(
     """
     payload = encode(message, max_bytes=max_bytes) if message is not None else None
     for reply in session.get(key, payload=payload, timeout=timeout_s):
-        if reply.ok is not None:
-            data = reply.ok.payload.to_bytes()
+        result = reply.result  # a Sample, or the ReplyError of a query answered with reply_err
+        if isinstance(result, zenoh.Sample):
+            data = result.payload.to_bytes()
             try:
                 got = decode(data, expected=(expected, ErrorReply), max_bytes=max_bytes)
             except WireError as e:
                 raise ServiceError("bad_reply", f"{key}: {e}") from None
         else:
             try:
-                got = decode(reply.err.payload.to_bytes(), expected=ErrorReply)
+                got = decode(result.payload.to_bytes(), expected=ErrorReply)
             except WireError as e:
                 raise ServiceError("bad_reply", f"{key}: error reply: {e}") from None
         if isinstance(got, ErrorReply):
