@@ -191,7 +191,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        path, scene = corridor_map(Path(tmp) / "corridor.snmap")
+        path, scene, _scale_range = corridor_map(Path(tmp) / "corridor.snmap")
         out = {"step_hook_us": step_hook_us(path, scene, args.hook_steps),
                **system_arms(path, args.pairs, args.workers, Path(tmp))}
     emit(out, args.json)
