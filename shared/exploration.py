@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -45,11 +46,22 @@ def resample_polyline(points_m: np.ndarray, n: int) -> np.ndarray:
     return np.stack([np.interp(targets, s, p[:, 0]), np.interp(targets, s, p[:, 1])], axis=1)
 
 
-def drive_to(base: HolonomicBase, target_xy_m: np.ndarray, heading_rad: float,
+class DrivenBase(Protocol):
+    """What `drive_to` uses of a base: the HolonomicBase's `params`, `odometry` and
+    `command` (the controller drives a robot over the bus so when it teaches a map)."""
+
+    @property
+    def params(self) -> BaseParams: ...
+
+    @property
+    def odometry(self) -> Pose2D: ...
+
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> object: ...
+
+
+def drive_to(base: DrivenBase, target_xy_m: np.ndarray, heading_rad: float,
              arrive_tol_m: float, max_steps: int = 2000) -> None:
-    """Turn to `heading_rad`, then drive straight to `target_xy_m`, both judged on odometry.
-    `base`: anything with the HolonomicBase's `params`, `odometry` and `command` (the
-    controller drives a robot over the bus so when it teaches a map)."""
+    """Turn to `heading_rad`, then drive straight to `target_xy_m`, both judged on odometry."""
     p = base.params
     for _ in range(max_steps):
         err = math.remainder(heading_rad - base.odometry.theta_rad, math.tau)

@@ -414,7 +414,8 @@ class DatabaseCache:
 
 @dataclass(frozen=True)
 class NavigationStep:
-    """One control step. The first five fields match `shared.navigation.LocalStep`."""
+    """One control step: a `shared.navigation.ControlStep` (its first five fields are
+    `LocalStep`'s) with the signals, estimates and recognition results behind it."""
 
     vx_mps: float
     vy_mps: float

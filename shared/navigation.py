@@ -67,9 +67,27 @@ class Base(Protocol):
     def compass_rad(self) -> float: ...
 
 
+class ControlStep(Protocol):
+    """What the navigation loops read of a local navigator's step: the velocity command and
+    whether the reference is reached. `LocalStep` is the plain one;
+    `shared.local_navigation.NavigationStep` adds the estimates and signals behind it."""
+
+    @property
+    def vx_mps(self) -> float: ...
+
+    @property
+    def vy_mps(self) -> float: ...
+
+    @property
+    def omega_radps(self) -> float: ...
+
+    @property
+    def reached(self) -> bool: ...
+
+
 @dataclass(frozen=True)
 class LocalStep:
-    """What a local navigator decided from one scene."""
+    """What a local navigator decided from one scene (the plain `ControlStep`)."""
 
     vx_mps: float
     vy_mps: float
@@ -83,7 +101,7 @@ class LocalNavigator(Protocol):
         """Take model `view` of `node` as the reference for the next steps."""
         ...
 
-    def step(self, scene_lines_px: np.ndarray) -> LocalStep: ...
+    def step(self, scene_lines_px: np.ndarray) -> ControlStep: ...
 
 
 class NavigationError(RuntimeError):
@@ -160,7 +178,7 @@ class MissionEvents:
 
     on_plan: Callable[[list[int]], None] | None = None
     on_node_start: Callable[[int, int], None] | None = None  # (node, view)
-    on_step: Callable[[int, LocalStep], None] | None = None  # (node, step)
+    on_step: Callable[[int, ControlStep], None] | None = None  # (node, step)
     on_node_reached: Callable[[NodeApproach], None] | None = None
     should_cancel: Callable[[], bool] | None = None
 

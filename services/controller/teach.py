@@ -43,6 +43,7 @@ from shared.exploration import (
     exploration_path,
     resample_polyline,
 )
+from shared.geometry import Pose2D
 from shared.holonomic_base import BaseParams
 from shared.mapbuild import world_digest
 from shared.topomap import StereoModel, TopologicalMap, map_to_bytes
@@ -89,7 +90,7 @@ class _BusExplorer:
         self._base, self.params, self._cancel = base, params, cancel
 
     @property
-    def odometry(self):
+    def odometry(self) -> Pose2D:
         return (self._base.last or self._base.stop()).odometry
 
     def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
