@@ -174,7 +174,8 @@ def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
         stop.set()
         pumper.join()
         bar.close()
-    return raw, time.perf_counter() - t0
+    # every slot is filled: the pool ran every task (a failure raised above)
+    return [r for r in raw if r is not None], time.perf_counter() - t0
 
 
 def as_results(raw: list[dict]) -> list[ExperimentResult]:

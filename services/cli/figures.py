@@ -39,14 +39,16 @@ def draw_map(
     xy = np.array([[n.pose.x_m, n.pose.y_m] for n in tmap.nodes])
     for a, b in tmap.edges:
         ax.plot(*xy[[a, b]].T, color="tab:orange", lw=0.8, zorder=2)
-    ax.scatter(*xy.T, s=14, color="tab:blue", zorder=3, label="nodes (believed pose)")
+    ax.scatter(xy[:, 0], xy[:, 1], s=14, color="tab:blue", zorder=3,
+               label="nodes (believed pose)")
     for n in tmap.nodes[:: max(1, len(tmap.nodes) // 24)]:
         ax.annotate(str(n.id), (n.pose.x_m, n.pose.y_m), fontsize=6, xytext=(2, 2),
                     textcoords="offset points")
     for k, (traj, path) in enumerate(trajectories):
         c = TRAJECTORY_COLOURS[k % len(TRAJECTORY_COLOURS)]
         ax.plot(traj[:, 0], traj[:, 1], color=c, lw=1.2, zorder=4, label=f"experiment {k + 1}")
-        ax.scatter(*xy[path[-1]], s=80, color=c, zorder=5, edgecolors="white")
+        ax.scatter(xy[path[-1], 0], xy[path[-1], 1], s=80, color=c, zorder=5,
+                   edgecolors="white")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -26,6 +26,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import zenoh
@@ -51,6 +52,8 @@ from shared.recognition import RecognitionResult, as_unlocated, best_scoring
 from shared.topomap import Node
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")  #: what split_angles splits: angles (deg) or their indices
 
 #: ErrorReply codes that mean "the service is not there (or not able to serve now)"
 MISSING_CODES = frozenset({ErrorCode.TIMEOUT, ErrorCode.UNAVAILABLE})
@@ -454,12 +457,13 @@ def predicted_best(scores: Sequence[float] | None) -> int:
     return int(np.argmax(scores))
 
 
-def split_angles(angles: Sequence[float], workers: int) -> list[list[float]]:
+def split_angles(angles: Sequence[T], workers: int) -> list[list[T]]:
     """The angles in `min(workers, len(angles))` (at least 1) consecutive groups of sizes as
     equal as possible, the larger first: 3 angles over 2 workers are [[−a, 0], [+a]]."""
     n = max(1, min(workers, len(angles)))
     size, extra = divmod(len(angles), n)
-    out, start = [], 0
+    out: list[list[T]] = []
+    start = 0
     for k in range(n):
         end = start + size + (1 if k < extra else 0)
         out.append(list(angles[start:end]))

@@ -192,7 +192,8 @@ class _TimedBase:
     """A `Base` that notes the wall-clock time of every command it passes on."""
 
     def __init__(self, base: BusBase) -> None:
-        self.base, self.sent_at = base, []
+        self.base = base
+        self.sent_at: list[float] = []  # time.monotonic() of each command
 
     def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
         self.base.command(vx_mps, vy_mps, omega_radps)
@@ -216,7 +217,8 @@ def _warm_up(pool: WorkerPool, tmap, params: NavigationParams, scene: np.ndarray
                   for w in range(workers)], 120.0)
 
 
-def realtime_mission(tmap, map_path: Path, workers: int, period_s: float) -> dict[str, float]:
+def realtime_mission(tmap, map_path: Path, workers: int,
+                     period_s: float) -> dict[str, float | str]:
     """A mission over the corridor (node 0 to its last node) with the realtime clock at
     `period_s`, the next capture asked for while the current one is recognised; the achieved
     command period (median, p95) over the visual steps and over every command."""

@@ -165,9 +165,12 @@ class MissionRunner:
             log.info("goal %s was active when the controller stopped: resuming it", goal_id)
         for robot_id in self.store.robots_with_work():
             self.ensure(robot_id)
-        # a base that starts in an unknown frame and has no anchor here is relocalised
-        self._unknown_frames = UnknownFrameWatcher(self.session, self.request_localize,
-                                                   self._needs_localisation)
+        # a base that starts in an unknown frame and has no anchor here is relocalised (the
+        # watcher drops on_unknown's result but types it Callable[[str], None]:
+        # Callable[[str], object] in localize.py would say so and drop this ignore)
+        self._unknown_frames = UnknownFrameWatcher(
+            self.session, self.request_localize,  # type: ignore[arg-type]
+            self._needs_localisation)
 
     def ensure(self, robot_id: str) -> None:
         """The robot's mission thread, started if it is not running."""
@@ -423,9 +426,9 @@ class MissionRunner:
         except (ServiceMissing, NoWorkersError, JobTimeoutError) as e:
             outcome = (GoalErrorCode.SERVICE_MISSING, str(e))
         except JobFailedError as e:
-            missing = e.code in MISSING_CODES
-            outcome = (GoalErrorCode.SERVICE_MISSING if missing else GoalErrorCode.INTERNAL,
-                       str(e))
+            service_missing = e.code in MISSING_CODES
+            outcome = (GoalErrorCode.SERVICE_MISSING if service_missing
+                       else GoalErrorCode.INTERNAL, str(e))
         except BadReply as e:
             outcome = (GoalErrorCode.INTERNAL, str(e))
         finally:
@@ -464,7 +467,7 @@ class MissionRunner:
                                local, params=self.params.navigation, events=events,
                                start_view=view, path=path)
 
-        def recover(node: int, view: int | None, failed: int) -> int | None:
+        def recover(node: int, view: int | None, failed: int) -> tuple[int, int | None]:
             return self._recover(goal, node, view, failed, base, sensor, local)
 
         try:

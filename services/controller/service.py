@@ -209,11 +209,12 @@ class Controller:
         if teaching is not None:
             raise ServiceError(ErrorCode.CONFLICT, f"robot {req.robot_id!r} is teaching map "
                                f"{teaching.name!r} (job {teaching.job_id})")
-        route = req.waypoints or (req.target_node,)
-        for node in route:
-            if node not in self._node_ids:
+        route: list[int] = []  # its nodes in order, each checked
+        for node in req.waypoints or (req.target_node,):
+            if node is None or node not in self._node_ids:
                 raise ServiceError(ErrorCode.NOT_FOUND, f"unknown node {node}: the map has "
                                    f"nodes 0..{len(self._node_ids) - 1}")
+            route.append(node)
         if not self.robots.known(req.robot_id):
             raise ServiceError(ErrorCode.NOT_FOUND, f"unknown robot {req.robot_id!r}: no base "
                                "service has announced it")
@@ -339,12 +340,12 @@ def open_goal_store(settings: ServiceSettings, params: ControllerParams,
                     reset_state: bool = False) -> GoalStore:
     """The store ``run`` uses; raises StartupError naming the file it cannot use."""
     path = state_file(settings)
-    limits = {"keep_finished": params.keep_finished,
-              "idempotency_ttl_s": params.idempotency_ttl_s}
+    keep, ttl_s = params.keep_finished, params.idempotency_ttl_s
     if path is None:
-        return GoalStore(**limits)
+        return GoalStore(keep_finished=keep, idempotency_ttl_s=ttl_s)
     try:
-        store = open_store(path, reset_corrupt=reset_state, **limits)
+        store = open_store(path, reset_corrupt=reset_state, keep_finished=keep,
+                           idempotency_ttl_s=ttl_s)
     except StateError as e:
         raise StartupError(str(e)) from None
     log.info("goals in %s: %d kept, %d robots with work", path, len(store.goals()),

@@ -94,7 +94,9 @@ class StepReports:
             if scene is None or not isinstance(step, NavigationStep):
                 return
             try:
-                if not pub.matching_status.matching:  # nobody looks: build nothing
+                # nobody looks: build nothing (zenoh's stub types matching_status as bool; it
+                # is a MatchingStatus)
+                if not pub.matching_status.matching:  # type: ignore[attr-defined]
                     return
                 msg = step_report(robot_id, goal_id, count[0], reference[0], reference[1],
                                   scene, step)

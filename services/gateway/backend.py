@@ -293,10 +293,11 @@ class InProcessBackend:
                     idempotency_key: str | None = None, waypoints: tuple[int, ...] = ()) -> Goal:
         if robot_id not in self._robots:
             raise NotFound(f"unknown robot {robot_id!r}")
-        route = waypoints or (target_node,)
-        for node in route:
-            if node not in self._node_ids:
+        route: list[int] = []  # its nodes in order, each checked
+        for node in waypoints or (target_node,):
+            if node is None or node not in self._node_ids:
                 raise NotFound(f"unknown node {node}")
+            route.append(node)
         try:
             return self._store.submit_once(idempotency_key, robot_id, route[-1], waypoints)[0]
         except IdempotencyConflict as e:

@@ -83,8 +83,10 @@ def create_app(backend: GatewayBackend, tokens: ApiTokens,
     app.state.tokens = tokens
     app.state.expected = dict(expected or {})
     app.state.console = Console.start(backend, console or ConsoleSettings())
-    app.add_exception_handler(StarletteHTTPException, _http_error)
-    app.add_exception_handler(RequestValidationError, _invalid_request)
+    # Starlette types a handler's exception as Exception, so one that takes the class it is
+    # registered for fails mypy (starlette#2417; a TypeVar fix is open as #2403)
+    app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
+    app.add_exception_handler(RequestValidationError, _invalid_request)  # type: ignore[arg-type]
     app.add_exception_handler(NotFound, _handler(404))
     app.add_exception_handler(Conflict, _handler(409))
     app.add_exception_handler(BadRequest, _handler(400))

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from services.common import (
     QueryServer,
@@ -43,6 +45,8 @@ from shared.topomap import MapFormatError, Node, TopologicalMap
 from shared.world import generate_world
 
 log = logging.getLogger(__name__)
+
+K = TypeVar("K")  #: what a key names: a node id, or a (node id, view)
 
 MAP_ROBOT_ID = "map"
 """``robot_id`` of the models the planner serves (a map file does not name its explorer)."""
@@ -126,19 +130,20 @@ class Planner:
         for n in (req.start_node, req.target_node):
             self._find(n)
         edges = {tuple(sorted(e)) for e in self.map.edges}
-        for a, b in req.blocked_edges:
+        blocked = [(a, b) for a, b in req.blocked_edges]  # pairs: PlanRequest checked them
+        for a, b in blocked:
             if tuple(sorted((a, b))) not in edges:
                 raise ServiceError(ErrorCode.BAD_REQUEST,
                                    f"blocked edge ({a}, {b}) is not an edge of the map")
         try:
-            path = self.map.plan(req.start_node, req.target_node, req.blocked_edges)
+            path = self.map.plan(req.start_node, req.target_node, blocked)
         except NoPathError as e:
             raise ServiceError(ErrorCode.UNREACHABLE, str(e)) from None
         return Plan(start_node=req.start_node, target_node=req.target_node,
                     path_nodes=tuple(path))
 
 
-def _key_index(parse, key: str) -> object:
+def _key_index(parse: Callable[[str], K], key: str) -> K:
     try:
         return parse(key)
     except keys.InvalidIdError as e:

@@ -85,7 +85,8 @@ class RecognitionHandler:
         self._session = session
         self.rig = rig or StereoRig()
         self.database_params = database_params or DatabaseParams()
-        self._models: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        #: segments by (map id, node, view), least recently used first
+        self._models: OrderedDict[tuple[str, int, int], np.ndarray] = OrderedDict()
         self._max_models = max_models
         self.databases = DatabaseCache(max_databases)
         self.models_fetched = 0

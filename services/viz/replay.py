@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import zenoh
@@ -82,7 +83,7 @@ class Replay:
                 replies[m.topic] = m.data
         for key, data in replies.items():
             self._queryables.append(self.session.declare_queryable(
-                key, lambda q, key=key, data=data: self._answer(q, key, data)))
+                key, partial(self._answer, key=key, data=data)))
         log.info("replay answers %d recorded queries", len(replies))
         return len(replies)
 
@@ -104,8 +105,11 @@ class Replay:
                     t_log0 = m.log_time_ns
                 due = t_wall0 + (m.log_time_ns - t_log0) / 1e9 / self.speed
                 wait = due - time.monotonic()
-                if wait > 0 and (stop_event.wait(wait) if stop_event else time.sleep(wait)):
-                    break
+                if wait > 0:
+                    if stop_event is None:
+                        time.sleep(wait)
+                    elif stop_event.wait(wait):
+                        break
                 if stop_event is not None and stop_event.is_set():
                     break
                 pub = publishers.get(m.topic)

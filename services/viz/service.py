@@ -144,7 +144,7 @@ class Viz:
             self._token.undeclare()
         if self.server is not None:
             self.server.stop()
-        if self.writer is not None:
+        if self.writer is not None and self.recorder is not None:  # (made together)
             self.writer.close()
             log.info("recording closed: %d bus messages", sum(self.recorder.counts.values()))
 
@@ -239,17 +239,16 @@ class Viz:
         return model
 
 
-class _Listener:
-    """The Foxglove server's callbacks (its own threads): queue a resend of static scenes."""
+class _Listener(foxglove.ServerListener):
+    """The Foxglove server's callbacks (its own threads): queue a resend of static scenes.
+    The others are the protocol's no-ops (they serve capabilities the server does not
+    advertise)."""
 
     def __init__(self, enqueue: Callable[[tuple[Any, ...]], None]) -> None:
         self._enqueue = enqueue
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         self._enqueue(("subscribed", channel.topic))
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        return None
 
 
 def run(settings: ServiceSettings, stop_event: threading.Event, viz: VizSettings | None = None,

@@ -122,6 +122,9 @@ class Message:
 
     TYPE: ClassVar[str]
     _converters: ClassVar[dict[str, _Conv] | None]
+    #: set on every subclass, each made a dataclass in __init_subclass__ (so that
+    #: dataclasses.fields takes a message class or message: a type checker cannot see it)
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __init_subclass__(cls, *, tag: str, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -148,7 +151,7 @@ class Message:
             return NotImplemented
         return all(
             _values_equal(getattr(self, f.name), getattr(other, f.name))
-            for f in dataclasses.fields(self)  # type: ignore[arg-type]
+            for f in dataclasses.fields(self)
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -260,7 +263,7 @@ def _expected_tags(expected: Any) -> set[str]:
 
 
 def _body_to_wire(msg: Message) -> dict[str, Any]:
-    return {f.name: _to_wire(getattr(msg, f.name)) for f in dataclasses.fields(msg)}  # type: ignore[arg-type]
+    return {f.name: _to_wire(getattr(msg, f.name)) for f in dataclasses.fields(msg)}
 
 
 def _to_wire(v: Any) -> Any:
@@ -281,7 +284,7 @@ def _to_wire(v: Any) -> Any:
 
 def _body_from_wire(cls: type[_M], body: dict[str, Any]) -> _M:
     kwargs = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+    for f in dataclasses.fields(cls):
         if f.name not in body:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 raise WireError(f"{cls.TYPE}: missing field {f.name!r}")
@@ -326,7 +329,7 @@ def _converters(cls: type[Message]) -> dict[str, _Conv]:
     convs = cls.__dict__.get("_converters")
     if convs is None:
         hints = typing.get_type_hints(cls, include_extras=True)
-        convs = {f.name: _compile(hints[f.name]) for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        convs = {f.name: _compile(hints[f.name]) for f in dataclasses.fields(cls)}
         cls._converters = convs
     return convs
 

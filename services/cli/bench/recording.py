@@ -140,11 +140,11 @@ def system_arms(map_path: Path, pairs: int, workers: int, rec_dir: Path) -> dict
             out["recorder_cpu_ms_per_command_median"] = statistics.median(cpu)
         return out
 
-    out = {"without_record": summary(runs["without"]), "with_record": summary(runs["with"]),
-           "recording_bytes_median": int(statistics.median(sizes)) if sizes else 0}
-    out["ratio_with_vs_without"] = (out["with_record"]["median_ms_per_command"]
-                                    / out["without_record"]["median_ms_per_command"])
-    return out
+    without, with_record = summary(runs["without"]), summary(runs["with"])
+    return {"without_record": without, "with_record": with_record,
+            "recording_bytes_median": int(statistics.median(sizes)) if sizes else 0,
+            "ratio_with_vs_without": (with_record["median_ms_per_command"]
+                                      / without["median_ms_per_command"])}
 
 
 def step_hook_us(map_path: Path, scene: np.ndarray, n: int) -> dict:
@@ -164,17 +164,20 @@ def step_hook_us(map_path: Path, scene: np.ndarray, n: int) -> dict:
             open_session(router.client_settings()) as viewer:
         reports = StepReports(ctl)
         events = reports.wrap(MissionEvents(), ROBOT, "bench", lambda: scene)
-        events.on_node_start(1, 0)
+        on_node_start, on_step = events.on_node_start, events.on_step
+        assert on_node_start is not None and on_step is not None  # wrap sets both
+        on_node_start(1, 0)
         for arm in ("no_subscriber", "subscriber"):
             sub = None
             if arm == "subscriber":
                 sub = viewer.declare_subscriber(keys.controller_step(ROBOT), lambda s: None)
                 pub = reports._publisher(ROBOT)
-                while not pub.matching_status.matching:
+                # zenoh's stub types matching_status as bool; it is a MatchingStatus
+                while not pub.matching_status.matching:  # type: ignore[attr-defined]
                     time.sleep(0.01)
             t0 = time.perf_counter()
             for _ in range(n):
-                events.on_step(1, step)
+                on_step(1, step)
             out[arm] = 1e6 * (time.perf_counter() - t0) / n
             if sub is not None:
                 sub.undeclare()

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Query
 
@@ -38,7 +38,8 @@ def _public(goal: Goal) -> GoalPublic:
 
 
 #: FastAPI answers 400 (not 422) for a body it cannot decode at all, e.g. bytes that are not UTF-8
-UNREADABLE_BODY = {400: {"model": Message, "description": "the body could not be decoded"}}
+UNREADABLE_BODY: dict[int | str, dict[str, Any]] = {
+    400: {"model": Message, "description": "the body could not be decoded"}}
 
 
 @router.post("", status_code=202,
