@@ -3,7 +3,8 @@ configure them, each failing the test with its own report.
 
 They run from the interpreter running the tests (the project's .venv under `make test`), in the
 project root so that pyproject.toml's [tool.ruff] and [tool.mypy] apply. mypy over its files
-takes ~8 s from a cold cache on this project (2 busy cores), a second or two warm.
+(shared/ and services/) takes ~12 s from a cold cache on this project (2 busy cores), under a
+second warm.
 """
 
 from __future__ import annotations
