@@ -346,3 +346,73 @@ def test_an_abandoned_relocalisation_gives_the_robot_its_state_from_before() -> 
     states.set("r", LOCALIZING)
     states.set("r", LOST, error="lost: no evidence")
     assert states.abandon("r").state == LOST  # nothing under way: the result stands
+
+
+def _named(node: int) -> Localisation:
+    """An answer naming `node`, the robot estimated on its pose."""
+    pose = LOOP_MAP.node(node).pose
+    return Localisation(node, 0, 0.9, False, (pose.x_m, pose.y_m), message=f"node {node}")
+
+
+def test_a_relocalisation_whose_node_is_not_reached_looks_again_and_reaches_the_next(
+        system: System, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`Localizer.run`: the first look names node 1, which the loops cannot reach (scripted:
+    its scale reads 0.9 for ever); the robot looks again from where they left it, and the
+    node the second look names (3) is approached and becomes its anchor. With no look after
+    a miss (`looks_after_miss` 0) the same first answer leaves the robot lost, saying
+    why — never localised on a node it could not reach."""
+    from dataclasses import replace
+
+    from services.controller import localize as localize_module
+    from services.controller.localize import LOCALIZED, LOST
+
+    missions = system.controller.missions
+    answers: list[int] = []
+
+    def locate(*args, **kwargs):
+        answers.append(1 if not answers or answers[-1] == 3 else 3)
+        return _named(answers[-1])
+
+    monkeypatch.setattr(localize_module, "locate", locate)
+    system.script.unreachable = {1}
+    loc = missions.localize("robot-1")
+    assert answers == [1, 3] and not loc.lost and loc.node == 3
+    state = missions.localizer.states.get("robot-1")
+    assert state is not None and (state.state, state.node) == (LOCALIZED, 3)
+    anchor = missions.store.anchor("robot-1")
+    assert anchor is not None and anchor.node == 3
+
+    answers.clear()
+    missions.localizer.reloc = replace(missions.localizer.reloc, looks_after_miss=0)
+    loc = missions.localize("robot-1")
+    assert answers == [1] and loc.lost and loc.node is None
+    state = missions.localizer.states.get("robot-1")
+    assert state is not None and state.state == LOST
+    assert state.error is not None and "named node 1 but could not reach it" in state.error
+    anchor = missions.store.anchor("robot-1")
+    assert anchor is not None and anchor.node == 3  # untouched by the lost attempt
+
+
+def test_a_relocalisation_canceled_during_its_approach_leaves_the_robot_as_it_was(
+        system: System, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cancel that comes while the robot servos onto the node it named (the goal whose
+    recovery asked was canceled, the controller stops) is a stop, not a failure to reach
+    the node: Canceled passes through and the robot's state is the one from before (none),
+    not ``lost``, and no second look is taken."""
+    from services.controller import localize as localize_module
+    from shared.navigation import Canceled
+
+    missions = system.controller.missions
+    stop = threading.Event()
+    looks: list[int] = []
+
+    def locate(*args, **kwargs):
+        looks.append(2)
+        stop.set()  # (the cancel arrives once the look has answered)
+        return _named(2)
+
+    monkeypatch.setattr(localize_module, "locate", locate)
+    with pytest.raises(Canceled):
+        missions.localize("robot-1", should_cancel=stop.is_set)
+    assert looks == [2]
+    assert missions.localizer.states.get("robot-1") is None

@@ -492,9 +492,9 @@ def test_a_weak_answer_is_probed_and_the_look_from_the_candidate_decides(map0, t
 
 def test_a_trial_whose_approach_fails_is_judged_lost_as_the_controller_answers(
         world0, map0, monkeypatch):
-    """The controller answers `lost` when it cannot reach the node it named (it never names
-    such a node); the trial judges what the system says, so the same case is lost, not
-    wrong."""
+    """The controller answers `lost` when it cannot reach the node it named, after looking
+    again once from where the approach stopped (it never names such a node); the trial judges
+    what the system says, so the same case is lost, not wrong."""
     from shared.navigation import NodeNotReached
     from shared.perturbation import profile
     from shared.relocalisation import trial
@@ -502,7 +502,13 @@ def test_a_trial_whose_approach_fails_is_judged_lost_as_the_controller_answers(
 
     node, start = draw_starts(world0, map0, 1, seed=3)[0]
     named = next(n.id for n in map0.nodes if n.id != node)
-    monkeypatch.setattr(trial, "locate", lambda *a, **k: Localisation(named, 0, 0.9, False))
+    looks: list[int] = []
+
+    def locate(*args, **kwargs):
+        looks.append(1)
+        return Localisation(named, 0, 0.9, False)
+
+    monkeypatch.setattr(trial, "locate", locate)
 
     def unreachable(loc, *a, **k):
         raise NodeNotReached(f"node {loc.node} not reached within 600 control steps")
@@ -511,3 +517,46 @@ def test_a_trial_whose_approach_fails_is_judged_lost_as_the_controller_answers(
     r = trial.run_trial(world0, map0, None, None, node, start, profile("paper"), seed=0)
     assert r.outcome == "lost" and r.node is None, r
     assert f"named node {named} but could not reach it" in r.message
+    assert looks == [1, 1]  # it looked again from where the missed approach stopped
+
+
+def test_a_named_node_not_reached_is_looked_for_again_once_and_never_named():
+    """`reach_named_node`: a look naming a node the approach misses (NodeNotReached) is
+    followed by a look from where the robot stopped, whose node is approached; a second miss,
+    or a second look that is lost, leaves the robot lost, naming no node. `looks_after_miss`
+    0 answers the first miss lost. A cancel is no miss: Canceled passes, no look after it."""
+    from shared.navigation import Canceled, NodeNotReached
+    from shared.relocalisation import reach_named_node
+    from shared.relocalisation.relocalise import Localisation
+
+    def run(answers, misses, params=None):
+        looks, approached = [], []
+
+        def look():
+            looks.append(answers[len(looks)])
+            node = looks[-1]
+            return Localisation(None, None, 0.1, True, message="lost: weak") if node is None \
+                else Localisation(node, 0, 0.9, False, (0.0, 0.0), message=f"node {node}")
+
+        def approach_to(loc):
+            approached.append(loc.node)
+            if loc.node in misses:
+                raise misses[loc.node](f"node {loc.node} not reached within 600 control steps")
+
+        return reach_named_node(look, approach_to, params or RelocalisationParams()), looks, \
+            approached
+
+    loc, looks, approached = run([4, 7], {4: NodeNotReached})
+    assert (loc.node, loc.lost, looks, approached) == (7, False, [4, 7], [4, 7])
+    loc, looks, approached = run([4, 7], {4: NodeNotReached, 7: NodeNotReached})
+    assert loc.lost and loc.node is None and loc.view is None and approached == [4, 7]
+    assert "named node 7 but could not reach it" in loc.message
+    loc, looks, approached = run([4, None], {4: NodeNotReached})
+    assert loc.lost and loc.message == "lost: weak" and approached == [4]
+    loc, looks, approached = run([4, 7], {4: NodeNotReached},
+                                 replace(RelocalisationParams(), looks_after_miss=0))
+    assert loc.lost and looks == [4] and "named node 4 but could not reach it" in loc.message
+    loc, looks, approached = run([None], {})
+    assert loc.lost and approached == []
+    with pytest.raises(Canceled):
+        run([4, 7], {4: Canceled})

@@ -46,7 +46,7 @@ from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import LocalisationStatus, Odometry, RecognitionJob
-from shared.navigation import Canceled, LocalNavigator, MissionEvents, NavigationError
+from shared.navigation import Canceled, LocalNavigator, MissionEvents
 from shared.recognition import RecognitionResult
 from shared.relocalisation import (
     ConfirmJob,
@@ -57,6 +57,7 @@ from shared.relocalisation import (
     approach,
     load_or_build_index,
     locate,
+    reach_named_node,
     servo_probe,
 )
 from shared.topomap import TopologicalMap
@@ -228,17 +229,14 @@ class Localizer:
         events = MissionEvents(should_cancel=should_cancel)
         probe = servo_probe(self._node_with_models, sensor, base, local, self.reloc,
                             p.navigation, events) if self.reloc.probe_steps > 0 else None
-        loc = locate(sensor, base, self.map, index, confirm, self.reloc, nav_params=p.navigation,
-                     should_cancel=should_cancel, probe=probe)
+        loc = reach_named_node(
+            lambda: locate(sensor, base, self.map, index, confirm, self.reloc,
+                           nav_params=p.navigation, should_cancel=should_cancel, probe=probe),
+            lambda named: approach(named, self.models.map_along([named.node, named.node]),
+                                   sensor, base, local, p.navigation, events),
+            self.reloc)
         if loc.lost or loc.node is None:
             return loc
-        try:
-            approach(loc, self.models.map_along([loc.node, loc.node]), sensor, base, local,
-                     p.navigation, events)
-        except NavigationError as e:
-            return Localisation(None, None, loc.confidence, True, loc.position_m,
-                                loc.candidates, f"lost: named node {loc.node} but could not "
-                                f"reach it: {e}", loc.timings_s)
         reading = base.stop()
         self.store.set_anchor(robot_id, RobotAnchor(loc.node, loc.view, reading.odometry,
                                                     reading.compass_rad, self.fingerprint))

@@ -6,12 +6,14 @@ module                what
 ``vocabulary``        the map's bag of PGH words: k-means over its model lines; cache files
 ``shortlist``         tf-idf ranking of every model, nodes by voting over the turn's views
 ``relocalise``        turn and capture, shortlist, confirm with the full recognition, the
-                      answer (or lost: step towards the hint and look again) and the
-                      approach onto the node
+                      answer (or lost: probe or step towards the hint and look again)
+``approach``          onto the node named (a node not reached: look again from there),
+                      and the probe of a lost robot
 ``index``             the index of a map built once and cached under its fingerprint
 ====================  ====================================================================
 """
 
+from shared.relocalisation.approach import approach, reach_named_node, servo_probe
 from shared.relocalisation.index import load_or_build_index
 from shared.relocalisation.relocalise import (
     Candidate,
@@ -20,13 +22,11 @@ from shared.relocalisation.relocalise import (
     Localisation,
     RelocalisationParams,
     TurnViews,
-    approach,
     capture_turn,
     confirm_jobs,
     decide,
     locate,
     relocalise,
-    servo_probe,
     shortlist,
 )
 from shared.relocalisation.shortlist import ModelIndex, build_index
@@ -48,6 +48,7 @@ __all__ = [
     "decide",
     "load_or_build_index",
     "locate",
+    "reach_named_node",
     "relocalise",
     "servo_probe",
     "shortlist",

@@ -17,9 +17,11 @@
    A position more than `max_offset_m` from its candidate is no answer either. A robot lost
    with a hint (a position) steps `retry_step_m` towards its best candidate and looks again,
    `retries` times (:func:`locate`: steps 1–3 with the second look).
-4. **Approach** (:func:`approach`): turn to the chosen view of the answer, drive open loop to
-   the approach standoff from the estimated position, and servo onto the node with the
-   visual loops (:func:`shared.navigation.servo_to`).
+4. **Approach** (:mod:`shared.relocalisation.approach`): turn to the chosen view of the
+   answer, drive open loop to the approach standoff from the estimated position, and servo
+   onto the node with the visual loops; a named node not reached is looked for again from
+   where the loops left the robot (`looks_after_miss`), and a robot that reaches no node it
+   named is lost.
 
 Pure but for the ports: the confirmation runs through a callable (in process:
 :class:`InProcessConfirmer`; the controller sends the jobs to its worker pool).
@@ -36,19 +38,12 @@ from typing import Any
 import numpy as np
 
 from shared.camera import StereoRig
-from shared.geometry import Pose2D
 from shared.local_navigation import DatabaseCache
 from shared.navigation import (
     Base,
     Canceled,
-    LocalNavigator,
-    MissionEvents,
     NavigationParams,
-    NodeApproach,
-    NodeNotReached,
     Sensor,
-    dead_reckon,
-    servo_to,
     turn_to,
 )
 from shared.recognition import (
@@ -120,6 +115,11 @@ class RelocalisationParams:
     #: (margins 0.77–6.7 on the second look) and one of the two wrong became lost, the other
     #: correct (the robot servoed onto the node it named); 0 keeps every answer
     weak_margin: float = 1.0
+    #: a named node the approach does not reach: look again from where the loops left the
+    #: robot and approach that look's node, this many times; then lost (see
+    #: `approach.reach_named_node`). World 5 (`paper`, 40 starts): 2 approaches missed,
+    #: both reached the second look's node. 0: the first miss is lost
+    looks_after_miss: int = 1
     #: a trusted view adds its margin over the trust threshold (True) or over the floor
     #: (False: DESIGN §8's wording; more answers, and wrong ones: see `trust_margin`)
     margin_over_trust: bool = True
@@ -399,30 +399,6 @@ Probe = Callable[[int, int], bool]
 (:func:`servo_probe`); whether it got there. Raises Canceled."""
 
 
-def servo_probe(node_of: Callable[[int], Node], sensor: Sensor, base: Base,
-                local: LocalNavigator, params: RelocalisationParams | None = None,
-                nav_params: NavigationParams | None = None,
-                events: MissionEvents | None = None) -> Probe:
-    """The :data:`Probe` of a lost robot: turn to the view's direction (the compass reads the
-    map's frame, as in the turn) and servo onto the node (`node_of`: the node with its models)
-    for at most `params.probe_steps` control steps. Where it does not get there it stays
-    where the loops left it; the next look is taken from there."""
-    params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
-
-    def probe(node_id: int, view: int) -> bool:
-        node = node_of(node_id)
-        turn_to(base, node.view_direction_rad(view), nav_params)
-        try:
-            servo_to(node, view, sensor, base, local, nav_params, events or MissionEvents(),
-                     max_steps=params.probe_steps)
-        except NodeNotReached as e:
-            log.info("probe of node %d (view %d) did not reach it: %s", node_id, view, e)
-            return False
-        return True
-
-    return probe
-
-
 def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
            confirm: Confirm, params: RelocalisationParams | None = None, *,
            pgh: PGHParams | None = None, nav_params: NavigationParams | None = None,
@@ -505,20 +481,3 @@ class InProcessConfirmer:
             out.append(run_job(prepared[j.scene], self.database(j.node, j.view),
                                self.recognition, scale_range=self.params.scale_range))
         return out
-
-
-def approach(loc: Localisation, tmap: TopologicalMap, sensor: Sensor, base: Base,
-             local: LocalNavigator, nav_params: NavigationParams | None = None,
-             events: MissionEvents | None = None) -> NodeApproach:
-    """Step 4: onto the node `loc` named, with the visual loops. `tmap`'s node must carry its
-    models (the navigator's reference). Raises NodeNotReached / Canceled like a mission."""
-    if loc.lost or loc.node is None or loc.view is None or loc.position_m is None:
-        raise ValueError("a lost robot has no node to approach")
-    nav_params = nav_params or NavigationParams()
-    there = tmap.node(loc.node)
-    turn_to(base, there.view_direction_rad(loc.view), nav_params)
-    here = Node(-1, Pose2D(loc.position_m[0], loc.position_m[1], 0.0),
-                Pose2D(loc.position_m[0], loc.position_m[1], 0.0), ())
-    dead_reckon(base, here, there, loc.view, nav_params)
-    steps = servo_to(there, loc.view, sensor, base, local, nav_params, events or MissionEvents())
-    return NodeApproach(there.id, loc.view, steps)

@@ -9,7 +9,9 @@ it, one that named a node it could not reach stops elsewhere; a map may hold two
 place (a path through a junction twice: world 11's nodes 44 and 48 lie 1 cm apart), so the
 named node counts as the nearest when it is within `SAME_PLACE_M` of the nearest's distance;
 **wrong** when it named a node and is not on it; **lost** when it said it did not know, or
-named a node its approach could not reach (the controller then answers `lost` too).
+reached no node it named: a missed approach is followed by a look from where it stopped, as
+in the controller (``approach.reach_named_node``), and the controller answers `lost` too.
+`compute_s` counts every look, `approach_s` every approach.
 `start_nearest` says, for comparison, whether the named node was the true nearest to the
 start (ill-posed where nodes lie 0.4 m apart: DESIGN §8).
 """
@@ -18,22 +20,23 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import cast
+from typing import TypeVar, cast
 
 import numpy as np
 
 from shared.geometry import Pose2D
 from shared.local_navigation import LocalNavigator
 from shared.navigation import LocalNavigator as NavigationPort
-from shared.navigation import NavigationError, NavigationParams
+from shared.navigation import NavigationParams
 from shared.perturbation import PerturbationProfile
+from shared.relocalisation.approach import approach, reach_named_node, servo_probe
 from shared.relocalisation.relocalise import (
     InProcessConfirmer,
+    Localisation,
     RelocalisationParams,
-    approach,
     locate,
-    servo_probe,
 )
 from shared.relocalisation.shortlist import ModelIndex
 from shared.simulation import SimulatedRobot
@@ -42,6 +45,8 @@ from shared.world import World
 
 #: a start keeps this far from anything blocked (the robot's footprint) [m]
 START_CLEARANCE_M = 0.3
+T = TypeVar("T")
+
 #: nodes this much nearer than the named one to where the robot stopped are the same place
 SAME_PLACE_M = 0.05
 
@@ -134,42 +139,47 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     probe = servo_probe(tmap.node, sensor, robot, cast(NavigationPort, LocalNavigator(
         rng=np.random.default_rng([seed, 13, start_node]), profile=profile)), params,
         nav_params) if params.probe_steps > 0 else None
-    t0 = time.perf_counter()
-    loc = locate(sensor, robot, tmap, index, confirmer, params, nav_params=nav_params,
-                 probe=probe)
-    compute_s = time.perf_counter() - t0 - sensor.render_s
-    short = [c.node for c in loc.candidates]
-    attempts = int(loc.timings_s.get("attempts", 1))
-    if loc.lost or loc.node is None:
-        return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad], "lost", None,
-                           None, loc.confidence, False, None, None, compute_s, 0.0, short,
-                           loc.message, attempts, loc.timings_s)
-    start_nearest = true_nearest(tmap, start)[0] == loc.node
-    rendered = sensor.render_s
-    t1 = time.perf_counter()
-    message = loc.message
-    if approach_node:
-        # (its steps are richer LocalSteps: the navigation port's protocol, structurally)
-        local = cast(NavigationPort, LocalNavigator(
-            rng=np.random.default_rng([seed, 12, start_node]), profile=profile))
+    # (its steps are richer LocalSteps: the navigation port's protocol, structurally)
+    local = cast(NavigationPort, LocalNavigator(
+        rng=np.random.default_rng([seed, 12, start_node]), profile=profile))
+    spent = {"compute_s": 0.0, "approach_s": 0.0}
+    timings: dict[str, float] = {}
+
+    def timed(key: str, work: Callable[[], T]) -> T:
+        """`work`'s wall time less the renders in it, added to `spent[key]`."""
+        t0, rendered = time.perf_counter(), sensor.render_s
         try:
-            approach(loc, tmap, sensor, robot, local, nav_params)
-        except NavigationError as e:
-            # the controller answers this robot `lost` (it names no node it could not reach:
-            # services/controller/localize.py), so the trial judges what the system says
-            return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad], "lost",
-                               None, None, loc.confidence, start_nearest, None, None,
-                               compute_s, time.perf_counter() - t1 - (sensor.render_s - rendered),
-                               short, f"lost: named node {loc.node} but could not reach it: "
-                               f"{e} ({message})", attempts, loc.timings_s)
-    approach_s = time.perf_counter() - t1 - (sensor.render_s - rendered)
+            return work()
+        finally:
+            spent[key] += time.perf_counter() - t0 - (sensor.render_s - rendered)
+
+    def look() -> Localisation:
+        loc = timed("compute_s", lambda: locate(sensor, robot, tmap, index, confirmer, params,
+                                                nav_params=nav_params, probe=probe))
+        for k, v in loc.timings_s.items():
+            timings[k] = timings.get(k, 0.0) + v
+        return loc
+
+    def approach_to(loc: Localisation) -> None:
+        timed("approach_s", lambda: approach(loc, tmap, sensor, robot, local, nav_params))
+
+    # the controller answers `lost` for a node it could not reach, and looks again from
+    # there first (`reach_named_node`), so the trial judges what the system says
+    loc = reach_named_node(look, approach_to, params) if approach_node else look()
+    short = [c.node for c in loc.candidates]
+    attempts = int(timings.get("attempts", 1))
+    begun = [start.x_m, start.y_m, start.theta_rad]
+    if loc.lost or loc.node is None:
+        return TrialResult(start_node, begun, "lost", None, None, loc.confidence, False, None,
+                           None, spent["compute_s"], spent["approach_s"], short, loc.message,
+                           attempts, timings)
+    start_nearest = true_nearest(tmap, start)[0] == loc.node
     end = robot.truth()
     end_node, end_m = true_nearest(tmap, end)
     ok = on_node(tmap, loc.node, end) if approach_node else start_nearest
-    return TrialResult(start_node, [start.x_m, start.y_m, start.theta_rad],
-                       "correct" if ok else "wrong", loc.node, loc.view, loc.confidence,
-                       start_nearest, end_node, end_m, compute_s, approach_s, short, message,
-                       attempts, loc.timings_s)
+    return TrialResult(start_node, begun, "correct" if ok else "wrong", loc.node, loc.view,
+                       loc.confidence, start_nearest, end_node, end_m, spent["compute_s"],
+                       spent["approach_s"], short, loc.message, attempts, timings)
 
 
 def summary(results: list[TrialResult]) -> dict:
