@@ -403,6 +403,46 @@ def test_a_lost_robot_with_a_probe_servos_onto_its_best_candidate_and_looks_agai
     assert loc.lost and probes == [] and len(looks) == 1
 
 
+def test_a_candidate_put_beyond_the_offset_guard_is_probed_and_the_second_look_decides(
+        map0, tmp_path):
+    """`locate` with a probe: the first look's best candidate has strong trusted views, but
+    they put the robot beyond `max_offset_m` from it — no answer, and no position to step
+    from. The candidate is still a place to look from: the robot probes it on its best
+    trusted view, and the second look (within the guard) names the node. Without a probe,
+    or with `probe_far` off, such a robot is lost after one look."""
+    from shared.relocalisation import locate
+
+    tmap, index = three_node_index(map0, "fp-far", tmp_path)
+    looks: list[int] = []
+
+    def confirm(turn, jobs):
+        looks.append(len(jobs))
+        mine = [j for j in jobs if j.node == jobs[0].node][:2]
+        scale = 0.8 if len(looks) == 1 else 1.0  # (0.8: the robot 0.25 · depth behind it)
+        return [FakeResult(True, 0.9, scale) if j in mine else FakeResult(False, 0.0)
+                for j in jobs]
+
+    probes: list[tuple[int, int]] = []
+
+    def probe(node, view):
+        probes.append((node, view))
+        return True
+
+    params = RelocalisationParams(views=8, max_offset_m=0.1)
+    start = tmap.node(1).pose
+    loc = locate(_Sensor(), _Base(start.x_m, start.y_m, 0.3), tmap, index, confirm, params,
+                 probe=probe)
+    assert len(looks) == 2 and len(probes) == 1
+    assert not loc.lost and loc.node is not None and loc.candidates[0].node == probes[0][0]
+    for kwargs, p in (({}, params), ({"probe": probe}, replace(params, probe_far=False))):
+        looks.clear()
+        probes.clear()
+        loc = locate(_Sensor(), _Base(start.x_m, start.y_m, 0.3), tmap, index, confirm, p,
+                     **kwargs)
+        assert len(looks) == 1 and probes == [] and loc.lost and loc.position_m is None
+        assert "beyond 0.1 m: not credible" in loc.message
+
+
 class _ScriptedLoops:
     """A local navigator that drives forward and says `reached` at its `reach_at`-th step."""
 

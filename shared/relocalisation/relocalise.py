@@ -16,7 +16,8 @@
    never a guessed node.
    A position more than `max_offset_m` from its candidate is no answer either. A robot lost
    with a hint (a position) steps `retry_step_m` towards its best candidate and looks again,
-   `retries` times (:func:`locate`: steps 1–3 with the second look).
+   `retries` times (:func:`locate`: steps 1–3 with the second look); given a probe, it servos
+   onto that candidate instead, which a candidate put beyond `max_offset_m` is worth too.
 4. **Approach** (:mod:`shared.relocalisation.approach`): turn to the chosen view of the
    answer, drive open loop to the approach standoff from the estimated position, and servo
    onto the node with the visual loops; a named node not reached is looked for again from
@@ -115,6 +116,11 @@ class RelocalisationParams:
     #: (margins 0.77–6.7 on the second look) and one of the two wrong became lost, the other
     #: correct (the robot servoed onto the node it named); 0 keeps every answer
     weak_margin: float = 1.0
+    #: a candidate whose views put the robot beyond `max_offset_m` is probed too (given a
+    #: probe and a retry left), as a lost robot's best candidate is: the second look decides.
+    #: Worlds 8 and 9 (`paper`, 40 starts each): one such start each, lost after one look;
+    #: probed, both correct. False: lost after the first look
+    probe_far: bool = True
     #: a named node the approach does not reach: look again from where the loops left the
     #: robot and approach that look's node, this many times; then lost (see
     #: `approach.reach_named_node`). World 5 (`paper`, 40 starts): 2 approaches missed,
@@ -406,9 +412,10 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
            should_cancel: Callable[[], bool] | None = None,
            probe: Probe | None = None) -> Localisation:
     """Steps 1–3 with a second look: turn and capture, then :func:`relocalise`; a robot that
-    comes out lost but with a hint — its best candidate's trusted views put it somewhere —
-    or, given a probe, with an answer under `weak_margin`, moves and tries again, `retries`
-    times: with a `probe`, it servos onto that candidate on
+    comes out lost but with a hint — its best candidate's trusted views put it somewhere, or
+    (given a probe, `probe_far`) beyond `max_offset_m` — or, given a probe, with an answer
+    under `weak_margin`, moves and tries again, `retries` times: with a `probe`, it servos
+    onto that candidate on
     its best trusted view (`RelocalisationParams.probe_steps`); without, it steps
     `retry_step_m` towards the candidate's node from the estimated position. The threshold
     is the same each time: a second look never lowers the bar, and the answer is the node
@@ -426,10 +433,16 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
         total["attempts"] = attempt + 1.0
         weak = (not loc.lost and probe is not None and bool(loc.candidates)
                 and loc.candidates[0].margin_sum < params.weak_margin)
-        if (not loc.lost and not weak) or attempt == params.retries or loc.position_m is None:
+        best = loc.candidates[0] if loc.candidates else None
+        # a hint: a position to step from, or (given a probe) a trusted view to servo on —
+        # which a candidate whose views put the robot beyond `max_offset_m` still has
+        probe_far = params.probe_far and probe is not None and best is not None and \
+            best.best_view is not None
+        if (not loc.lost and not weak) or attempt == params.retries or (
+                loc.position_m is None and not probe_far):
             break
         _check_cancel(should_cancel)
-        best = loc.candidates[0]
+        assert best is not None  # (a hint comes from the best candidate)
         if probe is not None and best.best_view is not None:
             reached = probe(best.node, best.best_view)
             total["probes_reached"] = total.get("probes_reached", 0.0) + float(reached)
@@ -437,6 +450,7 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
                      loc.message, best.node, best.best_view,
                      "reached" if reached else "not reached")
             continue
+        assert loc.position_m is not None  # (without a probe, only a position is a hint)
         target = tmap.node(best.node).pose
         moved = step_towards(base, loc.position_m, (target.x_m, target.y_m),
                              params.retry_step_m, nav_params)
