@@ -600,3 +600,26 @@ def test_a_named_node_not_reached_is_looked_for_again_once_and_never_named():
     assert loc.lost and approached == []
     with pytest.raises(Canceled):
         run([4, 7], {4: Canceled})
+
+
+def test_localize_eval_passes_its_options_to_the_relocalisation(monkeypatch, tmp_path):
+    """`stereonav localize-eval`'s options reach `RelocalisationParams` (the README's runs of
+    the method before a rule use them); the defaults are the params' own."""
+    from services.cli import localize_eval
+    from services.cli.main import main
+
+    seen = []
+
+    def evaluate(config, progress=None):
+        seen.append(config.params)
+        return {"trials": 0, "correct_rate": 0.0, "lost_rate": 0.0, "wrong_rate": 0.0,
+                "median_s": 0.0, "p95_s": 0.0, "wall_s": 0.0, "load_avg_before": [0.0] * 3,
+                "load_avg_after": [0.0] * 3}
+
+    monkeypatch.setattr(localize_eval, "evaluate", evaluate)
+    assert main(["localize-eval", "--trials", "1"]) == 0
+    assert main(["localize-eval", "--trials", "1", "--looks-after-miss", "0", "--no-probe-far",
+                 "--probe-steps", "0", "--retries", "2"]) == 0
+    assert seen[0] == RelocalisationParams()
+    assert seen[1] == replace(RelocalisationParams(), looks_after_miss=0, probe_far=False,
+                              probe_steps=0, retries=2)

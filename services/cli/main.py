@@ -153,6 +153,10 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
                                   margin_over_trust=not args.margin_over_floor)
     if args.probe_steps is not None:
         params = replace(params, probe_steps=args.probe_steps)
+    if args.looks_after_miss is not None:
+        params = replace(params, looks_after_miss=args.looks_after_miss)
+    if args.no_probe_far:
+        params = replace(params, probe_far=False)
     config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
                                 jobs=args.jobs, map_path=args.map, params=params)
 
@@ -395,6 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a lost robot servos onto its best candidate for at most this many "
                          "control steps before it looks again (0: steps towards it instead; "
                          "default: RelocalisationParams.probe_steps)")
+    lo.add_argument("--looks-after-miss", type=int, default=None,
+                    help="a named node the approach does not reach: look again from there "
+                         "this many times before the robot is lost (default: "
+                         "RelocalisationParams.looks_after_miss)")
+    lo.add_argument("--no-probe-far", action="store_true",
+                    help="a candidate whose views put the robot beyond the 2 m guard is not "
+                         "probed: the robot is lost after that look")
     lo.add_argument("--margin-over-floor", action="store_true",
                     help="a trusted view adds its margin over the floor, not over the trust "
                          "threshold (DESIGN §8's wording; more answers, some wrong)")
