@@ -27,7 +27,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
 
 import numpy as np
 import zenoh
@@ -46,7 +45,7 @@ from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import LocalisationStatus, Odometry, RecognitionJob
-from shared.navigation import Canceled, LocalNavigator, MissionEvents
+from shared.navigation import Canceled, MissionEvents
 from shared.recognition import RecognitionResult
 from shared.relocalisation import (
     ConfirmJob,
@@ -222,19 +221,23 @@ class Localizer:
         index = self.index()
         confirm = PoolConfirmer(self.pool, self.reloc, timeout_s=p.job_timeout_s,
                                 prefix=f"{robot_id}"[:24], counters=self.counters)
-        # (its steps are richer NavigationSteps: the navigation port's protocol, structurally)
-        local = cast(LocalNavigator, PoolLocalNavigator(
+        local = PoolLocalNavigator(
             self.pool, self.models.model, p.navigator, job_timeout_s=p.job_timeout_s,
-            job_prefix=f"{robot_id}"[:24], counters=self.counters))
+            job_prefix=f"{robot_id}"[:24], counters=self.counters)
         events = MissionEvents(should_cancel=should_cancel)
         probe = servo_probe(self._node_with_models, sensor, base, local, self.reloc,
                             p.navigation, events) if self.reloc.probe_steps > 0 else None
+
+        def approach_named(named: Localisation) -> None:
+            if named.node is None:
+                raise ValueError("a lost robot has no node to approach")
+            approach(named, self.models.map_along([named.node, named.node]), sensor, base,
+                     local, p.navigation, events)
+
         loc = reach_named_node(
             lambda: locate(sensor, base, self.map, index, confirm, self.reloc,
                            nav_params=p.navigation, should_cancel=should_cancel, probe=probe),
-            lambda named: approach(named, self.models.map_along([named.node, named.node]),
-                                   sensor, base, local, p.navigation, events),
-            self.reloc)
+            approach_named, self.reloc)
         if loc.lost or loc.node is None:
             return loc
         reading = base.stop()
@@ -252,7 +255,7 @@ class UnknownFrameWatcher:
     ``frame_unknown`` (its base started with STEREONAV_START_UNKNOWN) and ``needs(robot_id)``
     (no anchor on this map yet). A sample that does not decode is ignored."""
 
-    def __init__(self, session: zenoh.Session, on_unknown: Callable[[str], None],
+    def __init__(self, session: zenoh.Session, on_unknown: Callable[[str], object],
                  needs: Callable[[str], bool]) -> None:
         self._on_unknown, self._needs = on_unknown, needs
         self._asked: set[str] = set()

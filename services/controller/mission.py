@@ -166,10 +166,9 @@ class MissionRunner:
         for robot_id in self.store.robots_with_work():
             self.ensure(robot_id)
         # a base that starts in an unknown frame and has no anchor here is relocalised (the
-        # watcher drops on_unknown's result but types it Callable[[str], None]:
-        # Callable[[str], object] in localize.py would say so and drop this ignore)
+        # watcher drops request_localize's result)
         self._unknown_frames = UnknownFrameWatcher(
-            self.session, self.request_localize,  # type: ignore[arg-type]
+            self.session, self.request_localize,
             self._needs_localisation)
 
     def ensure(self, robot_id: str) -> None:

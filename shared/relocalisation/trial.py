@@ -22,13 +22,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import TypeVar, cast
+from typing import TypeVar
 
 import numpy as np
 
 from shared.geometry import Pose2D
 from shared.local_navigation import LocalNavigator
-from shared.navigation import LocalNavigator as NavigationPort
 from shared.navigation import NavigationParams
 from shared.perturbation import PerturbationProfile
 from shared.relocalisation.approach import approach, reach_named_node, servo_probe
@@ -136,12 +135,10 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
     sensor = _TimedCaptures(robot)
     # a lost robot servos onto its best candidate to look again (`probe_steps` 0: steps)
-    probe = servo_probe(tmap.node, sensor, robot, cast(NavigationPort, LocalNavigator(
-        rng=np.random.default_rng([seed, 13, start_node]), profile=profile)), params,
+    probe = servo_probe(tmap.node, sensor, robot, LocalNavigator(
+        rng=np.random.default_rng([seed, 13, start_node]), profile=profile), params,
         nav_params) if params.probe_steps > 0 else None
-    # (its steps are richer LocalSteps: the navigation port's protocol, structurally)
-    local = cast(NavigationPort, LocalNavigator(
-        rng=np.random.default_rng([seed, 12, start_node]), profile=profile))
+    local = LocalNavigator(rng=np.random.default_rng([seed, 12, start_node]), profile=profile)
     spent = {"compute_s": 0.0, "approach_s": 0.0}
     timings: dict[str, float] = {}
 
