@@ -10,6 +10,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 from services.cli.launcher import LocalSystem, SystemConfig
 from tests.service_harness import PYTHON, REPO
 
@@ -71,3 +73,25 @@ def test_up_starts_every_service_with_one_blas_thread(tmp_path: Path) -> None:
     assert len(services) >= 7
     for k in services:
         assert k.env["OPENBLAS_NUM_THREADS"] == "1" and k.env["OMP_NUM_THREADS"] == "1", k.name
+
+
+def test_up_starts_the_bases_in_an_unknown_frame_when_asked(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`stereonav up --start-unknown`, or STEREONAV_START_UNKNOWN=1 in its own environment
+    (its children get none of its STEREONAV_ settings, so it must pass this one on): every
+    base, and only the bases, starts with STEREONAV_START_UNKNOWN=1. Without either, none."""
+    from services.cli.main import _system_config, build_parser
+
+    def bases_unknown(argv: list[str]) -> list[str | None]:
+        args = build_parser().parse_args(["up", "--robots", "2", "--state-dir", str(tmp_path),
+                                          *argv])
+        kids = LocalSystem(_system_config(args), 4).plan_children()
+        assert all("STEREONAV_START_UNKNOWN" not in k.env for k in kids
+                   if not k.name.startswith("base-"))
+        return [k.env.get("STEREONAV_START_UNKNOWN") for k in kids if k.name.startswith("base-")]
+
+    monkeypatch.setenv("STEREONAV_START_UNKNOWN", "0")
+    assert bases_unknown([]) == [None, None]
+    assert bases_unknown(["--start-unknown"]) == ["1", "1"]
+    monkeypatch.setenv("STEREONAV_START_UNKNOWN", "1")
+    assert bases_unknown([]) == ["1", "1"]

@@ -93,6 +93,9 @@ class SystemConfig:
     foxglove_port: int | None = None
     #: record the bus into this MCAP file (None: no recording)
     record_path: str | None = None
+    #: the bases start with STEREONAV_START_UNKNOWN=1: odometry in an arbitrary frame, and
+    #: the controller relocalises each robot before its first goal
+    start_unknown: bool = False
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_state_dir(self) -> Path:
@@ -223,7 +226,9 @@ class LocalSystem:
                               self._env("base", STEREONAV_ROBOT_ID=rid,
                                         STEREONAV_START_NODE=str(start), STEREONAV_INSTANCE=rid,
                                         # a restarted base resumes its robot (this run only)
-                                        STEREONAV_SIM_STATE=str(self.log_dir / f"sim-{rid}.json"))))
+                                        STEREONAV_SIM_STATE=str(self.log_dir / f"sim-{rid}.json"),
+                                        **({"STEREONAV_START_UNKNOWN": "1"}
+                                           if c.start_unknown else {}))))
             kids.append(Child(f"sensor-{rid}", py + ["services.sensor"],
                               self._env("sensor", STEREONAV_ROBOT_ID=rid, STEREONAV_INSTANCE=rid)))
         kids += workers

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -198,7 +199,8 @@ def _system_config(args: argparse.Namespace):
                         base_noise=args.base_noise, log_dir=args.log_dir,
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
-                        record_path=str(args.record) if args.record else None)
+                        record_path=str(args.record) if args.record else None,
+                        start_unknown=args.start_unknown)
 
 
 def _start_system(args: argparse.Namespace):
@@ -336,6 +338,13 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reset-state", action="store_true",
                    help="a corrupt goal store is moved aside (named with the time) and the "
                         "controller starts empty, instead of refusing to start")
+    # (the children get none of this process's STEREONAV_ settings, so the kidnapped robot's
+    # variable is read here, where a user who sets it for `stereonav up` expects it to act)
+    p.add_argument("--start-unknown", action="store_true",
+                   default=os.environ.get("STEREONAV_START_UNKNOWN", "0").strip() == "1",
+                   help="the simulated bases report their odometry in an arbitrary frame "
+                        "(the kidnapped robot): the controller relocalises each robot before "
+                        "its first goal (default: $STEREONAV_START_UNKNOWN=1)")
     _add_viz_args(p)
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every bus message and the Foxglove topics into an MCAP file")
