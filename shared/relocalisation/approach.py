@@ -71,23 +71,22 @@ def reach_named_node(look: Callable[[], Localisation],
     0.5 m from a node, in the two), where the second look named a node it then reached in
     both. The bar of the second look is the first's."""
     params = params or RelocalisationParams()
+    looks_after_miss = max(params.looks_after_miss, 0)
     loc = look()
-    for miss in range(params.looks_after_miss + 1):
+    for miss in range(looks_after_miss + 1):
         if loc.lost or loc.node is None:
             return loc
         try:
             approach_to(loc)
+            return loc
         except NodeNotReached as e:
-            lost = replace(loc, node=None, view=None, lost=True,
-                           message=f"lost: named node {loc.node} but could not reach it: {e} "
-                           f"({loc.message})")
-            if miss == params.looks_after_miss:
-                return lost
-            log.info("%s; looking again from where the approach stopped", lost.message)
+            missed = replace(loc, node=None, view=None, lost=True,
+                             message=f"lost: named node {loc.node} but could not reach it: "
+                             f"{e} ({loc.message})")
+        if miss < looks_after_miss:
+            log.info("%s; looking again from where the approach stopped", missed.message)
             loc = look()
-            continue
-        return loc
-    raise AssertionError("unreachable")  # (the loop returns on its last pass)
+    return missed
 
 
 def servo_probe(node_of: Callable[[int], Node], sensor: Sensor, base: Base,

@@ -434,12 +434,12 @@ def locate(sensor: Sensor, base: Base, tmap: TopologicalMap, index: ModelIndex,
         weak = (not loc.lost and probe is not None and bool(loc.candidates)
                 and loc.candidates[0].margin_sum < params.weak_margin)
         best = loc.candidates[0] if loc.candidates else None
-        # a hint: a position to step from, or (given a probe) a trusted view to servo on —
-        # which a candidate whose views put the robot beyond `max_offset_m` still has
-        probe_far = params.probe_far and probe is not None and best is not None and \
+        # a hint: a position to step from or probe from; a candidate whose views put the
+        # robot beyond `max_offset_m` gives none, but (`probe_far`) a trusted view to probe
+        far_probe = params.probe_far and probe is not None and best is not None and \
             best.best_view is not None
         if (not loc.lost and not weak) or attempt == params.retries or (
-                loc.position_m is None and not probe_far):
+                loc.position_m is None and not far_probe):
             break
         _check_cancel(should_cancel)
         assert best is not None  # (a hint comes from the best candidate)
