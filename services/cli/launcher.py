@@ -35,7 +35,7 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import httpx
@@ -169,13 +169,16 @@ class LocalSystem:
     def auth_headers(self) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.api_token}"}
 
-    def bus_settings(self, **overrides) -> BusSettings:
+    def bus_settings(self, connect_timeout_s: float | None = None) -> BusSettings:
         """Settings of a client session of this system's router (on a secure bus, as the
-        observer role: it may watch the services' tokens, nothing else)."""
-        creds = ({"user": "observer", "password": self.credentials["observer"]}
-                 if "observer" in self.credentials else {})
-        return BusSettings(mode="client", connect=(self.config.bus_endpoint,),
-                           **(creds | overrides))
+        observer role: it may watch the services' tokens, nothing else); `connect_timeout_s`
+        overrides BusSettings' own wait for the router."""
+        settings = BusSettings(mode="client", connect=(self.config.bus_endpoint,))
+        if "observer" in self.credentials:
+            settings = replace(settings, user="observer", password=self.credentials["observer"])
+        if connect_timeout_s is not None:
+            settings = replace(settings, connect_timeout_s=connect_timeout_s)
+        return settings
 
     def _env(self, role: str, **extra: str) -> dict[str, str]:
         c = self.config
