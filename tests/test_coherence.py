@@ -13,6 +13,7 @@ from shared import local_navigation as LN
 from shared import recognition as R
 from shared.geometry import Pose2D, compose
 from shared.recognition.job import entry_window
+from tests.result_compare import assert_close, assert_same_result
 from tests.synthetic_scene import model_segments, synthetic_world, view_lines
 
 NODE = Pose2D(0.0, 0.0, 0.0)
@@ -23,17 +24,6 @@ BEHIND = compose(NODE, Pose2D(-0.3, 0.05, math.radians(1.0)))
 def dbs(synthetic_world0: np.ndarray) -> list[R.ScaledModelDatabase]:
     seg = model_segments(synthetic_world0, NODE)
     return [R.build_model_database(seg, a) for a in (-3.0, 0.0, 3.0)]
-
-
-def assert_same(a: R.RecognitionResult, b: R.RecognitionResult, skip: tuple[str, ...] = ()) -> None:
-    for name, value in a.as_dict().items():
-        if name in skip:
-            continue
-        other = getattr(b, name)
-        if isinstance(value, np.ndarray):
-            np.testing.assert_array_equal(value, other, err_msg=name)
-        else:
-            assert value == other, name
 
 
 def test_the_range_narrows_on_a_trusted_step_and_widens_to_the_full_search() -> None:
@@ -73,10 +63,10 @@ def test_narrow_search_equals_the_full_one_near_the_estimate(synthetic_world0, d
         assert full.trusted
         s = full.scale
         narrow = R.run_job(scene, db, scale_range=(s / 1.25, s * 1.25))
-        assert_same(narrow, full, skip=("entry_scores",))
+        assert_same_result(narrow, full, skip=("entry_scores",))
         lo, hi = entry_window(db, (s / 1.25, s * 1.25))
         assert hi - lo < db.n_entries
-        np.testing.assert_array_equal(narrow.entry_scores[lo:hi], full.entry_scores[lo:hi])
+        assert_close(narrow.entry_scores[lo:hi], full.entry_scores[lo:hi], "entry_scores")
         assert np.all(np.isnan(np.delete(narrow.entry_scores, np.arange(lo, hi))))
 
 
@@ -94,26 +84,34 @@ def test_run_jobs_locates_the_best_angle_only(synthetic_world0, dbs) -> None:
     batch = R.run_jobs(scene, dbs)
     best = int(np.argmax([r.score for r in one_by_one]))
     for k, (alone, got) in enumerate(zip(one_by_one, batch, strict=True)):
-        assert got.score == alone.score
+        assert_close(got.score, alone.score, "score")
         np.testing.assert_array_equal(got.scene_lines, alone.scene_lines)
         if k == best:
             assert got.located
-            assert_same(got, alone)
+            assert_same_result(got, alone)
         else:
             assert not got.located and not got.trusted and np.all(np.isnan(got.position_px))
     for got, alone in zip(R.run_jobs(scene, dbs, locate_all=True), one_by_one, strict=True):
-        assert_same(got, alone)
+        assert_same_result(got, alone)
     assert R.run_jobs(scene, []) == []
 
 
-def steps(nav: LN.LocalNavigator, world: np.ndarray, n: int) -> list[LN.NavigationStep]:
-    """`n` closed-loop steps from BEHIND (a plain integrator, no noise)."""
-    pose, out = BEHIND, []
+def steps(nav: LN.LocalNavigator, world: np.ndarray, n: int
+          ) -> tuple[list[LN.NavigationStep], list[Pose2D]]:
+    """`n` closed-loop steps from BEHIND (a plain integrator, no noise), and the poses the
+    robot passed through."""
+    pose, out, poses = BEHIND, [], [BEHIND]
     for _ in range(n):
         step = nav.step(view_lines(world, pose))
         out.append(step)
         pose = compose(pose, Pose2D(step.vx_mps * 0.1, step.vy_mps * 0.1, step.omega_radps * 0.1))
-    return out
+        poses.append(pose)
+    return out, poses
+
+
+#: the trajectories of the narrow and the full search agree to a micrometre and a microradian
+#: over the steps: what float32 rounding in other matrix shapes can move, and nothing more
+TRAJECTORY_TOL = 1e-6
 
 
 def test_navigator_with_coherence_drives_as_the_full_search(synthetic_world0) -> None:
@@ -124,10 +122,14 @@ def test_navigator_with_coherence_drives_as_the_full_search(synthetic_world0) ->
         nav = LN.LocalNavigator(params)
         nav.set_model(seg, key="node0")
         navs.append(nav)
-    narrow, full = (steps(nav, synthetic_world0, 8) for nav in navs)
+    (narrow, narrow_poses), (full, full_poses) = (steps(nav, synthetic_world0, 8) for nav in navs)
     for a, b in zip(narrow, full, strict=True):
-        assert (a.vx_mps, a.vy_mps, a.omega_radps, a.reached) == (
-            b.vx_mps, b.vy_mps, b.omega_radps, b.reached)
+        assert a.reached == b.reached and a.estimates.trusted == b.estimates.trusted
+        for name in ("vx_mps", "vy_mps", "omega_radps"):
+            assert_close(getattr(a, name), getattr(b, name), name)
+    for p, q in zip(narrow_poses, full_poses, strict=True):
+        np.testing.assert_allclose((p.x_m, p.y_m, p.theta_rad), (q.x_m, q.y_m, q.theta_rad),
+                                   rtol=0.0, atol=TRAJECTORY_TOL)
     assert all(s.estimates.trusted for s in narrow)
     rng = navs[0].scale_range()
     assert rng is not None and rng[0] < narrow[-1].estimates.scale < rng[1]

@@ -22,6 +22,7 @@ from shared.recognition.lines import (
 from shared.recognition.model_database import measure_scale_ratio
 from shared.recognition.position_hough import PositionVotes, hough_position, position_votes
 from shared.recognition.projection import rotate_model
+from tests.result_compare import assert_same_result
 from tests.synthetic_scene import model_segments, noisy_view, synthetic_world, view_lines
 
 RIG = StereoRig()
@@ -193,7 +194,7 @@ def test_scale_from_a_render_behind_the_node(synthetic_world0: np.ndarray,
 def test_prepared_scene_gives_the_same_result(db: R.ScaledModelDatabase, scene: np.ndarray) -> None:
     prepared = R.prepare_scene(scene, db.pgh)
     a, b = R.run_job(scene, db), R.run_job(prepared, db)
-    assert a.score == b.score and np.array_equal(a.position_px, b.position_px)
+    assert_same_result(a, b)
     with pytest.raises(ValueError):
         R.run_job(R.prepare_scene(scene, R.PGHParams(d_max_px=100.0)), db)
 
@@ -215,8 +216,7 @@ def test_a_located_angle_made_unlocated_is_what_run_jobs_gives(
     for k in range(3):
         want = usual[k] if k != best else R.as_unlocated(usual[k])
         for got in (R.as_unlocated(every[k]), scored[k]):
-            for name, value in want.as_dict().items():
-                np.testing.assert_array_equal(value, getattr(got, name), err_msg=name)
+            assert_same_result(want, got)
     assert R.best_scoring([R.run_job(np.zeros((0, 4)), dbs[0]), every[1]]) == 1
 
 

@@ -40,6 +40,7 @@ from shared.recognition import (
 )
 from shared.sensing import capture_scene
 from shared.topomap import TopologicalMap, save_map
+from tests.result_compare import assert_same_result
 from tests.service_harness import GARBAGE, WAIT_S, running, settings_for, small_map
 
 NODE, VIEW = 2, 0
@@ -86,15 +87,6 @@ def job(scene: np.ndarray, angle_deg: float, job_id: str, node: int = NODE,
                           angle_rad=math.radians(angle_deg), params=params or {})
 
 
-def assert_same(a: RecognitionResult, b: RecognitionResult) -> None:
-    for name, value in a.as_dict().items():
-        other = getattr(b, name)
-        if isinstance(value, np.ndarray):
-            np.testing.assert_array_equal(value, other, err_msg=name)
-        else:
-            assert value == other, name
-
-
 def direct(tmap: TopologicalMap, scene: np.ndarray, angle_deg: float,
            params: RecognitionParams | None = None) -> RecognitionResult:
     db = build_model_database(tmap.nodes[NODE].models[VIEW].segments_cam_m, angle_deg)
@@ -111,7 +103,7 @@ def test_three_angle_jobs_match_run_job_in_process(session: zenoh.Session, worke
         assert reply.worker_id == worker
         got = RecognitionResult.from_dict(reply.result)
         assert got.angle_deg == angle
-        assert_same(got, direct(tmap, scene, angle))
+        assert_same_result(got, direct(tmap, scene, angle))
     centre = RecognitionResult.from_dict(replies[1].result)
     assert centre.trusted and 0.8 < centre.scale < 1.0  # behind the node: the scene is smaller
 
@@ -125,7 +117,7 @@ def test_params_override_recognition_params(session: zenoh.Session, worker: str,
         got = RecognitionResult.from_dict(reply.result)
         want = direct(tmap, scene, 0.0, RecognitionParams(max_scene_lines=120,
                                                           label_fraction=0.5))
-        assert_same(got, want)
+        assert_same_result(got, want)
         with pytest.raises(JobFailedError, match="unknown recognition parameter"):
             pool.submit(job(scene, 0.0, "q", params={"no_such": 1.0}), 30.0)
         with pytest.raises(JobFailedError, match="not_found"):
@@ -209,10 +201,10 @@ def test_one_job_carries_the_scene_once_for_every_angle(session: zenoh.Session, 
     want = run_jobs(scene64, dbs, scale_range=(0.7, 1.1))
     assert [r.located for r in got] == [r.located for r in want] and sum(r.located for r in got) == 1
     for g, w in zip(got, want, strict=True):
-        assert_same(g, w)
+        assert_same_result(g, w)
     got = [RecognitionResult.from_dict(d) for d in (every.result, *every.more_results)]
     for g, angle in zip(got, ANGLES_DEG, strict=True):
-        assert_same(g, direct(tmap, scene, angle))
+        assert_same_result(g, direct(tmap, scene, angle))
 
 
 def test_a_bad_scale_range_is_refused() -> None:
@@ -269,7 +261,7 @@ def test_two_workers_share_every_step_and_drive_as_in_process(
             assert (a.vx_mps, a.vy_mps, a.omega_radps, a.reached) == (
                 b.vx_mps, b.vy_mps, b.omega_radps, b.reached)
             for ra, rb in zip(a.results, b.results, strict=True):
-                assert_same(ra, rb)
+                assert_same_result(ra, rb)
             assert a.estimates.trusted
 
 
