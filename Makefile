@@ -1,17 +1,33 @@
-# Every target that needs the project creates .venv on first use; the stamp
-# makes a second run fast (it is redone only when pyproject.toml changes).
+# Every target that needs the project creates .venv on first use, with the exact versions of
+# requirements.lock (hashes checked); the stamp makes a second run fast (it is redone when
+# pyproject.toml or the lock changes). `make lock` resolves the lock anew from pyproject.toml.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+LOCK   := requirements.lock
+# what the image's wheelhouse holds: the runtime part of the same resolution
+RUNTIME_LOCK := deploy/requirements-runtime.lock
+UV_COMPILE = $(BIN)/uv pip compile pyproject.toml --universal --python-version 3.11 \
+	--generate-hashes --quiet --custom-compile-command 'make lock'
 
-.PHONY: setup test test-slow lint demo bench eval clean image compose-up compose-down compose-test
+.PHONY: setup lock test test-slow lint demo bench eval clean image compose-up compose-down compose-test
 
-$(STAMP): pyproject.toml
+# --no-deps: the lock is the whole environment, and pip check proves it is complete;
+# --no-build-isolation: the project builds with the locked setuptools, nothing fetched unpinned
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# The lock is made with the uv it pins (or, before there is a venv, the newest uv); the runtime
+# lock is constrained to the full one, so both hold the same versions.
+lock:
+	@test -x $(BIN)/uv || { $(PYTHON) -m venv $(VENV) && $(BIN)/python -m pip install --quiet uv; }
+	$(UV_COMPILE) --extra dev -o $(LOCK)
+	$(UV_COMPILE) -c $(LOCK) -o $(RUNTIME_LOCK)
 
 setup: $(STAMP)
 

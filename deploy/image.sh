@@ -4,8 +4,8 @@
 #   1. the base: a Debian bookworm root file system from debootstrap (python3 + venv), imported
 #      with `docker import` as $BASE_IMAGE; done once, then kept (the engine keeps the image,
 #      build/image/ keeps the tarball for a fresh engine);
-#   2. the wheelhouse: `pip wheel` of the project and its dependencies on this host (so from
-#      whatever index or cache pip has here), into build/wheelhouse;
+#   2. the wheelhouse: `pip wheel` of the exact versions in deploy/requirements-runtime.lock
+#      (hashes checked) and of the project, on this host, into build/wheelhouse;
 #   3. the image, from deploy/Dockerfile with BASE_IMAGE and WHEELHOUSE as build arguments.
 # With a registry, `docker build -f deploy/Dockerfile .` builds the same image from python:3.11-slim.
 set -euo pipefail
@@ -44,10 +44,12 @@ else
   done_step
 fi
 
-step "wheelhouse: pip wheel of the project and its dependencies into $WHEELS"
+step "wheelhouse: the runtime lock's wheels (hashes checked) and the project's into $WHEELS"
 rm -rf "$WHEELS" && mkdir -p "$WHEELS"
-"$PYTHON" -m pip wheel --quiet --wheel-dir "$WHEELS" . >"$WORK/pip-wheel.log" 2>&1 \
-  || { tail -n 20 "$WORK/pip-wheel.log" >&2; exit 1; }
+{ "$PYTHON" -m pip wheel --quiet --wheel-dir "$WHEELS" --require-hashes --no-deps \
+    -r deploy/requirements-runtime.lock \
+  && "$PYTHON" -m pip wheel --quiet --wheel-dir "$WHEELS" --no-deps --no-build-isolation .; } \
+  >"$WORK/pip-wheel.log" 2>&1 || { tail -n 20 "$WORK/pip-wheel.log" >&2; exit 1; }
 echo "    $(ls "$WHEELS" | wc -l) wheels, $(du -sh "$WHEELS" | cut -f1)"
 done_step
 
