@@ -21,7 +21,7 @@ README_MAX_LINES = 250
 
 #: Named in the docs and landing from other branches with them: the lock file's `make lock` and
 #: the settings page. Each must still be missing here (a test says so); once one lands, delete it.
-PENDING_MAKE_TARGETS = frozenset({"lock"})
+PENDING_MAKE_TARGETS: frozenset[str] = frozenset()
 PENDING_PAGES = frozenset({"docs/configuration.md"})
 
 LINK = re.compile(r"\]\(([^)\s]+)\)")
