@@ -1,0 +1,35 @@
+"""``python -m services.ros2``: the ROS 2 bridge as a plain process.
+
+Besides the common settings (services.common), it reads
+
+  STEREONAV_ROS_DOMAIN   the ROS 2 domain id to join, 0..232 (default: ROS_DOMAIN_ID, else 0)
+"""
+
+import functools
+import os
+import sys
+from collections.abc import Mapping
+
+from services.common import EXIT_CONFIG, main_entry
+from services.ros2 import Ros2Settings, run
+from shared.bus.rmw_zenoh import RmwError
+
+
+def ros2_settings(environ: Mapping[str, str]) -> Ros2Settings:
+    """Ros2Settings from the environment; raises ValueError naming the variable."""
+    name = "STEREONAV_ROS_DOMAIN" if environ.get("STEREONAV_ROS_DOMAIN", "").strip() \
+        else "ROS_DOMAIN_ID"
+    text = environ.get(name, "").strip() or "0"
+    try:
+        return Ros2Settings(domain_id=int(text, 10))
+    except (ValueError, RmwError) as e:
+        raise ValueError(f"{name}={text!r}: expected a ROS domain id 0..232 ({e})") from None
+
+
+if __name__ == "__main__":
+    try:
+        settings = ros2_settings(os.environ)
+    except ValueError as e:
+        print(f"stereonav ros2: configuration error: {e}", file=sys.stderr)
+        sys.exit(EXIT_CONFIG)
+    main_entry("ros2", functools.partial(run, ros=settings))
