@@ -80,7 +80,8 @@ class Ros2Bridge:
         self._lock = threading.Lock()
         self.goals: queue.Queue[tuple[str, bytes]] = queue.Queue(GOAL_QUEUE)
         self.rejected: Counter[str] = Counter()
-        """Dropped input per reason (logged on the first and every hundredth)."""
+        """Dropped input per reason."""
+        self._rejected_at: Counter[tuple[str, str]] = Counter()
         self.submitted: list[GoalStatus] = []
 
     # robots --------------------------------------------------------------------------------
@@ -99,10 +100,13 @@ class Ros2Bridge:
         with self._lock:
             return self._robots.get(ns)
 
-    def _reject(self, reason: str, message: str, *args: object) -> None:
+    def _reject(self, reason: str, where: object, message: str, *args: object) -> None:
+        """Count and log (the first, the 100th, every 1000th of a reason on a key)."""
         self.rejected[reason] += 1
-        if self.rejected[reason] in (1, 100) or self.rejected[reason] % 1000 == 0:
-            log.warning(message + " (%d so far)", *args, self.rejected[reason])
+        self._rejected_at[(reason, str(where))] += 1
+        n = self._rejected_at[(reason, str(where))]
+        if n in (1, 100) or n % 1000 == 0:
+            log.warning(message + " (%d so far)", where, *args, n)
 
     # stereonav -> ROS 2 --------------------------------------------------------------------
 
@@ -110,7 +114,7 @@ class Ros2Bridge:
         try:
             return decode(sample.payload.to_bytes(), expected=expected)
         except WireError as e:
-            self._reject("bus", "dropping a message on %s: %s", sample.key_expr, e)
+            self._reject("bus", sample.key_expr, "dropping a message on %s: %s", e)
             return None
 
     def on_odometry(self, sample: zenoh.Sample) -> None:
@@ -134,8 +138,8 @@ class Ros2Bridge:
         if not isinstance(report, NavigationStepReport):
             return
         if str(sample.key_expr) != keys.controller_step(report.robot_id):
-            self._reject("bus", "dropping a step report of %s on %s", report.robot_id,
-                         sample.key_expr)
+            self._reject("bus", sample.key_expr, "dropping a message on %s: a step report of %s",
+                         report.robot_id)
             return
         ns = rm.ros_name(report.robot_id)
         self.node.publisher(f"/{ns}/scene_lines", rm.MARKER_ARRAY).publish(
@@ -164,8 +168,8 @@ class Ros2Bridge:
         try:
             self.goals.put_nowait((str(sample.key_expr), sample.payload.to_bytes()))
         except queue.Full:
-            self._reject("goal_queue", "dropping a goal pose on %s: %d goals wait already",
-                         sample.key_expr, GOAL_QUEUE)
+            self._reject("goal_queue", sample.key_expr,
+                         "dropping a goal pose on %s: %d goals wait already", GOAL_QUEUE)
 
     def submit_goal(self, key: str, payload: bytes) -> GoalStatus | None:
         """The goal pose on ``key`` as a stereonav goal; None (logged) when it cannot be."""
@@ -173,16 +177,16 @@ class Ros2Bridge:
         try:
             _, topic, type_name, type_hash = rmw.parse_topic_key(key)
         except rmw.RmwError as e:
-            self._reject("key", "dropping a goal pose: %s", e)
+            self._reject("key", key, "dropping a goal pose on %s: %s", e)
             return None
         if (type_name, type_hash) != (expected.dds_name, expected.type_hash):
-            self._reject("type", "dropping a message on %s: %s %s is not %s %s", topic,
+            self._reject("type", topic, "dropping a message on %s: %s %s is not %s %s",
                          type_name, type_hash, expected.dds_name, expected.type_hash)
             return None
         try:
             goal = rm.deserialize(payload, rm.POSE_STAMPED)
         except rm.RosDecodeError as e:
-            self._reject("cdr", "dropping a goal pose on %s: %s", topic, e)
+            self._reject("cdr", topic, "dropping a goal pose on %s: %s", e)
             return None
         ns = topic.strip("/").split("/")[0]
         robot = self.robot_of(ns)
@@ -198,7 +202,8 @@ class Ros2Bridge:
                              GoalRequest(robot_id=robot, target_node=snapped.node_id),
                              GoalStatus, timeout_s=REQUEST_TIMEOUT_S)
         except (GoalRejected, ServiceError) as e:
-            self._reject("goal", "cannot take the goal pose on %s: %s", topic, e)
+            self.rejected["goal"] += 1  # each one logged: someone is waiting for it
+            log.warning("cannot take the goal pose on %s: %s", topic, e)
             return None
         log.info("goal pose (%.2f, %.2f) m on %s -> node %d (%.2f m away): goal %s",
                  goal.pose.position.x, goal.pose.position.y, topic, snapped.node_id,
