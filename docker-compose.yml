@@ -147,6 +147,19 @@ services:
       <<: *bus-health
       test: ["CMD", "python", "-m", "services.common.healthcheck", "viz"]
 
+  ros2:
+    # optional (issue #28): `docker compose --profile ros2 up` adds the ROS 2 bridge: the
+    # robots' topics on rmw_zenoh's keys of ROS_DOMAIN_ID (docs/ros2.md)
+    <<: *service
+    profiles: ["ros2"]
+    command: ["python", "-m", "services.ros2"]
+    environment:
+      <<: *env
+      STEREONAV_ROS_DOMAIN: "${ROS_DOMAIN_ID:-0}"
+    healthcheck:
+      <<: *bus-health
+      test: ["CMD", "python", "-m", "services.common.healthcheck", "ros2"]
+
 volumes:
   map-cache:
   state:

@@ -88,6 +88,14 @@ def _config(*files: str, env: dict[str, str] | None = None) -> dict:
     return yaml.safe_load(out.stdout)
 
 
+def test_the_ros2_bridge_is_an_optional_profile(compose):
+    ros2 = compose["services"]["ros2"]
+    assert ros2["profiles"] == ["ros2"]
+    assert ros2["command"] == ["python", "-m", "services.ros2"]
+    assert (ROOT / "services" / "ros2" / "__main__.py").exists()
+    assert ros2["environment"]["STEREONAV_ROS_DOMAIN"] == "0"  # ROS_DOMAIN_ID unset
+
+
 def test_offline_override_runs_the_router_from_the_project_image() -> None:
     zenoh = _config("docker-compose.yml", "deploy/compose.offline.yml")["services"]["zenoh"]
     assert zenoh["image"] == "stereonav:latest"

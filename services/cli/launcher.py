@@ -96,6 +96,8 @@ class SystemConfig:
     #: the bases start with STEREONAV_START_UNKNOWN=1: odometry in an arbitrary frame, and
     #: the controller relocalises each robot before its first goal
     start_unknown: bool = False
+    #: the ros2 bridge (issue #28): the robots as ROS 2 topics in this ROS domain (None: none)
+    ros_domain: int | None = None
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_state_dir(self) -> Path:
@@ -244,6 +246,9 @@ class LocalSystem:
                                          f"sensor={c.robots}"),
             **({"STEREONAV_VIEWER_TOKEN": viewer} if viewer else {}))
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
+        if c.ros_domain is not None:
+            kids.append(self.service_child("ros2", "services.ros2", STEREONAV_INSTANCE="ros2",
+                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain)))
         return kids
 
     def router_child(self) -> Child:

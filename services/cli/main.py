@@ -200,7 +200,23 @@ def _system_config(args: argparse.Namespace):
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
-                        start_unknown=args.start_unknown)
+                        start_unknown=args.start_unknown,
+                        ros_domain=_ros_domain(args))
+
+
+def _ros_domain(args: argparse.Namespace) -> int | None:
+    """The ros2 bridge's ROS domain (None: no bridge); it has no role on a secure bus."""
+    if not args.ros2:
+        return None
+    if args.secure_bus:
+        raise SystemExit("stereonav: --ros2 cannot join a --secure-bus: the bridge has no "
+                         "role in the bus's access control (ROS keys are outside stereonav/)")
+    if args.ros_domain is not None:
+        return args.ros_domain
+    try:
+        return _domain_id(os.environ.get("ROS_DOMAIN_ID", "").strip() or "0")
+    except argparse.ArgumentTypeError as e:
+        raise SystemExit(f"stereonav: ROS_DOMAIN_ID={e}") from None
 
 
 def _start_system(args: argparse.Namespace):
@@ -315,6 +331,19 @@ def _add_viz_args(p: argparse.ArgumentParser) -> None:
                    f"{DEFAULT_PORT}; open it in Foxglove with deploy/foxglove-layout.json)")
 
 
+def _domain_id(text: str) -> int:
+    """A ROS 2 domain id, 0..232 (argparse's type)."""
+    from shared.bus.rmw_zenoh import MAX_DOMAIN_ID
+
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a ROS domain id 0..{MAX_DOMAIN_ID}")
+    return value
+
+
 def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="recognition workers")
     p.add_argument("--robots", type=int, default=1)
@@ -346,6 +375,11 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
                         "(the kidnapped robot): the controller relocalises each robot before "
                         "its first goal (default: $STEREONAV_START_UNKNOWN=1)")
     _add_viz_args(p)
+    p.add_argument("--ros2", action="store_true",
+                   help="the ros2 bridge: each robot's topics on rmw_zenoh's keys, goal poses "
+                        "from ROS 2 (docs/ros2.md)")
+    p.add_argument("--ros-domain", type=_domain_id, default=None, metavar="N",
+                   help="the ROS 2 domain the bridge joins (default: $ROS_DOMAIN_ID, else 0)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every bus message and the Foxglove topics into an MCAP file")
 

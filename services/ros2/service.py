@@ -27,6 +27,7 @@ import queue
 import threading
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 import zenoh
 
@@ -93,7 +94,7 @@ class Ros2Bridge:
             if self._robots.get(ns) == robot_id:
                 return
             self._robots[ns] = robot_id
-        self.node.announce_subscription(f"/{ns}/{GOAL_POSE}", rm.POSE_STAMPED)
+        self.node.announce_subscription(rm.robot_topic(robot_id, GOAL_POSE), rm.POSE_STAMPED)
         log.info("robot %s is /%s", robot_id, ns)
 
     def robot_of(self, ns: str) -> str | None:
@@ -126,12 +127,11 @@ class Ros2Bridge:
         if not isinstance(odom, Odometry):
             return
         self.note_robot(robot)
-        ns = rm.ros_name(robot)
-        self.node.publisher(f"/{ns}/odom", rm.ODOMETRY).publish(rm.odometry_msg(robot, odom))
-        self.node.publisher("/tf", rm.TF_MESSAGE).publish(rm.tf_msg(robot, odom))
-        if not odom.frame_unknown:
-            self.node.publisher(f"/{ns}/pose", rm.POSE_STAMPED).publish(
-                rm.estimated_pose_msg(odom))
+        self._publish(rm.odometry_topics(robot, odom))
+
+    def _publish(self, messages: list[tuple[str, Any]]) -> None:
+        for topic, msg in messages:
+            self.node.publisher(topic, msg.__msgtype__).publish(msg)
 
     def on_step(self, sample: zenoh.Sample) -> None:
         report = self._decode(sample, NavigationStepReport)
@@ -141,18 +141,13 @@ class Ros2Bridge:
             self._reject("bus", sample.key_expr, "dropping a message on %s: a step report of %s",
                          report.robot_id)
             return
-        ns = rm.ros_name(report.robot_id)
-        self.node.publisher(f"/{ns}/scene_lines", rm.MARKER_ARRAY).publish(
-            rm.scene_markers_msg(report))
-        self.node.publisher(f"/{ns}/cmd_vel", rm.TWIST).publish(rm.cmd_vel_msg(report))
+        self._publish(rm.step_topics(report))
 
     def on_status(self, sample: zenoh.Sample) -> None:
         status = self._decode(sample, GoalStatus)
         if not isinstance(status, GoalStatus):
             return
-        ns = rm.ros_name(status.robot_id)
-        self.node.publisher(f"/{ns}/goal_status", rm.GOAL_STATUS_ARRAY).publish(
-            rm.goal_status_msg(status))
+        self._publish(rm.goal_topics(status))
 
     def on_base_token(self, sample: zenoh.Sample) -> None:
         """A base's readiness token: its instance is its robot's id."""

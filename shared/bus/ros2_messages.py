@@ -232,6 +232,36 @@ def goal_status_msg(status: GoalStatus) -> Any:
         status=GOAL_STATUS_CODE.get(status.state, 0))])
 
 
+# --- what each bus message becomes: (ROS 2 topic, message) ----------------------------------
+
+TF_TOPIC = "/tf"
+
+
+def robot_topic(robot_id: str, leaf: str) -> str:
+    """``/<ns>/<leaf>``: a topic of the robot's namespace."""
+    return f"/{ros_name(robot_id)}/{leaf}"
+
+
+def odometry_topics(robot_id: str, odom: Odometry) -> list[tuple[str, Any]]:
+    """``/<ns>/odom``, ``/tf`` and, in the map's frame, ``/<ns>/pose``."""
+    out = [(robot_topic(robot_id, "odom"), odometry_msg(robot_id, odom)),
+           (TF_TOPIC, tf_msg(robot_id, odom))]
+    if not odom.frame_unknown:
+        out.append((robot_topic(robot_id, "pose"), estimated_pose_msg(odom)))
+    return out
+
+
+def step_topics(report: NavigationStepReport) -> list[tuple[str, Any]]:
+    """``/<ns>/scene_lines`` and ``/<ns>/cmd_vel`` of one control step."""
+    return [(robot_topic(report.robot_id, "scene_lines"), scene_markers_msg(report)),
+            (robot_topic(report.robot_id, "cmd_vel"), cmd_vel_msg(report))]
+
+
+def goal_topics(status: GoalStatus) -> list[tuple[str, Any]]:
+    """``/<ns>/goal_status`` of one goal's change."""
+    return [(robot_topic(status.robot_id, "goal_status"), goal_status_msg(status))]
+
+
 # --- CDR ------------------------------------------------------------------------------------
 
 
