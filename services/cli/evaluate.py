@@ -45,6 +45,8 @@ class EvalConfig:
     base_noise: str = "biased"
     #: record each experiment into an MCAP file here (see `recording_path`)
     mcap_dir: Path | None = None
+    #: and each one's ROS 2 twin beside it (services.viz.ros2_recording)
+    mcap_ros2: bool = False
 
 
 _STATE: dict = {}
@@ -96,7 +98,7 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
         path = recording_path(config.mcap_dir, k, start, target,
                               world_seed if several else None)
         recording = ExperimentRecording(path, tmap, world, goal_id=f"experiment-{k + 1}",
-                                        target_node=target)
+                                        target_node=target, ros2=config.mcap_ros2)
     t0 = time.perf_counter()
     result = run_experiment(tmap, world, start, target, sim.perturbation, local, seed=exp_seed,
                             params=nav_params, on_node_reached=on_node_reached,

@@ -93,6 +93,8 @@ class SystemConfig:
     foxglove_port: int | None = None
     #: record the bus into this MCAP file (None: no recording)
     record_path: str | None = None
+    #: and its ROS 2 twin beside it (issue #28)
+    record_ros2: bool = False
     #: the bases start with STEREONAV_START_UNKNOWN=1: odometry in an arbitrary frame, and
     #: the controller relocalises each robot before its first goal
     start_unknown: bool = False
@@ -278,6 +280,8 @@ class LocalSystem:
                  "off" if foxglove_port is None else str(foxglove_port)}
         if record_path:
             extra["STEREONAV_RECORD_PATH"] = str(Path(record_path).resolve())
+            if self.config.record_ros2:
+                extra["STEREONAV_RECORD_ROS2"] = "1"
         return self.service_child("viz", "services.viz", **extra)
 
     def _popen(self, child: Child) -> subprocess.Popen:

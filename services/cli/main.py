@@ -82,7 +82,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
              else [args.world_seed])
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
-                        mcap_dir=args.mcap)
+                        mcap_dir=args.mcap, mcap_ros2=args.ros2_schemas)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.mapbuild import cached_map_path
@@ -200,6 +200,7 @@ def _system_config(args: argparse.Namespace):
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
+                        record_ros2=args.ros2_schemas,
                         start_unknown=args.start_unknown,
                         ros_domain=_ros_domain(args))
 
@@ -225,6 +226,12 @@ def _start_system(args: argparse.Namespace):
     config = _system_config(args)
     if config.record_path and Path(config.record_path).exists():
         raise FileExistsError(f"{config.record_path} exists: choose another recording file")
+    if config.record_path and config.record_ros2:
+        from services.viz.ros2_recording import ros2_path
+
+        if ros2_path(config.record_path).exists():
+            raise FileExistsError(f"{ros2_path(config.record_path)} exists: choose another "
+                                  "recording file")
     bar, update = _progress_bar("map (built once, then cached)")
     with bar:
         config.map_path, n_nodes = prepare_map(config, progress=update)
@@ -382,6 +389,14 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
                    help="the ROS 2 domain the bridge joins (default: $ROS_DOMAIN_ID, else 0)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every bus message and the Foxglove topics into an MCAP file")
+    _add_ros2_schemas_arg(p, "--record")
+
+
+def _add_ros2_schemas_arg(p: argparse.ArgumentParser, recording: str) -> None:
+    p.add_argument("--ros2-schemas", action="store_true",
+                   help=f"with {recording}: also write each recording's ROS 2 twin, "
+                        "NAME.ros2.mcap (ros2 profile, ros2msg schemas, CDR), which "
+                        "`ros2 bag` and rosbags read (docs/ros2.md)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -422,6 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=int, default=2, help="experiment processes")
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
+    _add_ros2_schemas_arg(e, "--mcap")
     e.set_defaults(func=cmd_eval)
 
     lo = sub.add_parser("localize-eval",

@@ -5,6 +5,7 @@ Besides the common settings (services.common), it reads
   STEREONAV_FOXGLOVE_PORT   WebSocket port (default 8765; ``off``: no server)
   STEREONAV_FOXGLOVE_HOST   address to listen on (default 127.0.0.1; ``0.0.0.0`` in a container)
   STEREONAV_RECORD_PATH     MCAP file to record the bus into (default: none)
+  STEREONAV_RECORD_ROS2     ``1``: also its ROS 2 twin, ``<name>.ros2.mcap`` (default 0)
 """
 
 import functools
@@ -30,7 +31,8 @@ def viz_settings(environ: Mapping[str, str]) -> VizSettings:
     try:
         return VizSettings(port=port,
                            host=environ.get("STEREONAV_FOXGLOVE_HOST", "").strip() or "127.0.0.1",
-                           record_path=environ.get("STEREONAV_RECORD_PATH", "").strip() or None)
+                           record_path=environ.get("STEREONAV_RECORD_PATH", "").strip() or None,
+                           record_ros2=environ.get("STEREONAV_RECORD_ROS2", "").strip() == "1")
     except ValueError as e:
         raise ValueError(f"{e} (STEREONAV_FOXGLOVE_PORT / STEREONAV_RECORD_PATH)") from None
 

@@ -32,6 +32,7 @@ from services.viz import foxglove_messages as fm
 from services.viz.format import KIND_PUT
 from services.viz.match import aligned_model_lines
 from services.viz.recording import BusRecorder
+from services.viz.ros2_recording import Ros2Recording
 from shared.bus import keys
 from shared.bus.codec import Message, WireError, decode
 from shared.bus.schemas import (
@@ -230,8 +231,10 @@ class BusDispatcher:
     """One bus sample at a time: record it raw, decode it by its key, show it."""
 
     def __init__(self, bridge: FoxgloveBridge, models: ModelLookup,
-                 recorder: BusRecorder | None = None) -> None:
+                 recorder: BusRecorder | None = None, ros2: Ros2Recording | None = None
+                 ) -> None:
         self.bridge, self._models, self.recorder = bridge, models, recorder
+        self.ros2 = ros2  #: the recording's ROS 2 twin (issue #28), if one is written
         self.rejected: Counter[str] = Counter()
         self.handled: Counter[str] = Counter()
 
@@ -259,6 +262,8 @@ class BusDispatcher:
         self.handled[kind_of] += 1
         if kind_of == "odom":
             self.bridge.odometry(parts[2], msg, time_ns)
+            if self.ros2 is not None:
+                self.ros2.odometry(parts[2], msg, time_ns)
         elif kind_of == "truth":
             self.bridge.truth(parts[2], msg, time_ns)
         elif kind_of == "step":
@@ -266,8 +271,12 @@ class BusDispatcher:
                 self.rejected[key] += 1
                 return
             self.bridge.step(msg, self._models(msg.node_id, msg.view), time_ns)
+            if self.ros2 is not None:
+                self.ros2.step(msg, time_ns)
         elif kind_of == "status":
             self.bridge.goal(msg, time_ns)
+            if self.ros2 is not None:
+                self.ros2.goal(msg, time_ns)
 
 
 _STREAM_TYPES: dict[str, type[Message]] = {

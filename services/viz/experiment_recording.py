@@ -26,6 +26,7 @@ from services.viz.bridge import BusDispatcher, FoxgloveBridge
 from services.viz.format import KIND_REPLY
 from services.viz.foxglove_messages import floor_plan_walls
 from services.viz.recording import BusRecorder, open_recording
+from services.viz.ros2_recording import Ros2Recording, ros2_path
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import ErrorReply, GoalResidual, GoalStatus, Odometry, TruthPose
@@ -39,14 +40,17 @@ class ExperimentRecording:
     """Records one experiment: ``observe`` wraps the runner's ports, ``close`` ends the file."""
 
     def __init__(self, path: str | Path, tmap: TopologicalMap, world: World, *,
-                 goal_id: str, target_node: int, robot_id: str = "robot-1") -> None:
+                 goal_id: str, target_node: int, robot_id: str = "robot-1",
+                 ros2: bool = False) -> None:
         self.robot_id, self.goal_id, self.target_node = robot_id, goal_id, target_node
         self._ctx = foxglove.Context()
         self._writer = open_recording(path, self._ctx)
         self.recorder = BusRecorder(self._ctx)
         self._planner = Planner(tmap)
+        # ros2: the ROS 2 twin beside the file (services.viz.ros2_recording)
+        self.ros2 = Ros2Recording(ros2_path(path)) if ros2 else None
         self._dispatcher = BusDispatcher(FoxgloveBridge(self._ctx), self._model,
-                                         self.recorder)
+                                         self.recorder, self.ros2)
         self._dispatch = self._dispatcher.dispatch
         self._t0_ns = time.time_ns()
         self._last_ns = self._t0_ns
@@ -153,6 +157,8 @@ class ExperimentRecording:
                          code=str(error.get("code", "internal"))[:64],
                          message=str(error.get("message", ""))[:2000]))
         self._writer.close()
+        if self.ros2 is not None:
+            self.ros2.close()
 
 
 class _Sensor:

@@ -39,6 +39,7 @@ from services.viz.bridge import VIEW_KEYS, BusDispatcher, FoxgloveBridge
 from services.viz.format import KIND_REPLY, is_bus_topic
 from services.viz.foxglove_messages import floor_plan_walls
 from services.viz.recording import BusRecorder, LogClock, open_recording
+from services.viz.ros2_recording import Ros2Recording, ros2_path
 from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.schemas import ErrorReply, MapNodes, MapSummary, StereoModel
@@ -58,6 +59,8 @@ class VizSettings:
     host: str = "127.0.0.1"
     #: MCAP file to record into (None: no recording)
     record_path: str | None = None
+    #: also write its ROS 2 twin beside it (``services.viz.ros2_recording``)
+    record_ros2: bool = False
     #: how long to wait between two map queries while the planner is missing [s]
     map_retry_s: float = 1.0
     query_timeout_s: float = 5.0
@@ -83,8 +86,10 @@ class Viz:
         self.writer = (open_recording(viz.record_path, self.context)
                        if viz.record_path else None)
         self.recorder = BusRecorder(self.context) if self.writer is not None else None
+        self.ros2 = (Ros2Recording(ros2_path(viz.record_path))
+                     if viz.record_path and viz.record_ros2 else None)
         self.bridge = FoxgloveBridge(self.context)
-        self.dispatcher = BusDispatcher(self.bridge, self._model, self.recorder)
+        self.dispatcher = BusDispatcher(self.bridge, self._model, self.recorder, self.ros2)
         self.server: Any = None
         self.dropped = 0
         self._inbox: queue.Queue[tuple[Any, ...]] = queue.Queue(viz.inbox_size)
@@ -147,6 +152,9 @@ class Viz:
         if self.writer is not None and self.recorder is not None:  # (made together)
             self.writer.close()
             log.info("recording closed: %d bus messages", sum(self.recorder.counts.values()))
+        if self.ros2 is not None:
+            self.ros2.close()
+            log.info("ROS 2 recording closed: %s", self.ros2.path)
 
     # the bus -------------------------------------------------------------------------------
 
