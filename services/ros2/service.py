@@ -52,6 +52,7 @@ log = logging.getLogger(__name__)
 GOAL_POSE = "goal_pose"
 REQUEST_TIMEOUT_S = 5.0  #: one question to the planner or the controller [s]
 GOAL_QUEUE = 32  #: goal poses waiting to be submitted; more are dropped (logged)
+REJECTED_KEYS_MAX = 1024  #: (reason, key) pairs whose drops are counted apart for the logs
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ class Ros2Settings:
 
     def __post_init__(self) -> None:
         rmw.validate_domain(self.domain_id)
-        if not rm.ros_name(self.node_name) == self.node_name:
+        if rm.ros_name(self.node_name) != self.node_name:
             raise rmw.RmwError(f"ROS node name {self.node_name!r}: letters, digits and _")
         if not self.snap_radius_m > 0:
             raise rmw.RmwError(f"snap radius {self.snap_radius_m} m: expected > 0")
@@ -83,7 +84,6 @@ class Ros2Bridge:
         self.rejected: Counter[str] = Counter()
         """Dropped input per reason."""
         self._rejected_at: Counter[tuple[str, str]] = Counter()
-        self.submitted: list[GoalStatus] = []
 
     # robots --------------------------------------------------------------------------------
 
@@ -101,11 +101,19 @@ class Ros2Bridge:
         with self._lock:
             return self._robots.get(ns)
 
+    def known_robots(self) -> list[str]:
+        """The ROS names of the robots seen so far."""
+        with self._lock:
+            return sorted(self._robots)
+
     def _reject(self, reason: str, where: object, message: str, *args: object) -> None:
         """Count and log (the first, the 100th, every 1000th of a reason on a key)."""
-        self.rejected[reason] += 1
-        self._rejected_at[(reason, str(where))] += 1
-        n = self._rejected_at[(reason, str(where))]
+        with self._lock:
+            self.rejected[reason] += 1
+            if len(self._rejected_at) >= REJECTED_KEYS_MAX:  # keys come from the network
+                self._rejected_at.clear()
+            self._rejected_at[(reason, str(where))] += 1
+            n = self._rejected_at[(reason, str(where))]
         if n in (1, 100) or n % 1000 == 0:
             log.warning(message + " (%d so far)", where, *args, n)
 
@@ -187,7 +195,7 @@ class Ros2Bridge:
         robot = self.robot_of(ns)
         try:
             if robot is None:
-                raise GoalRejected(f"no robot is /{ns} (known: {sorted(self._robots)})")
+                raise GoalRejected(f"no robot is /{ns} (known: {self.known_robots()})")
             if goal.header.frame_id not in GOAL_FRAMES:
                 raise GoalRejected(f"frame {goal.header.frame_id!r}: give goals in 'map'")
             nodes = self._map_nodes()
@@ -197,13 +205,13 @@ class Ros2Bridge:
                              GoalRequest(robot_id=robot, target_node=snapped.node_id),
                              GoalStatus, timeout_s=REQUEST_TIMEOUT_S)
         except (GoalRejected, ServiceError) as e:
-            self.rejected["goal"] += 1  # each one logged: someone is waiting for it
+            with self._lock:
+                self.rejected["goal"] += 1  # each one logged: someone is waiting for it
             log.warning("cannot take the goal pose on %s: %s", topic, e)
             return None
         log.info("goal pose (%.2f, %.2f) m on %s -> node %d (%.2f m away): goal %s",
                  goal.pose.position.x, goal.pose.position.y, topic, snapped.node_id,
                  snapped.distance_m, status.goal_id)
-        self.submitted.append(status)
         return status
 
     def _map_nodes(self) -> MapNodes:

@@ -49,11 +49,11 @@ class RosSample:
 class RosSide:
     """Every sample on the domain's keys, by key."""
 
-    def __init__(self, session: zenoh.Session) -> None:
-        self.session = session
+    def __init__(self, session: zenoh.Session, domain_id: int = DOMAIN) -> None:
+        self.session, self.domain_id = session, domain_id
         self.cond = threading.Condition()
         self.samples: dict[str, list[RosSample]] = {}
-        self.sub = session.declare_subscriber(f"{DOMAIN}/**", self._on)
+        self.sub = session.declare_subscriber(f"{domain_id}/**", self._on)
 
     def _on(self, s: zenoh.Sample) -> None:
         att = s.attachment.to_bytes() if s.attachment is not None else None
@@ -70,7 +70,7 @@ class RosSide:
 
     def tokens(self) -> list[str]:
         return [str(r.ok.key_expr) for r in
-                self.session.liveliness().get(f"@ros2_lv/{DOMAIN}/**", timeout=5.0)
+                self.session.liveliness().get(f"@ros2_lv/{self.domain_id}/**", timeout=5.0)
                 if r.ok is not None]
 
     def wait_token(self, predicate) -> list[str]:

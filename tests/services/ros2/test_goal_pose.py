@@ -110,3 +110,44 @@ def test_a_goal_pose_without_a_map_is_refused_with_a_log(
         wait_log(caplog, "cannot take the goal pose on /robot_1/goal_pose: no map from the "
                          "planner")
         token.undeclare()
+
+
+@pytest.mark.slow
+def test_a_ros_goal_pose_drives_the_real_services(corridor_map, world0) -> None:
+    """The real planner, base, sensor, workers and controller on the corridor map: a goal pose
+    10 cm off node 1 is driven to, and the ROS side sees the odometry move there, the step's
+    commands and scene lines, and the goal succeed."""
+    from dataclasses import replace
+
+    from services import controller
+    from services.controller import ControllerParams
+    from shared.topomap import load_map
+    from tests.scripted_system import real_services
+    from tests.services.ros2.test_bridge import ROS as STORE
+    from tests.services.ros2.test_bridge import RosSide
+
+    node1 = load_map(corridor_map).node(1).pose
+    with real_services(corridor_map, world0, "none") as (router, client), \
+            running(client, controller.run, settings_for(router, "controller"),
+                    params=replace(ControllerParams(), job_timeout_s=30.0)), \
+            open_session(router.client_settings()) as ros_session, \
+            running(client, ros2.run, settings_for(router, "ros2")):
+        ros = RosSide(ros_session, domain_id=0)
+        wait_goal_subscription(client)
+        put_goal(ros_session, node1.x_m + 0.1, node1.y_m)
+        status_key = (f"0/robot_1/goal_status/action_msgs::msg::dds_::GoalStatusArray_/"
+                      f"{STORE.hash_rihs01('action_msgs/msg/GoalStatusArray')}")
+        for _ in range(int(120 / 0.5)):
+            done = [STORE.deserialize_cdr(s.payload, "action_msgs/msg/GoalStatusArray")
+                    .status_list[0].status for s in ros.samples.get(status_key, [])]
+            if 4 in done:
+                break
+            threading.Event().wait(0.5)
+        assert 4 in done, f"no SUCCEEDED among {done}"
+        odom_key = next(k for k in ros.samples if k.startswith("0/robot_1/odom/"))
+        last = STORE.deserialize_cdr(ros.samples[odom_key][-1].payload, "nav_msgs/msg/Odometry")
+        p = last.pose.pose.position
+        assert abs(p.x - node1.x_m) < 0.3 and abs(p.y - node1.y_m) < 0.3
+        assert any(k.startswith("0/robot_1/cmd_vel/") for k in ros.samples)
+        assert any(k.startswith("0/robot_1/scene_lines/") for k in ros.samples)
+        ros.sub.undeclare()
