@@ -61,6 +61,23 @@ def test_type_names_follow_rmw_zenohs_dds_mangling_and_hashes_are_rihs01() -> No
         rm.ros_type("nav_msgs/msg/NoSuchThing")
 
 
+#: RIHS01 hashes of ROS 2 Jazzy as `ros2 topic info -v` reports them: known answers, the same
+#: in several independent ROS 2-over-Zenoh implementations' sources
+JAZZY_HASHES = {
+    "nav_msgs/msg/Odometry":
+        "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
+    "geometry_msgs/msg/Twist":
+        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
+    "geometry_msgs/msg/PoseStamped":
+        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+}
+
+
+@pytest.mark.parametrize(("msgtype", "type_hash"), sorted(JAZZY_HASHES.items()))
+def test_computed_hashes_are_jazzys(msgtype: str, type_hash: str) -> None:
+    assert rm.ros_type(msgtype).type_hash == type_hash
+
+
 @pytest.mark.parametrize(("robot", "name"), [("robot-1", "robot_1"), ("r.2", "r_2"),
                                              ("7", "r_7"), ("base_a", "base_a")])
 def test_robot_ids_become_ros_names(robot: str, name: str) -> None:
