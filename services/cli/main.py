@@ -82,7 +82,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
              else [args.world_seed])
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
-                        mcap_dir=args.mcap, mcap_ros2=args.ros2_schemas)
+                        mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"))
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.mapbuild import cached_map_path
@@ -200,9 +200,17 @@ def _system_config(args: argparse.Namespace):
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
-                        record_ros2=args.ros2_schemas,
+                        record_ros2=_ros2_schemas(args, args.record, "--record"),
                         start_unknown=args.start_unknown,
                         ros_domain=_ros_domain(args))
+
+
+def _ros2_schemas(args: argparse.Namespace, recording: object, option: str) -> bool:
+    """``--ros2-schemas``, which needs a recording to write the twin of."""
+    if args.ros2_schemas and not recording:
+        raise SystemExit(f"stereonav: --ros2-schemas needs {option}: it writes the ROS 2 twin "
+                         "of a recording")
+    return bool(args.ros2_schemas)
 
 
 def _ros_domain(args: argparse.Namespace) -> int | None:

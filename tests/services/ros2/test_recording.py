@@ -129,3 +129,6 @@ def test_record_and_eval_take_ros2_schemas(tmp_path: Path) -> None:
     assert not viz_settings({"STEREONAV_RECORD_PATH": "x.mcap"}).record_ros2
     ev = build_parser().parse_args(["eval", "--mcap", str(tmp_path), "--ros2-schemas"])
     assert ev.ros2_schemas
+    alone = build_parser().parse_args(["up", "--state-dir", str(tmp_path), "--ros2-schemas"])
+    with pytest.raises(SystemExit, match="needs --record"):
+        _system_config(alone)
