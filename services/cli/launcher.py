@@ -93,9 +93,13 @@ class SystemConfig:
     foxglove_port: int | None = None
     #: record the bus into this MCAP file (None: no recording)
     record_path: str | None = None
+    #: and its ROS 2 twin beside it (issue #28)
+    record_ros2: bool = False
     #: the bases start with STEREONAV_START_UNKNOWN=1: odometry in an arbitrary frame, and
     #: the controller relocalises each robot before its first goal
     start_unknown: bool = False
+    #: the ros2 bridge (issue #28): the robots as ROS 2 topics in this ROS domain (None: none)
+    ros_domain: int | None = None
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_state_dir(self) -> Path:
@@ -247,6 +251,9 @@ class LocalSystem:
                                          f"sensor={c.robots}"),
             **({"STEREONAV_VIEWER_TOKEN": viewer} if viewer else {}))
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
+        if c.ros_domain is not None:
+            kids.append(self.service_child("ros2", "services.ros2", STEREONAV_INSTANCE="ros2",
+                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain)))
         return kids
 
     def router_child(self) -> Child:
@@ -276,6 +283,8 @@ class LocalSystem:
                  "off" if foxglove_port is None else str(foxglove_port)}
         if record_path:
             extra["STEREONAV_RECORD_PATH"] = str(Path(record_path).resolve())
+            if self.config.record_ros2:
+                extra["STEREONAV_RECORD_ROS2"] = "1"
         return self.service_child("viz", "services.viz", **extra)
 
     def _popen(self, child: Child) -> subprocess.Popen:

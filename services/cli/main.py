@@ -82,7 +82,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
              else [args.world_seed])
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
-                        mcap_dir=args.mcap)
+                        mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"))
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.mapbuild import cached_map_path
@@ -200,7 +200,32 @@ def _system_config(args: argparse.Namespace):
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
-                        start_unknown=args.start_unknown)
+                        record_ros2=_ros2_schemas(args, args.record, "--record"),
+                        start_unknown=args.start_unknown,
+                        ros_domain=_ros_domain(args))
+
+
+def _ros2_schemas(args: argparse.Namespace, recording: object, option: str) -> bool:
+    """``--ros2-schemas``, which needs a recording to write the twin of."""
+    if args.ros2_schemas and not recording:
+        raise SystemExit(f"stereonav: --ros2-schemas needs {option}: it writes the ROS 2 twin "
+                         "of a recording")
+    return bool(args.ros2_schemas)
+
+
+def _ros_domain(args: argparse.Namespace) -> int | None:
+    """The ros2 bridge's ROS domain (None: no bridge); it has no role on a secure bus."""
+    if not args.ros2:
+        return None
+    if args.secure_bus:
+        raise SystemExit("stereonav: --ros2 cannot join a --secure-bus: the bridge has no "
+                         "role in the bus's access control (ROS keys are outside stereonav/)")
+    if args.ros_domain is not None:
+        return args.ros_domain
+    try:
+        return _domain_id(os.environ.get("ROS_DOMAIN_ID", "").strip() or "0")
+    except argparse.ArgumentTypeError as e:
+        raise SystemExit(f"stereonav: ROS_DOMAIN_ID={e}") from None
 
 
 def _start_system(args: argparse.Namespace):
@@ -209,6 +234,12 @@ def _start_system(args: argparse.Namespace):
     config = _system_config(args)
     if config.record_path and Path(config.record_path).exists():
         raise FileExistsError(f"{config.record_path} exists: choose another recording file")
+    if config.record_path and config.record_ros2:
+        from services.viz.ros2_recording import ros2_path
+
+        if ros2_path(config.record_path).exists():
+            raise FileExistsError(f"{ros2_path(config.record_path)} exists: choose another "
+                                  "recording file")
     bar, update = _progress_bar("map (built once, then cached)")
     with bar:
         config.map_path, n_nodes = prepare_map(config, progress=update)
@@ -315,6 +346,19 @@ def _add_viz_args(p: argparse.ArgumentParser) -> None:
                    f"{DEFAULT_PORT}; open it in Foxglove with deploy/foxglove-layout.json)")
 
 
+def _domain_id(text: str) -> int:
+    """A ROS 2 domain id, 0..232 (argparse's type)."""
+    from shared.bus.rmw_zenoh import MAX_DOMAIN_ID
+
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a ROS domain id 0..{MAX_DOMAIN_ID}")
+    return value
+
+
 def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="recognition workers")
     p.add_argument("--robots", type=int, default=1)
@@ -346,8 +390,21 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
                         "(the kidnapped robot): the controller relocalises each robot before "
                         "its first goal (default: $STEREONAV_START_UNKNOWN=1)")
     _add_viz_args(p)
+    p.add_argument("--ros2", action="store_true",
+                   help="the ros2 bridge: each robot's topics on rmw_zenoh's keys, goal poses "
+                        "from ROS 2 (docs/ros2.md)")
+    p.add_argument("--ros-domain", type=_domain_id, default=None, metavar="N",
+                   help="the ROS 2 domain the bridge joins (default: $ROS_DOMAIN_ID, else 0)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every bus message and the Foxglove topics into an MCAP file")
+    _add_ros2_schemas_arg(p, "--record")
+
+
+def _add_ros2_schemas_arg(p: argparse.ArgumentParser, recording: str) -> None:
+    p.add_argument("--ros2-schemas", action="store_true",
+                   help=f"with {recording}: also write each recording's ROS 2 twin, "
+                        "NAME.ros2.mcap (ros2 profile, ros2msg schemas, CDR), which "
+                        "`ros2 bag` and rosbags read (docs/ros2.md)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -388,6 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=int, default=2, help="experiment processes")
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
+    _add_ros2_schemas_arg(e, "--mcap")
     e.set_defaults(func=cmd_eval)
 
     lo = sub.add_parser("localize-eval",
