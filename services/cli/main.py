@@ -456,6 +456,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after the last message (default: keep the viewers up)")
     _add_viz_args(r)
     r.set_defaults(func=cmd_replay)
+
+    from services.cli.edges import add_edges_parser
+
+    add_edges_parser(sub)
     return p
 
 

@@ -21,7 +21,7 @@ from shared.method.stereo import (
 from shared.method.stereo.segments import _as_lines
 from shared.recognition import project_segments
 from shared.topomap import StereoModel
-from tests.method.synthetic_stereo import rectangle, render_pair
+from tests.method.stereo_pairs import endpoint_errors, motorcycle_grey, rectangle, render_pair
 
 RIG = RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12)
 
@@ -233,32 +233,6 @@ def test_bad_settings_get_a_clear_error():
         SegmentParams(detector="sobel")
     with pytest.raises(ValueError, match="baseline_m > 0"):
         RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.0)
-
-
-def motorcycle_grey() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """scikit-image's Middlebury motorcycle pair in grey and its ground-truth disparity."""
-    data = pytest.importorskip("skimage.data", reason="scikit-image (the dev extra) ships "
-                               "the Middlebury motorcycle pair")
-    import cv2
-
-    left, right, disparity = data.stereo_motorcycle()
-    return (cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY),
-            disparity)
-
-
-def endpoint_errors(lines: np.ndarray, disparity_px: np.ndarray, truth: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The segments longer than 20 px (mask) and, at the endpoints of those lifted, the
-    absolute disparity error against the ground truth at the nearest pixel (where known)."""
-    lines = np.asarray(lines, np.float64).reshape(-1, 4)
-    disparity_px = np.asarray(disparity_px, np.float64).reshape(-1, 2)
-    long = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1]) > 20.0
-    ends = lines.reshape(-1, 2, 2)
-    col = np.clip(np.rint(ends[..., 0]).astype(int), 0, truth.shape[1] - 1)
-    row = np.clip(np.rint(ends[..., 1]).astype(int), 0, truth.shape[0] - 1)
-    lifted = long & np.all(np.isfinite(disparity_px), axis=1)
-    err = np.abs(disparity_px[lifted] - truth[row, col][lifted]).ravel()
-    return long, err[np.isfinite(err)]
 
 
 def test_motorcycle_pair_against_its_ground_truth():

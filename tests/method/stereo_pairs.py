@@ -1,6 +1,10 @@
-"""Rectified stereo pairs of flat-shaded 3D quads, rendered with known geometry (test support).
+"""Stereo pairs for the front end's tests: real ones with ground truth, synthetic ones of known
+geometry.
 
-Each quad is a planar polygon with one albedo, so its edges are intensity steps; a nearer quad
+scikit-image ships the Middlebury 2014 motorcycle pair with its ground-truth disparity
+(:func:`motorcycle_grey`); :func:`endpoint_errors` measures a front end against it.
+
+The synthetic pairs are rectified pairs of flat-shaded 3D quads of known geometry. Each quad is a planar polygon with one albedo, so its edges are intensity steps; a nearer quad
 hides what is behind it (painter's order, far to near). Rendering is supersampled ×4 and
 area-averaged (anti-aliased edges), then blurred and given sensor noise. Beside the images: the
 left image's true disparity as a per-face affine map (1/Z is affine in the image over a plane)
@@ -14,6 +18,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import pytest
 
 from shared.method.stereo import RigCalibration
 
@@ -103,3 +108,27 @@ def rectangle(centre_m: tuple[float, float, float], width_m: float, height_m: fl
     o = np.asarray(centre_m, dtype=np.float64)
     return Quad(np.array([o - along - up, o + along - up, o + along + up, o - along + up]),
                 albedo)
+
+
+def motorcycle_grey() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """scikit-image's Middlebury motorcycle pair in grey and its ground-truth disparity."""
+    data = pytest.importorskip("skimage.data", reason="scikit-image (the dev extra) ships "
+                               "the Middlebury motorcycle pair")
+    left, right, disparity = data.stereo_motorcycle()
+    return (cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY),
+            disparity)
+
+
+def endpoint_errors(lines: np.ndarray, disparity_px: np.ndarray, truth: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The segments longer than 20 px (mask) and, at the endpoints of those lifted, the
+    absolute disparity error against the ground truth at the nearest pixel (where known)."""
+    lines = np.asarray(lines, np.float64).reshape(-1, 4)
+    disparity_px = np.asarray(disparity_px, np.float64).reshape(-1, 2)
+    long = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1]) > 20.0
+    ends = lines.reshape(-1, 2, 2)
+    col = np.clip(np.rint(ends[..., 0]).astype(int), 0, truth.shape[1] - 1)
+    row = np.clip(np.rint(ends[..., 1]).astype(int), 0, truth.shape[0] - 1)
+    lifted = long & np.all(np.isfinite(disparity_px), axis=1)
+    err = np.abs(disparity_px[lifted] - truth[row, col][lifted]).ravel()
+    return long, err[np.isfinite(err)]
