@@ -1,6 +1,7 @@
 """`stereonav edges`: the stereo front end on one rectified image pair, every segment to JSON.
 
-Reads two rectified images (any format OpenCV reads; colour is converted to grey), runs
+Reads two rectified images (any format OpenCV reads; colour is converted to grey) or, with
+``--rectify``, two raw ones rectified with ``--calib``'s calibration first; runs
 :func:`shared.method.stereo.stereo_edges` and writes each left-image segment with its
 endpoints (px), endpoint disparities (px) and 3D endpoints (left-camera frame, m; null where
 the segment was not lifted).
@@ -16,6 +17,8 @@ import cv2
 import numpy as np
 
 from shared.method.stereo import FrontEndParams, RigCalibration, StereoEdges, stereo_edges
+from shared.method.stereo.calibration import rectify_pair
+from shared.method.stereo.calibration_file import read_calibration
 from shared.method.stereo.disparity import MATCHERS, DisparityParams
 from shared.method.stereo.segments import DETECTORS, SegmentParams
 
@@ -55,11 +58,27 @@ def edges_document(edges: StereoEdges, calib: RigCalibration, command: str) -> d
             "segments": segments}
 
 
+def rig_of(args: argparse.Namespace, size_px: tuple[int, int]) -> RigCalibration:
+    """The rectified rig: from --calib's file, else from the four numbers (all needed)."""
+    if args.calib is not None:
+        return read_calibration(args.calib).rectified_rig()
+    missing = [flag for flag, value in (("--focal-px", args.focal_px),
+                                        ("--baseline-m", args.baseline_m), ("--cx", args.cx),
+                                        ("--cy", args.cy)) if value is None]
+    if missing:
+        raise ValueError(f"the rig needs --calib FILE or {', '.join(missing)}")
+    return RigCalibration(focal_px=args.focal_px, cx_px=args.cx, cy_px=args.cy,
+                          baseline_m=args.baseline_m, doffs_px=args.doffs,
+                          width_px=size_px[0], height_px=size_px[1])
+
+
 def cmd_edges(args: argparse.Namespace) -> int:
     left, right = read_grey(args.left), read_grey(args.right)
-    calib = RigCalibration(focal_px=args.focal_px, cx_px=args.cx, cy_px=args.cy,
-                           baseline_m=args.baseline_m, doffs_px=args.doffs,
-                           width_px=left.shape[1], height_px=left.shape[0])
+    calib = rig_of(args, (left.shape[1], left.shape[0]))
+    if args.rectify:
+        if args.calib is None:
+            raise ValueError("--rectify warps raw images with --calib's calibration: name one")
+        left, right = rectify_pair(left, right, read_calibration(args.calib))
     params = FrontEndParams(segments=SegmentParams(detector=args.detector),
                             disparity=DisparityParams(matcher=args.matcher,
                                                       num_disparities=args.num_disparities))
@@ -79,10 +98,15 @@ def add_edges_parser(sub: argparse._SubParsersAction) -> None:
                        "disparities and 3D endpoints to JSON")
     e.add_argument("--left", type=Path, required=True, help="the rectified left image")
     e.add_argument("--right", type=Path, required=True, help="the rectified right image")
-    e.add_argument("--focal-px", type=float, required=True)
-    e.add_argument("--baseline-m", type=float, required=True)
-    e.add_argument("--cx", type=float, required=True, help="principal point x (px)")
-    e.add_argument("--cy", type=float, required=True, help="principal point y (px)")
+    e.add_argument("--calib", type=Path, default=None, metavar="FILE.yml|FILE.xml",
+                   help="the rig from an OpenCV calibration file (stereonav calibrate's), "
+                        "instead of the numbers below")
+    e.add_argument("--rectify", action="store_true",
+                   help="the images are raw: rectify them with --calib's calibration first")
+    e.add_argument("--focal-px", type=float, default=None)
+    e.add_argument("--baseline-m", type=float, default=None)
+    e.add_argument("--cx", type=float, default=None, help="principal point x (px)")
+    e.add_argument("--cy", type=float, default=None, help="principal point y (px)")
     e.add_argument("--doffs", type=float, default=0.0,
                    help="the right principal point's x minus the left's (px): Z = f·B/(d+doffs)")
     e.add_argument("--detector", default="lsd", choices=DETECTORS)

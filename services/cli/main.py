@@ -457,9 +457,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_viz_args(r)
     r.set_defaults(func=cmd_replay)
 
+    from services.cli.calibrate import add_calibrate_parser
     from services.cli.edges import add_edges_parser
 
     add_edges_parser(sub)
+    add_calibrate_parser(sub)
     return p
 
 

@@ -50,7 +50,7 @@ class FrontEndParams:
     far_m: float = 24.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare them with numpy
 class StereoEdges:
     """Every left-image segment of a pair, with what stereo made of it."""
 

@@ -45,7 +45,7 @@ class SegmentDisparityParams:
     epipolar_min_inlier_frac: float = 0.75
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare them with numpy
 class SegmentDisparity:
     """Endpoint disparities of N segments."""
 
