@@ -229,17 +229,24 @@ def test_bad_settings_get_a_clear_error():
 
     with pytest.raises(ValueError, match="multiple of 16"):
         DisparityParams(num_disparities=50)
+    with pytest.raises(ValueError, match="pyramid_levels must be 0, 1 or 2"):
+        DisparityParams(pyramid_levels=3)
     with pytest.raises(ValueError, match="unknown segment detector"):
         SegmentParams(detector="sobel")
     with pytest.raises(ValueError, match="baseline_m > 0"):
         RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.0)
 
 
-def test_motorcycle_pair_against_its_ground_truth():
+@pytest.mark.parametrize("pyramid_levels", [0, 1])
+def test_motorcycle_pair_against_its_ground_truth(pyramid_levels):
     """Real images nobody here made (DESIGN §10's goal): at least 80 % of the segments longer
-    than 20 px lifted, median endpoint disparity error at most 0.5 px."""
+    than 20 px lifted, median endpoint disparity error at most 0.5 px (measured: 86 % and
+    0.22 px at full size, 86 % and 0.41 px with SGBM at half size)."""
+    from shared.method.stereo import DisparityParams
+
     left, right, truth = motorcycle_grey()
-    edges = stereo_edges(left, right, MOTORCYCLE, FrontEndParams())
+    params = FrontEndParams(disparity=DisparityParams(pyramid_levels=pyramid_levels))
+    edges = stereo_edges(left, right, MOTORCYCLE, params)
     long, err = endpoint_errors(edges.lines_px, edges.disparity_px, truth)
     lifted = np.count_nonzero(long & edges.lifted)
     assert long.sum() > 300

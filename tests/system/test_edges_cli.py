@@ -73,3 +73,21 @@ def test_edges_refuses_a_pair_of_two_sizes(motorcycle_files, tmp_path, capsys):
     rc = main(["edges", "--left", str(folder / "left.png"), "--right", str(small),
                *CALIBRATION, "--json", str(tmp_path / "out.json")])
     assert rc == 1 and "differ in size" in capsys.readouterr().err
+
+
+def test_front_end_benchmark_reports_every_step_and_combination():
+    """The benchmark's figures (no timing is asserted: speed is for BENCHMARKS.md)."""
+    from services.cli.bench.stereo_frontend import pair_figures
+    from shared.method.stereo import RigCalibration
+    from tests.method.stereo_pairs import rectangle, render_pair
+
+    rig = RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12)
+    quads = [rectangle((0.0, 0.0, 6.0), 12.0, 9.0, 0.0, 100.0),
+             rectangle((0.2, 0.1, 2.0), 0.6, 0.8, 0.3, 200.0)]
+    pair = render_pair(quads, rig, np.random.default_rng(0))
+    figures = pair_figures(pair.left, pair.right, rig, repeats=1, num_disparities=64)
+    for detector in ("lsd", "hough"):
+        assert figures[f"detect_{detector}_ms"] > 0 and figures[f"segments_{detector}"] >= 4
+        for matcher in ("sgbm", "bm", "sgbm_half"):
+            assert figures[f"front_end_{detector}_{matcher}_ms"] > 0
+            assert 0 < figures[f"lifted_{detector}_{matcher}"] <= figures[f"segments_{detector}"]

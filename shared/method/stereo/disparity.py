@@ -8,7 +8,7 @@ measured for the left image; pixels without a match are NaN.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -27,6 +27,10 @@ class DisparityParams:
     #: matching window side (px, odd): 3 lifted as many segments as 5 or 7 at the same error
     block_size: int = 3
     uniqueness_ratio: int = 5
+    #: match at 1/2**levels of the size (pyrDown), the disparity scaled back: each level
+    #: makes the match ~8x cheaper (a quarter of the pixels, half the search range) and its
+    #: disparities coarser
+    pyramid_levels: int = 0
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
@@ -36,12 +40,26 @@ class DisparityParams:
                              f"{self.num_disparities}")
         if self.block_size < 3 or self.block_size % 2 == 0:
             raise ValueError(f"block_size must be odd and at least 3, got {self.block_size}")
+        if not 0 <= self.pyramid_levels <= 2:
+            raise ValueError(f"pyramid_levels must be 0, 1 or 2, got {self.pyramid_levels}")
 
 
 def dense_disparity(left: np.ndarray, right: np.ndarray,
                     params: DisparityParams | None = None) -> np.ndarray:
     """Disparity (H, W) float32 px of the left image of a rectified uint8 pair; NaN: no match."""
     p = params or DisparityParams()
+    if p.pyramid_levels:
+        factor = 2**p.pyramid_levels
+        small_l, small_r = left, right
+        for _ in range(p.pyramid_levels):
+            small_l, small_r = cv2.pyrDown(small_l), cv2.pyrDown(small_r)
+        coarse = replace(p, pyramid_levels=0, min_disparity_px=p.min_disparity_px // factor,
+                         num_disparities=max(16, p.num_disparities // factor // 16 * 16))
+        small = dense_disparity(small_l, small_r, coarse) * float(factor)
+        # each fine pixel takes the coarse pixel it lies in (NaN stays NaN)
+        rows = np.minimum(np.arange(left.shape[0]) // factor, small.shape[0] - 1)
+        cols = np.minimum(np.arange(left.shape[1]) // factor, small.shape[1] - 1)
+        return small[np.ix_(rows, cols)]
     if p.matcher == "sgbm":
         area = p.block_size * p.block_size
         matcher: cv2.StereoMatcher = cv2.StereoSGBM.create(

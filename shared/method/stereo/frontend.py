@@ -14,7 +14,9 @@ along the rows by angle and overlap, scored by correlation): on the Middlebury m
 93 % of them with a median endpoint disparity error of 0.23 px, while a prototype segment
 matcher lifted 59 % at 0.36 px: a segment broken differently in the two images, or missing in
 one, has no partner, where the dense disparity still holds along it. The block matcher
-(``bm``) lifted 86 % at 0.19 px for about a third of SGBM's cost.
+(``bm``) lifted 78 % at 0.18 px for about half of SGBM's cost; SGBM at half size
+(``pyramid_levels=1``) 86 % at 0.41 px for about a fifth of it. The dense match is the
+costly step (measured with ``python -m services.cli.bench.stereo_frontend``).
 
 The outputs are what the recognition already consumes: the scene is the left image's
 segments ``(K, 4)`` px (:func:`scene_lines`, like ``shared.sensing.capture_scene``), the model
