@@ -53,6 +53,7 @@ from shared.bus.schemas import (
     RecognitionReply,
     ResumeRequest,
     Scene,
+    StereoFrame,
     StereoModel,
     TruthPose,
     VelocityCommand,
@@ -226,6 +227,11 @@ EXAMPLES.update(
         "map_activate_request": MapActivateRequest(name="lab"),
     }
 )
+
+EXAMPLES["stereo_frame"] = StereoFrame(  # issue #24: its own failure cases in tests/bus
+    robot_id="robot-1", seq=7, stamp_s=12.5, right_stamp_s=12.501, calibration_id="calib-1",
+    left=_rng.integers(0, 256, (48, 64), dtype=np.uint8),
+    right=_rng.integers(0, 256, (48, 64), dtype=np.uint8))
 
 
 def test_table_covers_every_message_type() -> None:

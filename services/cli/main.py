@@ -458,10 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_replay)
 
     from services.cli.calibrate import add_calibrate_parser
+    from services.cli.camera import add_camera_parser
     from services.cli.edges import add_edges_parser
 
     add_edges_parser(sub)
     add_calibrate_parser(sub)
+    add_camera_parser(sub)
     return p
 
 

@@ -101,7 +101,8 @@ ROLES: dict[str, Grants] = {
         tokens=_own_token("base"),
     ),
     "sensor": Grants(
-        publishes=(_own_metrics("sensor"),),
+        # a camera's stereo frames (stereonav camera runs as the sensor's user)
+        publishes=(_own_metrics("sensor"), every(keys.robot_stereo_frames)),
         serves=(every(keys.robot_capture),),
         asks=(every(keys.sim_truth),),  # renders from the true pose
         tokens=_own_token("sensor"),

@@ -63,6 +63,11 @@ def robot_compass(robot_id: str) -> str:
     return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/base/compass"
 
 
+def robot_stereo_frames(robot_id: str) -> str:
+    """Publisher (camera): StereoFrame, the rectified pairs of the robot's stereo head."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/camera/stereo"
+
+
 def sim_truth(robot_id: str) -> str:
     """Publisher and queryable (base): TruthPose, the current true pose.
 

@@ -526,3 +526,42 @@ class MetricsReport(Message, tag="metrics_report"):
     rejected_messages: Count = 0
     """Messages and queries that did not decode (answered bad_request, logged, dropped)."""
     histograms: Annotated[tuple[HistogramSnapshot, ...], MaxLen(8)] = ()
+
+
+# --- camera (issue #24) ---------------------------------------------------------------------
+
+GreyImage = Annotated[np.ndarray, ArraySpec("uint8", (None, None))]
+"""(H, W) uint8: one rectified 8-bit grey image, row-major, origin top-left."""
+STEREO_SYNC_TOLERANCE_S = 0.005
+"""Left and right exposures further apart than this are not one stereo pair."""
+STEREO_IMAGE_MAX_PX = 1_600_000
+"""Pixels of one image of a StereoFrame: two of them stay under codec.MAX_PAYLOAD_BYTES."""
+
+
+class StereoFrame(Message, tag="stereo_frame"):
+    """A rectified grey stereo pair as a camera delivers it, published on
+    ``keys.robot_stereo_frames``; the front end (``shared.method.stereo``) takes it with the
+    calibration named ``calibration_id``. ``stamp_s``: the left exposure; ``right_stamp_s``:
+    the right one, within STEREO_SYNC_TOLERANCE_S of it."""
+
+    robot_id: Id
+    seq: Count
+    stamp_s: float
+    right_stamp_s: float
+    calibration_id: Id
+    left: GreyImage
+    right: GreyImage
+
+    def _check(self) -> None:
+        if self.left.shape != self.right.shape:
+            raise FieldError(f"stereo_frame: the left image is {self.left.shape[1]} x "
+                             f"{self.left.shape[0]} px but the right one "
+                             f"{self.right.shape[1]} x {self.right.shape[0]} px")
+        h, w = self.left.shape
+        if min(h, w) < 8 or h * w > STEREO_IMAGE_MAX_PX:
+            raise FieldError(f"stereo_frame: an image of {w} x {h} px; at least 8 x 8 and at "
+                             f"most {STEREO_IMAGE_MAX_PX} px")
+        skew_s = abs(self.stamp_s - self.right_stamp_s)
+        if not skew_s <= STEREO_SYNC_TOLERANCE_S:
+            raise FieldError(f"stereo_frame: left and right are {skew_s * 1e3:.1f} ms apart, "
+                             f"out of sync (at most {STEREO_SYNC_TOLERANCE_S * 1e3:.0f} ms)")
