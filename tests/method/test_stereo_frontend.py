@@ -78,6 +78,34 @@ def test_known_3d_segments_come_back_within_tolerance():
     assert checked == 6
 
 
+def test_sides_along_the_rows_are_lifted_within_a_looser_tolerance():
+    """The boards' top and bottom sides lie within 10 deg of the image rows (the epipolar
+    lines), where a flat-shaded face gives the matcher no texture: they are handled apart and
+    come back, but less precisely than the vertical sides (measured over three renders: up
+    to 0.94 px off, against 0.35 px for the vertical ones)."""
+    quads = _scene()
+    pair = render_pair(quads, RIG, np.random.default_rng(3))
+    edges = stereo_edges(pair.left, pair.right, RIG)
+    lines = edges.lines_px
+    mid = 0.5 * (lines[:, :2] + lines[:, 2:])
+    direction = lines[:, 2:] - lines[:, :2]
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    errors = []
+    for q, quad in enumerate(quads[1:], start=1):
+        c = quad.corners_cam_m
+        for a, b in ((c[0], c[1]), (c[3], c[2])):  # the two horizontal sides
+            uv = np.stack([RIG.focal_px * p[:2] / p[2] + [RIG.cx_px, RIG.cy_px] for p in (a, b)])
+            t = (uv[1] - uv[0]) / np.linalg.norm(uv[1] - uv[0])
+            assert abs(t[1]) < math.sin(math.radians(10.0))  # along the rows indeed
+            off = np.abs((mid - uv[0]) @ np.array([-t[1], t[0]]))
+            parallel = np.abs(direction @ t) > math.cos(math.radians(3.0))
+            for i in np.flatnonzero((off < 1.5) & parallel & edges.lifted):
+                truth = pair.disparity_at(lines[i].reshape(2, 2), np.array([q, q]))
+                errors.extend(np.abs(edges.disparity_px[i] - truth))
+    assert len(errors) >= 8  # most of the 6 sides come back
+    assert max(errors) < 1.0 and np.median(errors) < 0.4, errors
+
+
 def test_model_is_what_the_recognition_consumes():
     """The model is a StereoModel of float32 (N, 2, 3) left-camera segments that reproject,
     with the nominal rig the recognition uses, onto the scene's own lines; the scene is the

@@ -14,7 +14,9 @@ on their own they are ill-conditioned (the aperture problem). SGBM's disparity a
 from the texture around them and its smoothness paths, and on the motorcycle pair it was
 nearly as good (those within 5° of the rows: median error 0.36 px against 0.30 px for the
 rest, 15 % against 11 % off by more than 3 px), so they are handled apart rather than dropped:
-lifted only under a stricter fit (a smaller residual, more inliers).
+lifted only under a stricter fit (a smaller residual, more inliers). Where the faces beside
+them have no texture at all (flat-shaded synthetic boards) they still come back, up to 0.9 px
+off where vertical sides stay within 0.35 px.
 """
 
 from __future__ import annotations
