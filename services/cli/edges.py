@@ -79,9 +79,10 @@ def cmd_edges(args: argparse.Namespace) -> int:
         if args.calib is None:
             raise ValueError("--rectify warps raw images with --calib's calibration: name one")
         left, right = rectify_pair(left, right, read_calibration(args.calib))
-    params = FrontEndParams(segments=SegmentParams(detector=args.detector),
-                            disparity=DisparityParams(matcher=args.matcher,
-                                                      num_disparities=args.num_disparities))
+    params = FrontEndParams(
+        segments=SegmentParams(detector=args.detector, lsd_scale=args.lsd_scale),
+        disparity=DisparityParams(matcher=args.matcher, num_disparities=args.num_disparities,
+                                  pyramid_levels=args.pyramid_levels))
     edges = stereo_edges(left, right, calib, params)
     doc = edges_document(edges, calib, args.command_line)
     args.json.write_text(json.dumps(doc, indent=1))
@@ -113,5 +114,9 @@ def add_edges_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--matcher", default="sgbm", choices=MATCHERS)
     e.add_argument("--num-disparities", type=int, default=64,
                    help="the disparity search range (px, a multiple of 16)")
+    e.add_argument("--lsd-scale", type=float, default=0.8,
+                   help="LSD runs on the image scaled by this (0.5: cheaper, fewer segments)")
+    e.add_argument("--pyramid-levels", type=int, default=0, choices=(0, 1, 2),
+                   help="match the disparity at 1/2**N of the size (1: cheaper, coarser)")
     e.add_argument("--json", type=Path, required=True, help="where the segments are written")
     e.set_defaults(func=cmd_edges)

@@ -261,19 +261,23 @@ def test_bad_settings_get_a_clear_error():
         DisparityParams(pyramid_levels=3)
     with pytest.raises(ValueError, match="unknown segment detector"):
         SegmentParams(detector="sobel")
+    with pytest.raises(ValueError, match="lsd_scale must be in"):
+        SegmentParams(lsd_scale=0.0)
     with pytest.raises(ValueError, match="baseline_m > 0"):
         RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.0)
 
 
-@pytest.mark.parametrize("pyramid_levels", [0, 1])
-def test_motorcycle_pair_against_its_ground_truth(pyramid_levels):
+@pytest.mark.parametrize(("lsd_scale", "pyramid_levels"), [(0.8, 0), (0.8, 1), (0.5, 1)])
+def test_motorcycle_pair_against_its_ground_truth(lsd_scale, pyramid_levels):
     """Real images nobody here made (DESIGN §10's goal): at least 80 % of the segments longer
     than 20 px lifted, median endpoint disparity error at most 0.5 px (measured: 86 % and
-    0.22 px at full size, 86 % and 0.41 px with SGBM at half size)."""
-    from shared.method.stereo import DisparityParams
+    0.22 px by default, 86 % and 0.41 px with SGBM at half size, 84 % and 0.43 px with LSD at
+    scale 0.5 too)."""
+    from shared.method.stereo import DisparityParams, SegmentParams
 
     left, right, truth = motorcycle_grey()
-    params = FrontEndParams(disparity=DisparityParams(pyramid_levels=pyramid_levels))
+    params = FrontEndParams(segments=SegmentParams(lsd_scale=lsd_scale),
+                            disparity=DisparityParams(pyramid_levels=pyramid_levels))
     edges = stereo_edges(left, right, MOTORCYCLE, params)
     long, err = endpoint_errors(edges.lines_px, edges.disparity_px, truth)
     lifted = np.count_nonzero(long & edges.lifted)

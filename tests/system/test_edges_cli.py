@@ -25,11 +25,12 @@ def motorcycle_files(tmp_path_factory):
     return folder, truth
 
 
-def test_edges_writes_every_segment_and_meets_the_goals(motorcycle_files, capsys):
+@pytest.mark.parametrize("options", [[], ["--lsd-scale", "0.5", "--pyramid-levels", "1"]])
+def test_edges_writes_every_segment_and_meets_the_goals(motorcycle_files, capsys, options):
     folder, truth = motorcycle_files
     out = folder / "edges.json"
     rc = main(["edges", "--left", str(folder / "left.png"), "--right", str(folder / "right.png"),
-               *CALIBRATION, "--json", str(out)])
+               *CALIBRATION, *options, "--json", str(out)])
     assert rc == 0
     assert "segments" in capsys.readouterr().out
     doc = json.loads(out.read_text())
@@ -86,7 +87,7 @@ def test_front_end_benchmark_reports_every_step_and_combination():
              rectangle((0.2, 0.1, 2.0), 0.6, 0.8, 0.3, 200.0)]
     pair = render_pair(quads, rig, np.random.default_rng(0))
     figures = pair_figures(pair.left, pair.right, rig, repeats=1, num_disparities=64)
-    for detector in ("lsd", "hough"):
+    for detector in ("lsd", "lsd_half", "hough"):
         assert figures[f"detect_{detector}_ms"] > 0 and figures[f"segments_{detector}"] >= 4
         for matcher in ("sgbm", "bm", "sgbm_half"):
             assert figures[f"front_end_{detector}_{matcher}_ms"] > 0

@@ -5,8 +5,9 @@
 Two real 640 × 480 pairs nobody here made: the Middlebury motorcycle pair (scikit-image's,
 741 × 500, cropped at its centre; heavily textured, ~1000 segments) and the first of Debian
 opencv-doc's chessboard pairs rectified with their own calibration (sparser). Each step is
-timed alone (median of the repeats) with OpenCV held to one thread, the detectors and dense
-matchers side by side, then the whole front end for each combination. Absolute times move
+timed alone (median of the repeats) with OpenCV held to one thread, the detectors (LSD at
+OpenCV's scale 0.8 and at 0.5, Canny + Hough) and dense matchers (SGBM at full and half size,
+BM) side by side, then the whole front end for each combination. Absolute times move
 with the load of the machine: the load average is printed with the figures.
 """
 
@@ -79,8 +80,9 @@ def pair_figures(left: np.ndarray, right: np.ndarray, rig: RigCalibration, repea
     """Per step and per combination, ms on one core; segment counts."""
     out: dict = {}
     lines = {}
-    for detector in ("lsd", "hough"):
-        sp = SegmentParams(detector=detector)
+    detectors = {"lsd": SegmentParams("lsd"), "lsd_half": SegmentParams("lsd", lsd_scale=0.5),
+                 "hough": SegmentParams("hough")}
+    for detector, sp in detectors.items():
         out[f"detect_{detector}_ms"] = _median_ms(partial(detect_segments, left, sp), repeats)
         lines[detector] = detect_segments(left, sp)
         out[f"segments_{detector}"] = len(lines[detector])
@@ -95,9 +97,9 @@ def pair_figures(left: np.ndarray, right: np.ndarray, rig: RigCalibration, repea
         disparity[name] = dense_disparity(left, right, dp)
     out["fit_lsd_segments_ms"] = _median_ms(
         lambda: fit_segment_disparity(lines["lsd"], disparity["sgbm"]), repeats)
-    for detector in ("lsd", "hough"):
+    for detector, sp in detectors.items():
         for name, dp in matchers.items():
-            params = FrontEndParams(segments=SegmentParams(detector=detector), disparity=dp)
+            params = FrontEndParams(segments=sp, disparity=dp)
             out[f"front_end_{detector}_{name}_ms"] = _median_ms(
                 partial(stereo_edges, left, right, rig, params), repeats)
             out[f"lifted_{detector}_{name}"] = int(

@@ -25,6 +25,9 @@ class SegmentParams:
     detector: str = "lsd"
     #: segments shorter than this are not seen (DESIGN §3's 10 px)
     min_length_px: float = 10.0
+    #: LSD works on the image scaled by this (OpenCV's default 0.8): smaller is cheaper (about
+    #: as the square) and finds fewer, coarser segments
+    lsd_scale: float = 0.8
     #: Canny's hysteresis thresholds (grey levels) and Hough's votes, for ``hough``
     canny_low: float = 50.0
     canny_high: float = 150.0
@@ -34,6 +37,8 @@ class SegmentParams:
     def __post_init__(self) -> None:
         if self.detector not in DETECTORS:
             raise ValueError(f"unknown segment detector {self.detector!r}: one of {DETECTORS}")
+        if not 0.1 <= self.lsd_scale <= 1.0:
+            raise ValueError(f"lsd_scale must be in [0.1, 1], got {self.lsd_scale}")
 
 
 def check_grey_image(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -59,7 +64,8 @@ def detect_segments(image: np.ndarray, params: SegmentParams | None = None) -> n
     p = params or SegmentParams()
     grey = check_grey_image(image)
     if p.detector == "lsd":
-        lines = _as_lines(cv2.createLineSegmentDetector().detect(grey)[0])
+        lsd = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, p.lsd_scale)
+        lines = _as_lines(lsd.detect(grey)[0])
     else:
         edges = cv2.Canny(grey, p.canny_low, p.canny_high)
         lines = _as_lines(cv2.HoughLinesP(edges, 1.0, np.pi / 180.0, p.hough_votes,
