@@ -123,6 +123,34 @@ def test_model_is_what_the_recognition_consumes():
     np.testing.assert_allclose(reprojected, scene[lifted][idx], atol=1e-3)
 
 
+def test_recognition_runs_on_the_front_ends_scene_and_model():
+    """Nothing downstream changes shape: a model built from one pair and scenes seen from
+    0.3 m nearer and farther go through the recognition job, which reads the scale the move
+    makes (boards 2.5-6 m away: about 1.1 and 0.9; measured 1.102 and 0.915)."""
+    from shared.recognition import build_model_database, run_job
+    from tests.method.stereo_pairs import Quad
+
+    rng = np.random.default_rng(11)
+    quads = [rectangle((0.0, 0.0, 8.0), 20.0, 12.0, 0.0, 100.0)]
+    for _ in range(40):
+        z = rng.uniform(2.5, 6.0)
+        quads.append(rectangle((rng.uniform(-0.6, 0.6) * z, rng.uniform(-0.4, 0.4) * z, z),
+                               rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.9),
+                               rng.uniform(-0.6, 0.6), float(rng.uniform(20, 240))))
+    here = render_pair(quads, RIG, np.random.default_rng(1))
+    model = stereo_model(here.left, here.right, RIG)
+    database = build_model_database(model.segments_cam_m, 0.0, rig=RIG.stereo_rig())
+    scales = {}
+    for forward_m in (0.0, 0.3, -0.3):
+        moved = [Quad(q.corners_cam_m - [0.0, 0.0, forward_m], q.albedo) for q in quads]
+        view = render_pair(moved, RIG, np.random.default_rng(2))
+        result = run_job(scene_lines(view.left), database)
+        assert result.trusted, forward_m
+        scales[forward_m] = result.scale
+    assert scales[0.0] == pytest.approx(1.0, abs=0.01)
+    assert 1.05 < scales[0.3] < 1.2 and 0.85 < scales[-0.3] < 0.95, scales
+
+
 def _plain_fit(d: list[float], valid: list[bool], p: SegmentDisparityParams,
                along_rows: bool) -> tuple[float, float] | None:
     """The fit along one segment, written out plainly: the oracle of the vectorised one."""
