@@ -12,9 +12,10 @@ jump is not a 3D line and is left out.
 Segments within `epipolar_angle_deg` of the image rows lie along the epipolar lines: matched
 on their own they are ill-conditioned (the aperture problem). SGBM's disparity along them comes
 from the texture around them and its smoothness paths, and on the motorcycle pair it was
-nearly as good (those within 5° of the rows: median error 0.36 px against 0.30 px for the
-rest, 15 % against 11 % off by more than 3 px), so they are handled apart rather than dropped:
-lifted only under a stricter fit (a smaller residual, more inliers). Where the faces beside
+nearly as good (fitted with no bound on the residual, those within 5° of the rows: median
+error 0.36 px against 0.30 px for the rest, 15 % against 11 % off by more than 3 px), so they
+are handled apart rather than dropped: lifted only under a stricter fit (a smaller residual,
+more inliers), which brought those within 10° to 0.22 px, as good as the rest. Where the faces beside
 them have no texture at all (flat-shaded synthetic boards) they still come back, up to 0.9 px
 off where vertical sides stay within 0.35 px.
 """
@@ -36,7 +37,8 @@ class SegmentDisparityParams:
     iterations: int = 4
     #: a segment is lifted when at least this share of its samples are inliers
     min_inlier_frac: float = 0.5
-    #: the floor of the robust residual scale: SGBM's disparities come in 1/16 px steps
+    #: the floor of the robust residual scale: samples a quarter pixel off the line (SGBM's
+    #: sub-pixel noise) are never outliers, however well the others agree
     min_sigma_px: float = 0.25
     #: segments whose robust residual is larger than this straddle a depth jump
     max_sigma_px: float = 1.0
