@@ -4,7 +4,8 @@
 
 Two real 640 × 480 pairs nobody here made: the Middlebury motorcycle pair (scikit-image's,
 741 × 500, cropped at its centre; heavily textured, ~1000 segments) and the first of Debian
-opencv-doc's chessboard pairs rectified with their own calibration (sparser). Each step is
+opencv-doc's chessboard pairs rectified with their own calibration (sparser); beside them a
+simulated pair of world 0's corridor, with the cost of rendering it. Each step is
 timed alone (median of the repeats) with OpenCV held to one thread, the detectors (LSD at
 OpenCV's scale 0.8 and at 0.5, Canny + Hough) and dense matchers (SGBM at full and half size,
 BM) side by side, then the whole front end for each combination. Absolute times move
@@ -75,6 +76,24 @@ def chessboard_640() -> tuple[np.ndarray, np.ndarray, RigCalibration] | None:
     return left, right, calib.rectified_rig()
 
 
+def simulated_640(figures: dict, repeats: int) -> tuple[np.ndarray, np.ndarray, RigCalibration]:
+    """World 0's corridor from the start of its exploration path, rendered by
+    :mod:`shared.sim.stereo_images`; the rendering's own cost per pair goes into `figures`."""
+    from shared.camera import StereoRig
+    from shared.exploration import exploration_path
+    from shared.geometry import Pose2D
+    from shared.sim.stereo_images import render_stereo_pair
+    from shared.world import generate_world
+
+    world = generate_world(0)
+    x, y = exploration_path(world)[0]
+    robot, rig = Pose2D(float(x), float(y), 0.0), StereoRig()
+    render = partial(render_stereo_pair, world, rig, robot, 0.0, np.random.default_rng(0))
+    figures["render_pair_ms"] = _median_ms(render, repeats)
+    left, right = render()
+    return left, right, RigCalibration(rig.fx_px, rig.cx_px, rig.cy_px, rig.baseline_m)
+
+
 def pair_figures(left: np.ndarray, right: np.ndarray, rig: RigCalibration, repeats: int,
                  num_disparities: int) -> dict:
     """Per step and per combination, ms on one core; segment counts."""
@@ -113,12 +132,15 @@ def run(repeats: int) -> dict:
     try:
         figures: dict = {"load_avg_before": list(os.getloadavg()), "opencv": cv2.__version__,
                          "opencv_threads": 1, "repeats": repeats}
+        simulated: dict = {}
         for name, pair, ndisp in (("motorcycle_640x480", motorcycle_640(), 64),
-                                  ("chessboard_640x480", chessboard_640(), 128)):
+                                  ("chessboard_640x480", chessboard_640(), 128),
+                                  ("simulated_640x480", simulated_640(simulated, repeats), 96)):
             if pair is None:
                 figures[name] = "skipped: its data is not installed"
                 continue
             figures[name] = {"num_disparities": ndisp, **pair_figures(*pair, repeats, ndisp)}
+        figures["simulated_640x480"].update(simulated)
         figures["load_avg_after"] = list(os.getloadavg())
         return figures
     finally:

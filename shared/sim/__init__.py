@@ -1,0 +1,1 @@
+"""The simulator: the world, its rendering and perturbation, the simulated head, base and robot."""
