@@ -23,6 +23,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import zenoh
+
 from services.cli.edges import read_grey
 from shared.bus import keys
 from shared.bus.codec import encode
@@ -87,14 +89,34 @@ class Recording:
                               calibration_id=self.calibration_id, left=left, right=right)
 
 
+def _matching(status: object) -> bool:
+    """zenoh 1.10 hands a MatchingStatus (its stubs say bool): read either."""
+    return bool(getattr(status, "matching", status))
+
+
 def publish(recording: Recording, settings: BusSettings, robot_id: str, fps: float,
-            stop: threading.Event | None = None) -> int:
-    """Publish the recording's frames at ``fps``; the number published."""
+            stop: threading.Event | None = None, wait_subscriber_s: float = 5.0) -> int:
+    """Publish the recording's frames at ``fps``; the number published.
+
+    A publisher only sends once it has heard of a matching subscriber, so the first frames
+    of a sequence would be lost while the routes settle: it waits up to `wait_subscriber_s`
+    for one before the first frame (then goes on regardless, as a camera does).
+    """
     stop = stop or threading.Event()
     period_s = 1.0 / fps
     sent = 0
     with open_session(settings) as session:
-        publisher = session.declare_publisher(keys.robot_stereo_frames(robot_id))
+        # a recording is replayed whole: a frame (~0.6 MB, many fragments) waits for room in
+        # the link's queue rather than being dropped, as zenoh's default would
+        publisher = session.declare_publisher(keys.robot_stereo_frames(robot_id),
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        matched = threading.Event()
+        listener = publisher.declare_matching_listener(
+            lambda status: matched.set() if _matching(status) else None)
+        if not (_matching(publisher.matching_status) or matched.wait(wait_subscriber_s)):
+            log.info("no subscriber of %s after %.1f s: publishing anyway",
+                     keys.robot_stereo_frames(robot_id), wait_subscriber_s)
+        listener.undeclare()
         next_s = time.monotonic()
         for frame in recording.frames(robot_id):
             if stop.wait(max(0.0, next_s - time.monotonic())):
@@ -117,7 +139,8 @@ def cmd_camera(args: argparse.Namespace) -> int:
     key = keys.robot_stereo_frames(args.robot_id)
     print(f"publishing {len(recording.pairs)} stereo pairs on {key} at {args.fps:g} Hz "
           f"(calibration {recording.calibration_id})", flush=True)
-    sent = publish(recording, settings, args.robot_id, args.fps)
+    sent = publish(recording, settings, args.robot_id, args.fps,
+                   wait_subscriber_s=args.wait_subscriber_s)
     print(f"published {sent} of {len(recording.pairs)} pairs", flush=True)
     return 0
 
@@ -133,6 +156,8 @@ def add_camera_parser(sub: argparse._SubParsersAction) -> None:
                    help="the images are raw: rectify them with the calibration first")
     c.add_argument("--robot-id", default="robot-1")
     c.add_argument("--fps", type=float, default=10.0, help="frames a second")
+    c.add_argument("--wait-subscriber-s", type=float, default=5.0,
+                   help="wait this long for a subscriber before the first frame")
     c.add_argument("--zenoh-connect", default=None, metavar="ENDPOINT",
                    help="the router to publish through (default: $STEREONAV_ZENOH_*)")
     c.set_defaults(func=cmd_camera)

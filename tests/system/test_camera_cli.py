@@ -57,7 +57,7 @@ def test_camera_publishes_the_readable_pairs_and_skips_a_bad_one(router, session
                        "--calib", str(calib), "--robot-id", "robot-7", "--fps", "50",
                        "--zenoh-connect", router.endpoint])
         assert rc == 0
-        assert done.wait(10.0), f"received {len(frames)} frames"
+        assert done.wait(10.0), f"received {[f.seq for f in frames]}"
     finally:
         sub.undeclare()
     assert [f.seq for f in frames] == [0, 2, 3]
