@@ -1,0 +1,1 @@
+"""Experiments over the method: evaluations, trials and the parameter studies (DESIGN §11)."""
