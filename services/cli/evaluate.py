@@ -28,6 +28,7 @@ from shared.evaluation import (
     run_experiment,
     summary,
 )
+from shared.experiments.search_space import MethodSetting
 from shared.local_navigation import LocalNavigator
 from shared.sim_profiles import sim_profile
 from shared.topomap import TopologicalMap
@@ -45,6 +46,15 @@ class EvalConfig:
     base_noise: str = "biased"
     #: record each experiment into an MCAP file here (see `recording_path`)
     mcap_dir: Path | None = None
+    #: the method's parameters (a study's setting, `shared.experiments.search_space`);
+    #: None: the defaults (or paper mode's)
+    setting: MethodSetting | None = None
+    #: the shortest A* path (nodes) of a start/target pair
+    min_path_nodes: int = 10
+
+    def __post_init__(self) -> None:
+        if self.paper_mode and self.setting is not None:
+            raise ValueError("paper mode is a setting of its own: give one or the other")
 
 
 _STATE: dict = {}
@@ -83,10 +93,15 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
     """Experiment `k` of world `world_seed`: its result as a dict with `world_seed` and
     `wall_s`."""
     sim = sim_profile(config.profile)
-    nav_params, local_params = paper_mode() if config.paper_mode else (None, None)
+    setting = config.setting or MethodSetting()
+    if config.paper_mode:
+        navigation, navigator = paper_mode()
+        setting = MethodSetting(navigation=navigation, navigator=navigator)
     exp_seed = world_seed * 1000 + config.seed  # each world's robots draw their own noise
     local = LocalNavigator(rng=np.random.default_rng([exp_seed, 6, k]),
-                           profile=sim.perturbation, params=local_params)
+                           profile=sim.perturbation, params=setting.navigator,
+                           database_params=setting.database,
+                           recognition_params=setting.recognition)
     crowd = Crowd(world, seed=exp_seed * 100 + k, n_people=sim.people) if sim.people else None
     recording = None
     if config.mcap_dir is not None:  # the SDK is imported in the worker, after the fork
@@ -99,7 +114,7 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
                                         target_node=target)
     t0 = time.perf_counter()
     result = run_experiment(tmap, world, start, target, sim.perturbation, local, seed=exp_seed,
-                            params=nav_params, on_node_reached=on_node_reached,
+                            params=setting.navigation, on_node_reached=on_node_reached,
                             base_params=sim.base_params(config.base_noise), crowd=crowd,
                             observe=recording.observe if recording else None)
     if recording is not None:
@@ -127,6 +142,14 @@ def load_maps(config: EvalConfig, map_path: str | None = None,
             for ws in config.world_seeds}
 
 
+def experiment_tasks(config: EvalConfig, maps: dict[int, TopologicalMap]
+                     ) -> list[tuple[int, int, int, int]]:
+    """Every (world seed, k, start, target) of an evaluation, in task order."""
+    return [(ws, k, s, t) for ws in config.world_seeds
+            for k, (s, t) in enumerate(choose_experiments(maps[ws], config.experiments,
+                                                          config.seed, config.min_path_nodes))]
+
+
 def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
                     map_path: str | None = None,
                     on_result: Callable[[list[dict], int], None] | None = None,
@@ -135,9 +158,7 @@ def evaluate_worlds(config: EvalConfig, maps: dict[int, TopologicalMap],
     results (dicts of ExperimentResult's fields plus `world_seed`, `wall_s`) and the wall
     seconds. `on_result(finished, planned)` is called after every experiment, with those
     finished so far in task order: a run stopped early keeps them."""
-    tasks = [(ws, k, s, t) for ws in config.world_seeds
-             for k, (s, t) in enumerate(choose_experiments(maps[ws], config.experiments,
-                                                           config.seed))]
+    tasks = experiment_tasks(config, maps)
     hops = [len(maps[ws].plan(s, t)) - 1 for ws, _, s, t in tasks]
     total = sum(hops)
     # longest first (an experiment's time goes with its path): the pool's last tasks are

@@ -115,7 +115,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if args.json and len(finished) < planned:
             write_json(args.json, finished, meta(planned, len(finished)))
 
-    raw, _ = evaluate_worlds(config, maps, map_path=args.map, on_result=keep)
+    if args.runner == "ray" or args.ray_address:
+        from services.cli.ray_runner import RayRunner
+
+        with RayRunner(args.ray_address, num_cpus=args.jobs) as ray_runner:
+            raw, _ = ray_runner.evaluate(config, maps, on_result=keep)
+    else:
+        raw, _ = evaluate_worlds(config, maps, map_path=args.map, on_result=keep)
     wall_s = time.perf_counter() - t0
     mode = ", paper mode" if args.paper_mode else ""
     for ws in seeds:
@@ -385,7 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--map", default=None, help="a map file (default: the cached default map)")
     e.add_argument("--json", type=Path, default=None)
     e.add_argument("--png", type=Path, default=None, help="a folder for the figures")
-    e.add_argument("--jobs", type=int, default=2, help="experiment processes")
+    e.add_argument("--jobs", type=int, default=2,
+                   help="experiment processes (or the local Ray's CPUs)")
+    e.add_argument("--runner", default="pool", choices=("pool", "ray"),
+                   help="the process pool (default), or Ray tasks (docs/tuning.md)")
+    e.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="run on this Ray cluster (HEAD:PORT; implies --runner ray)")
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     e.set_defaults(func=cmd_eval)

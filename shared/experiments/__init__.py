@@ -1,1 +1,1 @@
-"""Experiments over the method: evaluations, trials and the parameter studies (DESIGN §11)."""
+"""Experiments over the method: evaluations, trials and the parameter studies (docs/tuning.md)."""

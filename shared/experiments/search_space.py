@@ -1,4 +1,4 @@
-"""The declared search space of the Monte-Carlo optimisation (DESIGN §11), in one place.
+"""The declared search space of the Monte-Carlo optimisation (docs/tuning.md), in one place.
 
 The paper's future work varies "control parameter settings" over many simulations. Every
 parameter a study may vary is declared here once, by the dotted path of its field in the
