@@ -12,6 +12,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from services.cli import tune
 from shared.holonomic_base import NOISE_MODELS
 from shared.sim_profiles import SIM_PROFILE_NAMES
 
@@ -400,6 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     e.set_defaults(func=cmd_eval)
+    tune.add_parser(sub, SIM_PROFILE_NAMES, NOISE_MODELS)
 
     lo = sub.add_parser("localize-eval",
                         help="kidnapped-robot trials: relocalise from random poses near nodes")

@@ -1,46 +1,18 @@
-"""Tiny maps for the studies' tests: three nodes of worlds 0 and 1 (paper profile), 0.75 m
-apart, in a map cache of their own under the names `load_or_build` looks for, so the
-commands under test find them as they would find the real maps (a one-hop experiment takes a
-few seconds where a map's ten-node path takes minutes)."""
+"""The tiny maps of `tests.experiments.tiny_maps` in a map cache of their own, and a local
+Ray for a module."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-TINY_WORLDS = (0, 1)
-
-
-def tiny_map(world_seed: int):
-    from shared.exploration import ExplorationParams, exploration_path, explore
-    from shared.mapbuild import world_digest
-    from shared.perturbation import profile
-    from shared.world import generate_world
-
-    world = generate_world(world_seed)
-    path = exploration_path(world)
-    start = path[0]
-    end = next(p for p in path if np.linalg.norm(p - start) >= 1.5)
-    end = start + (end - start) * 1.5 / np.linalg.norm(end - start)
-    tmap = explore(world, np.array([start, end]), profile=profile("paper"), seed=world_seed,
-                   params=ExplorationParams(n_nodes=3, views_per_node=12))
-    tmap.meta["world_digest"] = world_digest(world_seed)
-    return tmap
+from tests.experiments.tiny_maps import write_tiny_cache
 
 
 @pytest.fixture(scope="session")
 def tiny_cache(tmp_path_factory) -> Path:
-    from shared.mapbuild import cached_map_path
-    from shared.topomap import save_map
-
-    cache = tmp_path_factory.mktemp("tiny-maps")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("STEREONAV_CACHE_DIR", str(cache))
-        for ws in TINY_WORLDS:
-            save_map(tiny_map(ws), cached_map_path(ws, "paper"))
-    return cache
+    return write_tiny_cache(tmp_path_factory.mktemp("tiny-maps"))
 
 
 @pytest.fixture
