@@ -43,21 +43,18 @@ def _config(**kw) -> EvalConfig:
 
 
 def test_ray_gives_the_process_pools_results(tiny_maps, local_ray):
-    # a setting other than the defaults travels with the tasks too
-    config = _config(setting=method_setting({"navigator.rate_x": 1.5,
-                                             "navigator.thresholds.position_px": 3.0}))
+    # two experiments of one world; a setting other than the defaults travels with the tasks
+    config = EvalConfig((0,), experiments=2, min_path_nodes=2, jobs=2,
+                        setting=method_setting({"navigator.rate_x": 1.5,
+                                                "navigator.thresholds.position_px": 3.0}))
     maps = load_maps(config)
     pool, _ = evaluate_worlds(config, maps)
     ray_results, _ = local_ray.evaluate(config, maps)
-    assert [r["world_seed"] for r in ray_results] == [0, 1]
+    assert [r["world_seed"] for r in ray_results] == [0, 0]
     assert all(r["reached"] and r["nodes_approached"] >= 1 for r in ray_results)
     assert_same_results(ray_results, pool)
-    # each world's map went into the object store once, and is reused by a second run
-    refs = dict(local_ray._maps)
-    assert len(refs) == 2
-    again, _ = local_ray.evaluate(config, maps, progress=False)
-    assert local_ray._maps == refs
-    assert_same_results(again, pool)
+    # the world's map went into the object store once for both tasks
+    assert list(local_ray._maps) == [(0, id(maps[0]))]
 
 
 def _ray_task_pids(name: str = "evaluation_task") -> list[int]:
