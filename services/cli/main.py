@@ -83,7 +83,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
              else [args.world_seed])
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
-                        mcap_dir=args.mcap)
+                        mcap_dir=args.mcap, min_path_nodes=args.min_path_nodes)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.mapbuild import cached_map_path
@@ -394,6 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--png", type=Path, default=None, help="a folder for the figures")
     e.add_argument("--jobs", type=int, default=2,
                    help="experiment processes (or the local Ray's CPUs)")
+    e.add_argument("--min-path-nodes", type=int, default=10,
+                   help="the shortest A* path (nodes) of a start/target pair")
     e.add_argument("--runner", default="pool", choices=("pool", "ray"),
                    help="the process pool (default), or Ray tasks (docs/tuning.md)")
     e.add_argument("--ray-address", default=None, metavar="ADDR",

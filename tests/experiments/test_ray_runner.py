@@ -3,6 +3,7 @@ into the object store once, and a worker killed mid-task losing only that task (
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
@@ -10,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import ray
 
 from services.cli.evaluate import EvalConfig, evaluate_worlds, load_maps
 from shared.experiments.search_space import method_setting
@@ -55,6 +57,17 @@ def test_ray_gives_the_process_pools_results(tiny_maps, local_ray):
     assert_same_results(ray_results, pool)
     # the world's map went into the object store once for both tasks
     assert list(local_ray._maps) == [(0, id(maps[0]))]
+
+
+def test_the_eval_command_runs_on_ray(tiny_maps, local_ray, tmp_path):
+    from services.cli.main import main
+
+    out = tmp_path / "e.json"
+    assert main(["eval", "--world-seed", "0", "--experiments", "1", "--min-path-nodes", "2",
+                 "--runner", "ray", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert [e["reached"] for e in data["experiments"]] == [True]
+    assert ray.is_initialized()  # it joined the Ray it found, and left it running
 
 
 def _ray_task_pids(name: str = "evaluation_task") -> list[int]:
