@@ -157,3 +157,51 @@ def test_a_setting_is_recommended_only_if_no_worse_on_every_goal():
     # a p95 over three times its mean misses that goal
     rows = compare(_summary(1.0, 0.5, 1.6), base)
     assert not next(r for r in rows if r["goal"].startswith("dx_cm p95"))["chosen_meets"]
+
+
+class _ScriptedRunner:
+    """Answers each evaluation with the scripted results of its worlds, and records calls
+    (what the study does with a runner's answers, without simulating)."""
+
+    concurrent = False
+
+    def __init__(self, by_world: dict[int, dict]) -> None:
+        self.by_world = by_world
+        self.calls: list[tuple[int, ...]] = []
+
+    def evaluate(self, config, maps, on_result=None, progress=True):
+        self.calls.append(config.world_seeds)
+        return [{**self.by_world[ws], "world_seed": ws} for ws in config.world_seeds], 0.0
+
+
+@pytest.mark.parametrize("early_reached, state", [(False, "PRUNED"), (True, "COMPLETE")])
+def test_a_setting_failing_the_early_world_costs_no_other_world(early_reached, state):
+    from services.cli.study import make_objective
+
+    good = _result(True, [(0.5, 0.5, 0.05)])
+    runner = _ScriptedRunner({0: _result(early_reached, [(0.5, 0.5, 0.05)]), 1: good, 2: good})
+    config = TuneConfig((0, 1, 2), (3,), trials=1, experiments=1, prune_worlds=1)
+    study = optuna.create_study(directions=[d for _, d in OBJECTIVES])
+    study.optimize(make_objective(config, runner, {}), n_trials=1)
+    trial = study.trials[0]
+    assert trial.state.name == state
+    if state == "PRUNED":
+        assert runner.calls == [(0,)] and "reached 0 of 1" in trial.user_attrs["pruned"]
+    else:
+        assert runner.calls == [(0,), (1, 2)] and trial.values[2] == 1.0
+
+
+def test_the_choice_is_the_fronts_surest_then_most_accurate_setting():
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    from services.cli.study import choose
+
+    study = optuna.create_study(directions=[d for _, d in OBJECTIVES])
+    dist = {"navigator.rate_x": FloatDistribution(0.5, 2.0, log=True)}
+    for rate_x, values in ((0.6, (0.2, 0.5, 0.9, 30, 1.0)),   # most accurate, one failure
+                           (0.8, (0.5, 0.9, 1.0, 20, 1.0)),   # every target, fewest steps
+                           (1.2, (0.4, 1.0, 1.0, 40, 1.0))):  # every target, more accurate
+        study.add_trial(create_trial(params={"navigator.rate_x": rate_x}, distributions=dist,
+                                     values=list(values)))
+    assert choose(study).params == {"navigator.rate_x": 1.2}
