@@ -26,7 +26,7 @@ $(STAMP): pyproject.toml $(LOCK)
 # lock is constrained to the full one, so both hold the same versions.
 lock:
 	@test -x $(BIN)/uv || { $(PYTHON) -m venv $(VENV) && $(BIN)/python -m pip install --quiet uv; }
-	$(UV_COMPILE) --extra dev -o $(LOCK)
+	$(UV_COMPILE) --extra dev --extra tune -o $(LOCK)
 	$(UV_COMPILE) -c $(LOCK) -o $(RUNTIME_LOCK)
 
 setup: $(STAMP)

@@ -1,5 +1,5 @@
 """requirements.lock and pyproject.toml agree: every dependency the project declares (runtime,
-the dev extra and the build backend) is pinned in the lock at a version its range admits, and
+the dev and tune extras and the build backend) is pinned in the lock at a version its range admits, and
 the image's runtime lock holds the same versions. `make lock` mends a failure here."""
 
 from __future__ import annotations
@@ -43,7 +43,9 @@ def hashed(path: Path) -> bool:
 def declared() -> tuple[list[Requirement], list[Requirement]]:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
     runtime = [Requirement(r) for r in project["project"]["dependencies"]]
-    dev = [Requirement(r) for r in project["project"]["optional-dependencies"]["dev"]]
+    extras = project["project"]["optional-dependencies"]
+    # make setup installs the dev and tune extras (the Makefile's lock target names them)
+    dev = [Requirement(r) for name in ("dev", "tune") for r in extras[name]]
     build = [Requirement(r) for r in project["build-system"]["requires"]]
     return runtime, dev + build
 
@@ -85,7 +87,7 @@ def test_the_runtime_lock_is_the_runtime_part_of_the_same_resolution() -> None:
         assert sorted(versions) == sorted(full.get(name, [])), (
             f"{name}: runtime lock {versions} vs full lock {full.get(name)}: make lock")
     # nothing but runtime needs: the dev tools stay out of the image
-    for dev_only in ("mypy", "ruff", "pytest", "uv"):
+    for dev_only in ("mypy", "ruff", "pytest", "uv", "ray", "optuna"):
         assert dev_only not in part
 
 

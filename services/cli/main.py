@@ -12,6 +12,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from services.cli import extras, tune
 from shared.holonomic_base import NOISE_MODELS
 from shared.sim_profiles import SIM_PROFILE_NAMES
 
@@ -82,7 +83,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
              else [args.world_seed])
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
-                        mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"))
+                        mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"),
+                        min_path_nodes=args.min_path_nodes)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.mapbuild import cached_map_path
@@ -115,7 +117,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if args.json and len(finished) < planned:
             write_json(args.json, finished, meta(planned, len(finished)))
 
-    raw, _ = evaluate_worlds(config, maps, map_path=args.map, on_result=keep)
+    if args.runner == "ray" or args.ray_address:
+        extras.require("tune", "eval --runner ray")
+        from services.cli.ray_runner import RayRunner
+
+        with RayRunner(args.ray_address, num_cpus=args.jobs) as ray_runner:
+            raw, _ = ray_runner.evaluate(config, maps, on_result=keep)
+    else:
+        raw, _ = evaluate_worlds(config, maps, map_path=args.map, on_result=keep)
     wall_s = time.perf_counter() - t0
     mode = ", paper mode" if args.paper_mode else ""
     for ws in seeds:
@@ -442,11 +451,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--map", default=None, help="a map file (default: the cached default map)")
     e.add_argument("--json", type=Path, default=None)
     e.add_argument("--png", type=Path, default=None, help="a folder for the figures")
-    e.add_argument("--jobs", type=int, default=2, help="experiment processes")
+    e.add_argument("--jobs", type=int, default=2,
+                   help="experiment processes (or the local Ray's CPUs)")
+    e.add_argument("--min-path-nodes", type=int, default=10,
+                   help="the shortest A* path (nodes) of a start/target pair")
+    e.add_argument("--runner", default="pool", choices=("pool", "ray"),
+                   help="the process pool (default), or Ray tasks (docs/tuning.md)")
+    e.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="run on this Ray cluster (HEAD:PORT; implies --runner ray)")
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     _add_ros2_schemas_arg(e, "--mcap")
     e.set_defaults(func=cmd_eval)
+    tune.add_parser(sub, SIM_PROFILE_NAMES, NOISE_MODELS)
 
     lo = sub.add_parser("localize-eval",
                         help="kidnapped-robot trials: relocalise from random poses near nodes")
