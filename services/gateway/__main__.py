@@ -12,8 +12,9 @@ Settings (besides ``STEREONAV_ZENOH_*``, see :mod:`shared.bus.session`):
   STEREONAV_API_TOKEN, STEREONAV_VIEWER_TOKEN, STEREONAV_STATE_DIR: see
                               :mod:`services.gateway.auth`
 
-uvicorn runs in this thread and handles SIGTERM and SIGINT itself (a graceful shutdown);
-the Zenoh session is closed after it returns. Exit status 2 for bad settings, 1 when the bus
+uvicorn runs in this thread and handles SIGTERM and SIGINT itself (a graceful shutdown that
+first ends the open event streams, see :mod:`services.gateway.server`); the Zenoh session is
+closed after it returns. Exit status 2 for bad settings, 1 when the bus
 cannot be reached or the port cannot be bound.
 """
 
@@ -30,13 +31,12 @@ import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-import uvicorn
-
 from services.common import LOG_LEVELS, configure_logging, env_choice
 from services.gateway.auth import ApiTokens
 from services.gateway.backend import REQUIRED_SERVICES
 from services.gateway.console import HEARTBEAT_S, ConsoleSettings
-from services.gateway.main import close_app, create_app
+from services.gateway.main import close_app, close_streams, create_app
+from services.gateway.server import GatewayServer, server_config
 from services.gateway.zenoh_backend import ZenohBackend
 from shared.bus.session import BusSettings, BusUnavailableError, ConfigError, open_session
 
@@ -140,11 +140,9 @@ def serve(settings: GatewaySettings, tokens: ApiTokens) -> bool:
         app = create_app(backend, tokens, expected=dict(settings.expected),
                          console=ConsoleSettings(heartbeat_s=settings.heartbeat_s))
         try:
-            # no access log: a request line may carry ?access_token= (event streams)
-            config = uvicorn.Config(app, host=settings.host, port=settings.port,
-                                    log_level=settings.log_level.lower(), access_log=False,
-                                    lifespan="off")
-            server = uvicorn.Server(config)
+            config = server_config(app, settings.host, settings.port,
+                                   settings.log_level.lower())
+            server = GatewayServer(config, on_shutdown=lambda: close_streams(app))
             _absorb_stop_signals()
             log.info("gateway on http://%s:%d", settings.host, settings.port)
             server.run()  # returns on SIGTERM / SIGINT (uvicorn's own handlers)

@@ -13,6 +13,11 @@ Ids are integers that only grow. They start from the wall clock in milliseconds 
 so the ids of a restarted gateway are above those of its predecessor: a client whose
 ``Last-Event-ID`` the buffer cannot continue (too old, or from an earlier run) gets a
 ``resync`` event first, telling it to fetch the state afresh.
+
+When the gateway stops, `EventHub.close` ends every stream: each client is sent what it still
+had queued, then `SHUTDOWN_EVENT`, and its response completes, so the server is not held
+open by streams that would otherwise never end (a browser reconnects by itself, to whichever
+gateway answers next).
 """
 
 from __future__ import annotations
@@ -30,6 +35,10 @@ log = logging.getLogger(__name__)
 BUFFER_SIZE = 1024  #: events kept for clients that reconnect
 CLIENT_QUEUE_SIZE = 256  #: events a client may lag behind before it is cut off
 
+#: the last thing a stream sends when the gateway stops; without an ``id:`` so that a client's
+#: Last-Event-ID stays that of the last real event
+SHUTDOWN_EVENT = b'event: shutdown\ndata: {"reason": "the gateway is stopping"}\n\n'
+
 
 @dataclass(frozen=True)
 class Event:
@@ -45,6 +54,10 @@ class ClientTooSlow(Exception):
     """The client's queue overflowed: end its stream (it resumes from the buffer)."""
 
 
+class HubClosed(Exception):
+    """The hub was closed (the gateway is stopping): end the stream with SHUTDOWN_EVENT."""
+
+
 class Subscription:
     """One client's queue; filled by the hub's producers, drained by the client's stream."""
 
@@ -57,6 +70,7 @@ class Subscription:
         self._signalled = False
         self._backlog = 0  #: replayed events not yet taken, allowed on top of the queue
         self.overflowed = False
+        self.closed = False
         self.resync: Event | None = None  #: sent first when the backlog could not be replayed
 
     def _push(self, event: Event) -> None:
@@ -75,6 +89,14 @@ class Subscription:
         with contextlib.suppress(RuntimeError):  # the client's loop is gone (server stopping)
             self._loop.call_soon_threadsafe(self._wake.set)
 
+    def _close(self) -> None:
+        """Called once by `EventHub.close`, from any thread."""
+        with self._lock:
+            self.closed = True
+            self._signalled = True
+        with contextlib.suppress(RuntimeError):
+            self._loop.call_soon_threadsafe(self._wake.set)
+
     def _extend(self, events: list[Event]) -> None:
         with self._lock:
             self._items.extend(events)
@@ -82,9 +104,10 @@ class Subscription:
 
     async def next_batch(self, timeout_s: float) -> list[Event]:
         """The events queued so far, waiting up to ``timeout_s`` for one; [] on timeout.
-        Raises ClientTooSlow once the queue has overflowed."""
+        Raises ClientTooSlow once the queue has overflowed, HubClosed once the hub is closed
+        and what was queued before has been taken."""
         with self._lock:
-            if not self._items and not self.overflowed:
+            if not self._items and not self.overflowed and not self.closed:
                 self._wake.clear()
                 self._signalled = False
                 wait = True
@@ -98,6 +121,8 @@ class Subscription:
         with self._lock:
             if self.overflowed:
                 raise ClientTooSlow
+            if self.closed and not self._items:
+                raise HubClosed
             batch = list(self._items)
             self._items.clear()
             self._backlog = 0
@@ -117,6 +142,7 @@ class EventHub:
         self._next_id = int(time.time() * 1000) if first_id is None else first_id
         self.published = 0
         self.dropped_clients = 0
+        self._closed = False
         self._idle = threading.Condition(self._lock)
 
     @property
@@ -178,7 +204,16 @@ class EventHub:
                                        f'"reason": "{why}"}}')
             self._subs.add(sub)
             self._idle.notify_all()
+            if self._closed:
+                sub._close()
         return sub
+
+    def close(self) -> None:
+        """End every stream, now and for clients that subscribe after (see the module doc)."""
+        with self._lock:
+            self._closed = True
+            for sub in self._subs:
+                sub._close()
 
     def unsubscribe(self, sub: Subscription) -> None:
         with self._lock:

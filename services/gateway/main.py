@@ -1,6 +1,7 @@
 """The gateway app: goals in, status out (DESIGN §5), and the operator console (the page at
 /ui/, the event stream, /metrics). Build it with `create_app(backend, tokens)`;
-`close_app(app)` stops the console's threads."""
+`close_streams(app)` ends its event streams (a stop begins), `close_app(app)` stops the
+console's threads."""
 
 from __future__ import annotations
 
@@ -104,3 +105,7 @@ def create_app(backend: GatewayBackend, tokens: ApiTokens,
 
 def close_app(app: FastAPI) -> None:
     app.state.console.close()
+
+
+def close_streams(app: FastAPI) -> None:
+    app.state.console.hub.close()

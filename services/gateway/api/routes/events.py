@@ -8,7 +8,7 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import StreamingResponse
 
 from services.gateway.deps import ConsoleDep
-from services.gateway.events import ClientTooSlow, parse_event_id
+from services.gateway.events import SHUTDOWN_EVENT, ClientTooSlow, HubClosed, parse_event_id
 
 router = APIRouter(tags=["events"])
 
@@ -18,7 +18,8 @@ RETRY_MS = 2000  #: how long a browser waits before it reconnects
 @router.get("/events", response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "`event: goal` / `robot` / `resync`, each with an "
-                                            "`id:`; a comment heartbeat"}})
+                                            "`id:`; a comment heartbeat; `shutdown` (no "
+                                            "`id:`) last when the gateway stops"}})
 async def stream_events(
     request: Request,
     console: ConsoleDep,
@@ -49,6 +50,8 @@ async def stream_events(
                 yield b"".join(e.encode() for e in batch)
         except ClientTooSlow:
             return  # the client reconnects with Last-Event-ID and resumes from the buffer
+        except HubClosed:
+            yield SHUTDOWN_EVENT  # the gateway stops: the stream ends instead of holding it
         finally:
             hub.unsubscribe(sub)
 
