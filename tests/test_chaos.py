@@ -3,7 +3,7 @@ SIGKILLed in turn — a recognition worker, the planner, the sensor, the base, t
 gateway and the router. The supervisor brings each back, the goal succeeds, no goal is lost.
 
 Slow (minutes). It prints the table the README shows: what was killed, the seconds until the
-system was ready again (`/ready` 200 with every expected instance, the killed child's pid
+system was ready again (`/api/v1/system` 200 with every expected instance, the killed child's pid
 new), and the goal's state then. STEREONAV_CHAOS_TABLE=path also writes it there;
 STEREONAV_CHAOS_KILL=router,planner kills only those (a quicker run while working on one).
 """
@@ -44,11 +44,11 @@ def _get(http: httpx.Client, url: str) -> httpx.Response | None:
 
 
 def _wait_back(system: LocalSystem, http: httpx.Client, name: str, old_pid: int) -> float:
-    """Seconds from now until `name` runs again under a new pid and /ready says 200."""
+    """Seconds from now until `name` runs again under a new pid and /api/v1/system says 200."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < READY_TIMEOUT_S:
         pid = system.pid(name)
-        if pid not in (None, old_pid) and _get(http, "/ready") is not None:
+        if pid not in (None, old_pid) and _get(http, "/api/v1/system") is not None:
             return time.monotonic() - t0
         time.sleep(0.1)
     raise AssertionError(f"{name} not back within {READY_TIMEOUT_S} s:\n{system.tail(name)}")

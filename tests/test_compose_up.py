@@ -123,13 +123,13 @@ def wait_ready(http, timeout_s: float = 60.0) -> dict:
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            r = http.get("/ready")
+            r = http.get("/api/v1/system")
             if r.status_code == 200:
                 return r.json()
             last = r.text
         except httpx.HTTPError as e:
             last = str(e)
-        assert time.monotonic() < deadline, f"/ready: {last}"
+        assert time.monotonic() < deadline, f"/api/v1/system: {last}"
         time.sleep(0.5)
 
 
@@ -167,7 +167,7 @@ def wait_workers(env, n: int, timeout_s: float = 30.0) -> None:
 
 
 def ready_count(body: dict, service: str) -> int | None:
-    """The instances /ready reports for ``service``, when it reports counts (not just bools)."""
+    """The instances /api/v1/system reports for ``service``, when it reports counts (not just bools)."""
     value = body.get("services", {}).get(service)
     return value if isinstance(value, int) and not isinstance(value, bool) else None
 
@@ -203,7 +203,7 @@ def test_scaling_to_three_workers_while_idle(deployment, http) -> None:
     assert len(compose(env, "ps", "-q", "recognition").split()) == 3
     wait_workers(env, 3)
     body = wait_ready(http)
-    if ready_count(body, "recognition") is not None:  # /ready with counts per service (#7)
+    if ready_count(body, "recognition") is not None:  # the system view with counts per service (#7)
         assert ready_count(body, "recognition") == 3, body
     run_goal(http, 1, env)
 

@@ -2,7 +2,7 @@
 
 Two routers (`stereonav router` processes) linked into one bus: the system on router A with no
 workers of its own, two workers (`stereonav workers`) on router B. A goal succeeds through the
-link; with router B gone the controller reports the workers missing (/ready names only
+link; with router B gone the controller reports the workers missing (/api/v1/system names only
 recognition); router B back, the workers return and the next goal succeeds.
 
 And `stereonav up --secure-bus`: every service authenticated with its role's user and held to
@@ -50,11 +50,11 @@ def stop(proc: subprocess.Popen) -> None:
 def wait_ready_state(http: httpx.Client, ready: bool, timeout_s: float = WAIT_S) -> dict:
     deadline = time.monotonic() + timeout_s
     while True:
-        r = http.get("/ready")
+        r = http.get("/api/v1/system")
         body = r.json()
         if (r.status_code == 200) == ready:
             return body
-        assert time.monotonic() < deadline, f"/ready still {r.status_code}: {body}"
+        assert time.monotonic() < deadline, f"/api/v1/system still {r.status_code}: {body}"
         time.sleep(0.25)
 
 
@@ -72,7 +72,7 @@ def test_workers_behind_a_second_router_serve_the_controller(corridor_map, tmp_p
     try:
         workers.start(ready_timeout_s=WAIT_S)
         assert [c.name for c in workers.children] == ["recognition-1", "recognition-2"]
-        system.start(ready_timeout_s=120)  # /ready needs a worker: B's, through the link
+        system.start(ready_timeout_s=120)  # the system view needs a worker: B's, through the link
         assert not any(c.name.startswith("recognition") for c in system.children)
         with httpx.Client(base_url=system.gateway_url, headers=system.auth_headers(),
                           timeout=10.0) as http:

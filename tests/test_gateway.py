@@ -31,6 +31,7 @@ with warnings.catch_warnings():  # starlette's note that it prefers httpx2 over 
     from fastapi.testclient import TestClient
 
 GOALS = "/api/v1/goals"
+SYSTEM = "/api/v1/system"
 OPERATOR_TOKEN = "operator-token-for-tests-0123456789"
 VIEWER_TOKEN = "viewer-token-for-tests-0123456789"
 TOKENS = ApiTokens(OPERATOR_TOKEN, VIEWER_TOKEN)
@@ -128,19 +129,30 @@ def test_health(world: World) -> None:
     assert r.status_code == 200 and r.json() == {"status": "ok"}
 
 
-def test_ready_when_all_present(world: World) -> None:
+def test_ready_is_the_gateways_own(world: World) -> None:
+    probe = client_of(world.backend, token=None)  # a probe needs no token
+    del world.services["recognition"]  # a system without workers: the gateway still serves
+    assert probe.get("/ready").json() == {"ready": True, "controller": 1}
+    world.services["controller"] = 0
+    r = probe.get("/ready")
+    assert r.status_code == 503 and r.json()["ready"] is False
+
+
+def test_system_when_all_present(world: World) -> None:
     world.services["recognition"] = 3
-    r = client_of(world.backend, token=None).get("/ready")  # a probe needs no token
+    assert client_of(world.backend, token=None).get(SYSTEM).status_code == 401
+    r = world.client.get(SYSTEM)
     assert r.status_code == 200
     assert r.json() == {"ready": True, "services": world.services,
-                        "expected": dict.fromkeys(REQUIRED_SERVICES, 1), "missing": []}
+                        "expected": dict.fromkeys(REQUIRED_SERVICES, 1), "missing": [],
+                        "gone": {}}
     assert r.json()["services"]["recognition"] == 3
 
 
-def test_ready_503_names_what_is_missing(world: World) -> None:
+def test_system_503_names_what_is_missing(world: World) -> None:
     world.services["controller"] = 0
     del world.services["recognition"]  # no worker reported at all
-    r = world.client.get("/ready")
+    r = world.client.get(SYSTEM)
     assert r.status_code == 503
     body = r.json()
     assert body["ready"] is False
@@ -148,18 +160,18 @@ def test_ready_503_names_what_is_missing(world: World) -> None:
     assert "controller (0 of 1)" in body["detail"] and "recognition (0 of 1)" in body["detail"]
 
 
-def test_ready_counts_instances_against_the_expected(world: World) -> None:
+def test_system_counts_instances_against_the_expected(world: World) -> None:
     client = client_of(world.backend, expected={"recognition": 3, "base": 2})
     world.services.update(recognition=2, base=2)
-    r = client.get("/ready")
+    r = client.get(SYSTEM)
     assert r.status_code == 503 and r.json()["missing"] == ["recognition"]
     assert r.json()["services"]["recognition"] == 2
     assert "recognition (2 of 3)" in r.json()["detail"]
     world.services["recognition"] = 3
-    r = client.get("/ready")
+    r = client.get(SYSTEM)
     assert r.status_code == 200 and r.json()["expected"]["recognition"] == 3
     world.services["base"] = 1
-    assert client.get("/ready").json()["missing"] == ["base"]
+    assert client.get(SYSTEM).json()["missing"] == ["base"]
 
 
 # -- robots and map ------------------------------------------------------------------------------
@@ -482,6 +494,7 @@ class DeadBackend:
     "method, url, body",
     [
         ("GET", "/ready", None),
+        ("GET", SYSTEM, None),
         ("GET", "/api/v1/robots", None),
         ("GET", "/api/v1/robots/r1", None),
         ("GET", "/api/v1/map", None),
@@ -519,6 +532,7 @@ def test_openapi_and_docs(world: World) -> None:
     for path in (
         "/health",
         "/ready",
+        SYSTEM,
         "/api/v1/robots",
         "/api/v1/robots/{robot_id}",
         "/api/v1/map",

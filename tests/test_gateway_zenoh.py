@@ -47,14 +47,15 @@ def gateway(tmp_path: Path) -> Iterator[tuple[System, ZenohBackend, TestClient]]
 
 def test_readiness_names_what_is_missing_until_everything_is_up(gateway) -> None:
     system, _, client = gateway
-    r = client.get("/ready")
+    assert client.get("/ready").json() == {"ready": True, "controller": 1}  # the gateway's own
+    r = client.get(f"{API}/system")
     assert r.status_code == 503
     assert r.json()["missing"] == ["sensor"]  # the scripted robot declares only its base
     assert "not ready, missing: sensor" in r.json()["detail"]
     token = declare_service_token(system.robot_session, "sensor", ROBOT)
     fresh = ZenohBackend(system.client)  # its first liveliness query sees the new token
     try:
-        r = client_of(fresh).get("/ready")
+        r = client_of(fresh).get(f"{API}/system")
         assert r.status_code == 200 and r.json()["ready"] is True
         # one token per instance: the system runs two scripted workers
         assert r.json()["services"] == {"planner": 1, "controller": 1, "sensor": 1, "base": 1,
@@ -217,7 +218,8 @@ def test_without_the_services_the_gateway_answers_503() -> None:
         backend = ZenohBackend(session, timeout_s=0.5)
         try:
             client = client_of(backend)
-            r = client.get("/ready")
+            assert client.get("/ready").status_code == 503
+            r = client.get(f"{API}/system")
             assert r.status_code == 503
             assert r.json()["missing"] == ["planner", "controller", "sensor", "base",
                                            "recognition"]
@@ -294,8 +296,8 @@ def test_gateway_process_serves_and_stops_cleanly_on_sigterm() -> None:
             assert lines.until("Uvicorn running", 30.0), "".join(lines.seen)
             base = f"http://127.0.0.1:{port}"
             assert httpx.get(f"{base}/health", timeout=5).status_code == 200
-            r = httpx.get(f"{base}/ready", timeout=5)
-            assert r.status_code == 503 and "controller" in r.json()["missing"]
+            r = httpx.get(f"{base}/ready", timeout=5)  # no controller on this bus
+            assert r.status_code == 503 and r.json()["controller"] == 0
             proc.send_signal(signal.SIGTERM)
             assert lines.until("gateway stopped", 30.0), "".join(lines.seen)
             assert proc.wait(timeout=30) == 0

@@ -190,10 +190,11 @@ def test_error_reply_sent_as_a_normal_reply_is_an_error_too(session: zenoh.Sessi
 
 def test_healthcheck_sees_a_ready_service(router: Router, session: zenoh.Session) -> None:
     env = child_env(router)
-    assert healthcheck.main(["planner", "--timeout-s", "0.5"], env) == 1
+    assert healthcheck.main(["planner", "--instance", "p-1", "--timeout-s", "0.5"], env) == 1
     token = declare_service_token(session, "planner", "p-1")
     try:
-        assert healthcheck.main(["planner", "--timeout-s", "5"], env) == 0
+        assert healthcheck.main(["planner", "--instance", "p-1", "--timeout-s", "5"], env) == 0
+        assert healthcheck.main(["planner", "--instance", "p-2", "--timeout-s", "0.5"], env) == 1
         assert healthcheck.main(["sensor", "--timeout-s", "0.5"], env) == 1
     finally:
         token.undeclare()

@@ -89,7 +89,7 @@ def assert_succeeded(goal, target):
 
 
 def test_ready_and_a_whole_mission_through_rest(system, http):
-    ready = http.get("/ready")
+    ready = http.get("/api/v1/system")
     assert ready.status_code == 200
     # one liveliness token per instance: the three workers are counted, not just "some"
     assert ready.json()["services"]["recognition"] == 3
@@ -141,7 +141,7 @@ def test_garbage_on_every_key_then_a_mission(system, http):
                     if p:  # an empty query is a valid request on the keys that take none
                         assert reply.err is not None, f"{key} accepted garbage {p!r}"
     assert answered >= len(payloads) * 10  # the services answered with errors, not silence
-    assert http.get("/ready").status_code == 200
+    assert http.get("/api/v1/system").status_code == 200
     assert_succeeded(run_goal(http, 0), 0)
 
 
@@ -156,10 +156,10 @@ def test_a_worker_killed_mid_mission_the_goal_still_succeeds_and_it_comes_back(s
     assert_succeeded(goal, N_NODES - 1)
     assert killed and system.restarts("recognition-1") == 1
     deadline = time.monotonic() + 60.0  # the supervisor restarted it: all three serve again
-    while time.monotonic() < deadline and http.get("/ready").status_code != 200:
+    while time.monotonic() < deadline and http.get("/api/v1/system").status_code != 200:
         time.sleep(0.2)
     assert system.pid("recognition-1") not in (None, killed[0])
-    assert http.get("/ready").json()["services"]["recognition"] == 3
+    assert http.get("/api/v1/system").json()["services"]["recognition"] == 3
     # the restart was logged, with the worker's last lines
     assert "recognition-1 exited (killed by SIGKILL)" in caplog.text
     assert "its last lines:" in caplog.text
@@ -178,9 +178,9 @@ def test_the_router_killed_mid_mission_is_restarted_and_every_client_reconnects(
     assert system.pid("router") not in (None, killed[0])
     assert "router exited (killed by SIGKILL)" in caplog.text
     deadline = time.monotonic() + 60.0  # every service's tokens are back on the new router
-    while time.monotonic() < deadline and http.get("/ready").status_code != 200:
+    while time.monotonic() < deadline and http.get("/api/v1/system").status_code != 200:
         time.sleep(0.2)
-    services = http.get("/ready").json()["services"]
+    services = http.get("/api/v1/system").json()["services"]
     assert services == {"planner": 1, "controller": 1, "sensor": 1, "base": 1,
                         "recognition": 3}, services
     from shared.bus.session import open_session

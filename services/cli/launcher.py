@@ -413,7 +413,8 @@ class LocalSystem:
             while time.monotonic() < deadline:
                 self.raise_if_dead("before the system was ready")
                 try:
-                    r = http.get(f"{self.gateway_url}/ready")
+                    r = http.get(f"{self.gateway_url}/api/v1/system",
+                                 headers=self.auth_headers())
                     if r.status_code == 200:
                         return r.json()
                     last = r.json()

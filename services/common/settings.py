@@ -106,10 +106,16 @@ def env_state_dir(environ: Mapping[str, str]) -> Path:
     return Path(os.path.abspath(os.path.expanduser(raw)))
 
 
-def default_instance(service: str) -> str:
-    """``<hostname>-<pid>``, made key-safe (a container's hostname is its id)."""
+def instance_host(service: str) -> str:
+    """The host part of a default instance id: the hostname made key-safe (a container's
+    hostname is its id), ``service`` if nothing is left of it."""
     host = "".join(c if c.isalnum() or c in "_-." else "-" for c in socket.gethostname())
-    host = host.lstrip(".") or service
+    return host.lstrip(".") or service
+
+
+def default_instance(service: str) -> str:
+    """``<hostname>-<pid>``, made key-safe."""
+    host = instance_host(service)
     pid = str(os.getpid())
     return f"{host[: 63 - len(pid)]}-{pid}"
 

@@ -7,7 +7,7 @@ Settings (besides ``STEREONAV_ZENOH_*``, see :mod:`shared.bus.session`):
   STEREONAV_LOG_LEVEL         DEBUG | INFO | WARNING | ERROR | CRITICAL (default INFO)
   STEREONAV_BUS_TIMEOUT_S     how long a request waits for the controller / planner (default 5)
   STEREONAV_SSE_HEARTBEAT_S   a comment on an idle event stream every so often (default 15)
-  STEREONAV_EXPECTED_SERVICES instances /ready waits for, e.g. ``recognition=3,base=2``
+  STEREONAV_EXPECTED_SERVICES instances /api/v1/system waits for, e.g. ``recognition=3,base=2``
                               (default one of each required service)
   STEREONAV_API_TOKEN, STEREONAV_VIEWER_TOKEN, STEREONAV_STATE_DIR: see
                               :mod:`services.gateway.auth`
@@ -54,7 +54,7 @@ class GatewaySettings:
     log_level: str = "INFO"
     bus_timeout_s: float = 5.0
     heartbeat_s: float = HEARTBEAT_S
-    #: (service, instances) pairs /ready waits for beyond the default one each
+    #: (service, instances) pairs /api/v1/system waits for beyond the default one each
     expected: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:

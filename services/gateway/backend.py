@@ -28,8 +28,8 @@ from shared.bus.schemas import MetricsReport
 from shared.geometry import Pose2D
 from shared.missions import Goal, GoalNotFound, GoalState, InvalidTransition
 
-#: services `/ready` waits for (one instance each unless told more); "recognition" counts the
-#: live recognition workers.
+#: services the system view (`/api/v1/system`) waits for (one instance each unless told
+#: more); "recognition" counts the live recognition workers.
 REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base", "recognition")
 
 
@@ -191,6 +191,11 @@ class GatewayBackend(Protocol):
         required)."""
         ...
 
+    def gone_instances(self) -> dict[str, list[str]]:
+        """Instance ids of each service seen live while the gateway listened and gone since
+        (not back): what the system view names as dead."""
+        ...
+
     def watch_goals(self, listener: GoalListener) -> Callable[[], None]:
         """Call ``listener`` on every change of any goal; returns the unsubscribe call."""
         ...
@@ -343,6 +348,9 @@ class InProcessBackend:
         if r is None:
             return dict.fromkeys(REQUIRED_SERVICES, 1)
         return {k: int(v) for k, v in (r() if callable(r) else r).items()}  # a bool: 0 or 1
+
+    def gone_instances(self) -> dict[str, list[str]]:
+        return {}  # everything lives in this process: nothing can be gone on its own
 
     def watch_goals(self, listener: GoalListener) -> Callable[[], None]:
         return self._store.subscribe(listener)

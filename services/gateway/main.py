@@ -77,8 +77,8 @@ async def _invalid_request(request: Request, exc: RequestValidationError) -> JSO
 def create_app(backend: GatewayBackend, tokens: ApiTokens,
                expected: Mapping[str, int] | None = None,
                console: ConsoleSettings | None = None) -> FastAPI:
-    """The app over ``backend``; ``expected``: instances of each service `/ready` waits for
-    (default one of each required service)."""
+    """The app over ``backend``; ``expected``: instances of each service the system view
+    (`/api/v1/system`) waits for (default one of each required service)."""
     app = FastAPI(title="stereonav gateway", version="1", openapi_url="/openapi.json")
     app.state.backend = backend
     app.state.tokens = tokens

@@ -302,9 +302,24 @@ class ReadinessPublic(BaseModel):
     services: dict[str, int] = Field(description="live instances of each service")
     expected: dict[str, int] = Field(description="instances of each service the system waits for")
     missing: list[str] = Field(description="services with fewer live instances than expected")
+    gone: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="instances of each service seen live since the gateway started and gone "
+                    "now (a dead worker, by its instance id)")
 
 
 class NotReadyPublic(ReadinessPublic):
+    detail: str
+
+
+class GatewayReadyPublic(BaseModel):
+    """Readiness of the gateway itself: it sees the controller over the bus."""
+
+    ready: bool
+    controller: int = Field(description="live controller instances the gateway sees")
+
+
+class GatewayNotReadyPublic(GatewayReadyPublic):
     detail: str
 
 

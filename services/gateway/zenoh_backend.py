@@ -143,6 +143,11 @@ class LivelinessSet:
         with self._lock:
             return set(self._alive)
 
+    def gone(self) -> set[str]:
+        """Keys of tokens that went away while this set listened and are not back."""
+        with self._lock:
+            return set(self._gone)
+
     def back_since(self, key: str) -> float | None:
         """Unix time [s] the token `key` came back after it had gone; None if it never did
         while this set listened."""
@@ -404,6 +409,13 @@ class ZenohBackend:
         counts = {name: len(self._instances(name)) for name in REQUIRED_SERVICES}
         counts["recognition"] = len(self._workers.live())
         return counts
+
+    def gone_instances(self) -> dict[str, list[str]]:
+        gone: dict[str, list[str]] = {}
+        for key in sorted(self._services.gone()):
+            service, _, instance = key[len(self._service_prefix):].partition("/")
+            gone.setdefault(service, []).append(instance)
+        return gone
 
     # the operator console ------------------------------------------------------------------
 

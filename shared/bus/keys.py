@@ -201,6 +201,13 @@ def service_alive(name: str, instance: str) -> str:
     )
 
 
+def service_alive_prefixed(name: str, prefix: str) -> str:
+    """Liveliness key expression for the instances of ``name`` whose id starts with
+    ``prefix`` (``<host>-``: the instances of one container, whatever their pid)."""
+    return (f"{ROOT}/service/{validate_id(name, 'service name')}/"
+            f"{validate_id(prefix, 'instance prefix')}$*")
+
+
 def service_alive_all(name: str | None = None) -> str:
     """Liveliness key expression for every instance of ``name`` (or of every service)."""
     if name is None:

@@ -1,11 +1,16 @@
+"""Probes: `/health` (liveness) and `/ready` (readiness of the gateway itself), open to all.
+
+Readiness is the gateway's own, not the system's: a load balancer or a Kubernetes readiness
+probe takes a gateway out of service when *it* cannot serve, never because a recognition worker
+died somewhere (the system-wide view is ``GET /api/v1/system``)."""
+
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from services.gateway.backend import REQUIRED_SERVICES
 from services.gateway.deps import BackendDep
-from services.gateway.models import HealthPublic, NotReadyPublic, ReadinessPublic
+from services.gateway.models import GatewayNotReadyPublic, GatewayReadyPublic, HealthPublic
 
 router = APIRouter(tags=["health"])
 
@@ -16,17 +21,14 @@ def health() -> HealthPublic:
     return HealthPublic()
 
 
-@router.get("/ready", response_model=ReadinessPublic, responses={503: {"model": NotReadyPublic}})
-def ready(request: Request, backend: BackendDep) -> ReadinessPublic | JSONResponse:
-    """Readiness: 200 once every required service has its expected live instances (by default
-    one each of planner, controller, sensor, base and recognition); `services` counts them."""
-    services = backend.readiness()
-    expected = {s: 1 for s in REQUIRED_SERVICES} | request.app.state.expected
-    missing = [s for s, n in expected.items() if services.get(s, 0) < n]
-    body = ReadinessPublic(ready=not missing, services=services, expected=expected,
-                           missing=missing)
-    if missing:
-        names = ", ".join(f"{s} ({services.get(s, 0)} of {expected[s]})" for s in missing)
-        return JSONResponse(status_code=503, content={"detail": f"not ready, missing: {names}",
-                                                      **body.model_dump()})
-    return body
+@router.get("/ready", response_model=GatewayReadyPublic,
+            responses={503: {"model": GatewayNotReadyPublic}})
+def ready(backend: BackendDep) -> GatewayReadyPublic | JSONResponse:
+    """Readiness: 200 while the gateway sees a controller on the bus (its readiness token
+    reaches the gateway only through the bus, so this also says the bus is reachable)."""
+    controllers = backend.readiness().get("controller", 0)
+    if controllers < 1:
+        body = GatewayNotReadyPublic(ready=False, controller=0,
+                                     detail="not ready: no controller on the bus")
+        return JSONResponse(status_code=503, content=body.model_dump())
+    return GatewayReadyPublic(ready=True, controller=controllers)
