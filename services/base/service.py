@@ -44,6 +44,7 @@ from services.common import (
 )
 from shared.bus import keys
 from shared.bus.codec import encode
+from shared.bus.retry import Backoff, Retry
 from shared.bus.schemas import (
     Compass,
     ErrorCode,
@@ -170,13 +171,16 @@ def unknown_frame(rng: np.random.Generator) -> Pose2D:
 
 
 def start_pose(
-    session: object, settings: ServiceSettings, stop_event: StopFlag, *, retry_s: float = 1.0
+    session: object, settings: ServiceSettings, stop_event: StopFlag, *,
+    backoff: Backoff | None = None,
 ) -> Pose2D | None:
     """``settings.start_pose``, or the true pose of ``start_node`` from the planner (waits for
-    the planner; None if stopped first). Raises StartupError for a node the map lacks."""
+    the planner, with jittered backoff; None if stopped first). Raises StartupError for a node
+    the map lacks."""
     if settings.start_pose is not None:
         return settings.start_pose
     key = keys.planner_node(settings.start_node)
+    retry = Retry(stop_event, backoff=backoff)
     waited = 0
     while not stop_event.is_set():
         try:
@@ -188,7 +192,7 @@ def start_pose(
                 log.info("waiting for the planner to give start node %d (%s)",
                          settings.start_node, e)
             waited += 1
-            stop_event.wait(retry_s)
+            retry.wait()
             continue
         return Pose2D(node.true_x_m, node.true_y_m, node.true_theta_rad)
     return None

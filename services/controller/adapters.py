@@ -34,6 +34,7 @@ import zenoh
 from services.common import ServiceError, request
 from shared.bus import keys
 from shared.bus.pool import WorkerPool
+from shared.bus.retry import Retry
 from shared.bus.schemas import (
     CaptureReply,
     CaptureRequest,
@@ -98,17 +99,18 @@ RETRY_WINDOW_S = 30.0
 
 
 def ask_retrying(session: zenoh.Session, what: str, key: str, msg, expected, timeout_s: float,
-                 window_s: float = RETRY_WINDOW_S):
-    """`ask`, re-sending the same message while the service is missing, up to `window_s`."""
-    deadline = time.monotonic() + window_s
+                 window_s: float = RETRY_WINDOW_S, stop: threading.Event | None = None):
+    """`ask`, re-sending the same message while the service is missing, up to `window_s`
+    (jittered backoff); gives up at once, raising the last ServiceMissing, once ``stop`` is
+    set."""
+    retry = Retry(stop, window_s=window_s)
     while True:
         try:
             return ask(session, what, key, msg, expected, min(timeout_s, window_s))
         except ServiceMissing as e:
-            if time.monotonic() >= deadline:
-                raise
             log.warning("%s; retrying", e)
-            time.sleep(0.5)
+            if not retry.wait():
+                raise
 
 
 class BusSensor:
@@ -126,7 +128,7 @@ class BusSensor:
     def __init__(
         self, session: zenoh.Session, robot_id: str, *, timeout_s: float = 10.0,
         counters: BusCounters | None = None, prefetch_max_age_s: float | None = None,
-        commands_sent: Callable[[], int] | None = None,
+        commands_sent: Callable[[], int] | None = None, stop: threading.Event | None = None,
     ) -> None:
         self._session, self.robot_id, self.timeout_s = session, robot_id, timeout_s
         self._key = keys.robot_capture(robot_id)
@@ -135,6 +137,7 @@ class BusSensor:
         #: the last scene captured (the controller's step reports show it)
         self.last_lines: np.ndarray | None = None
         self.retry_window_s = RETRY_WINDOW_S
+        self._stop = stop  #: ends a retry at once (the controller is stopping)
         self.prefetch_max_age_s = prefetch_max_age_s
         self._commands_sent = commands_sent
         self._pending: _Prefetch | None = None
@@ -172,7 +175,7 @@ class BusSensor:
         t0 = time.perf_counter()
         reply = ask_retrying(self._session, f"the sensor of {self.robot_id}", self._key,
                              CaptureRequest(robot_id=self.robot_id, pan_rad=0.0), CaptureReply,
-                             self.timeout_s, self.retry_window_s)
+                             self.timeout_s, self.retry_window_s, self._stop)
         lines = self.last_lines = reply.scene.lines_px
         self.last_scene_bytes = int(lines.nbytes)
         self.counters.add("capture", nbytes=lines.nbytes, seconds=time.perf_counter() - t0)
@@ -279,7 +282,7 @@ class BusBase:
                               stamp_s=time.time(), seq=next(self._seq))
         # the base applies a command once: a re-sent one (same seq and stamp) is only answered
         odom = ask_retrying(self._session, f"the base of {self.robot_id}", self._key, cmd,
-                            Odometry, self.timeout_s, self.retry_window_s)
+                            Odometry, self.timeout_s, self.retry_window_s, self._stop)
         self.counters.add("cmd", seconds=time.perf_counter() - t0)
         self.last = reading_from_odometry(odom)
         self.commands_sent += 1

@@ -13,6 +13,7 @@ import zenoh
 
 from services.controller.adapters import BadReply, ModelFetcher, ServiceMissing, ask
 from shared.bus import keys
+from shared.bus.retry import Backoff, Retry
 from shared.bus.schemas import MapNodes
 from shared.geometry import Pose2D
 from shared.topomap import Node, StereoModel, TopologicalMap
@@ -51,7 +52,9 @@ def fetch_map(session: zenoh.Session, timeout_s: float = 5.0) -> TopologicalMap:
 def wait_for_map(
     session: zenoh.Session, stop_event: threading.Event, *, retry_s: float, timeout_s: float
 ) -> TopologicalMap | None:
-    """Ask the planner until it serves its map; None if ``stop_event`` is set first."""
+    """Ask the planner until it serves its map; None if ``stop_event`` is set first. The waits
+    between asks back off, jittered, up to ``retry_s``."""
+    retry = Retry(stop_event, backoff=Backoff(first_s=min(0.25, retry_s), max_s=retry_s))
     attempt = 0
     while not stop_event.is_set():
         try:
@@ -59,9 +62,9 @@ def wait_for_map(
         except (ServiceMissing, BadReply) as e:
             attempt += 1
             if attempt == 1 or attempt % 30 == 0:
-                log.warning("no map yet, retrying every %.1f s (attempt %d): %s",
+                log.warning("no map yet, retrying, at most every %.1f s (attempt %d): %s",
                             retry_s, attempt, e)
-            stop_event.wait(retry_s)
+            retry.wait()
             continue
         log.info("map from the planner: %d nodes, %d edges", len(tmap.nodes), len(tmap.edges))
         return tmap

@@ -212,7 +212,7 @@ class MissionRunner:
                                period_s=p.period_s, timeout_s=p.base_timeout_s,
                                counters=self.counters, stop=self.stop_event)
         sensor = sensor or BusSensor(self.session, robot_id, timeout_s=p.sensor_timeout_s,
-                                     counters=self.counters)
+                                     counters=self.counters, stop=self.stop_event)
         try:
             return self.localizer.run(robot_id, base, sensor,
                                       should_cancel or self.stop_event.is_set)
@@ -371,7 +371,7 @@ class MissionRunner:
         sensor = BusSensor(self.session, robot, timeout_s=p.sensor_timeout_s,
                            counters=self.counters,
                            prefetch_max_age_s=PREFETCH_MAX_AGE_S if self.realtime else None,
-                           commands_sent=lambda: base.commands_sent)
+                           commands_sent=lambda: base.commands_sent, stop=self.stop_event)
         base.retry_window_s = sensor.retry_window_s = p.retry_window_s
         truth = BusTruth(self.session, robot, timeout_s=p.truth_timeout_s)
         local = PoolLocalNavigator(self.pool, self.models.model, p.navigator,

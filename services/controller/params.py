@@ -14,7 +14,7 @@ from shared.recovery import RecoveryParams
 class ControllerParams:
     """Timeouts, the goal store's limits and the navigation settings of the controller."""
 
-    map_retry_s: float = 1.0  #: wait between two map queries while the planner is missing
+    map_retry_s: float = 1.0  #: most wait between two map queries while the planner is missing
     map_timeout_s: float = 5.0
     sensor_timeout_s: float = 10.0
     base_timeout_s: float = 5.0

@@ -26,6 +26,7 @@ from services.common import ServiceError, ServiceSettings, declare_service_token
 from services.common.telemetry import RECOGNITION_JOB_BOUNDS_S, DurationHistogram, MetricsPublisher
 from shared.bus import keys
 from shared.bus.pool import WorkerStats, serve_worker
+from shared.bus.retry import Retry
 from shared.bus.schemas import ErrorCode, RecognitionJob, StereoModel
 from shared.bus.session import open_session
 from shared.camera import StereoRig
@@ -81,8 +82,10 @@ class RecognitionHandler:
         database_params: DatabaseParams | None = None,
         max_models: int = 32,
         max_databases: int = 64,
+        stop: threading.Event | None = None,
     ) -> None:
         self._session = session
+        self._stop = stop  #: ends a model fetch's retries at once (the worker is stopping)
         self.rig = rig or StereoRig()
         self.database_params = database_params or DatabaseParams()
         #: segments by (map id, node, view), least recently used first
@@ -111,17 +114,18 @@ class RecognitionHandler:
         return seg
 
     def _fetch(self, node_id: int, view: int) -> StereoModel:
-        deadline = time.monotonic() + self.retry_window_s
+        retry = Retry(self._stop, window_s=self.retry_window_s)
         while True:
             try:
                 return request(self._session, keys.planner_model(node_id, view), None,
                                StereoModel, timeout_s=MODEL_TIMEOUT_S)
             except ServiceError as e:
-                if e.code not in _MISSING or time.monotonic() >= deadline:
+                if e.code not in _MISSING:
                     raise
                 log.warning("model %d/%d: the planner did not answer (%s); retrying", node_id,
                             view, e.message)
-                threading.Event().wait(0.5)
+                if not retry.wait():
+                    raise
 
     def database(self, node_id: int, view: int, angle_deg: float,
                  map_id: str = "") -> ScaledModelDatabase:
@@ -155,7 +159,7 @@ class RecognitionHandler:
 def run(settings: ServiceSettings, stop_event: threading.Event) -> None:
     """Serve recognition jobs as worker ``settings.instance`` until ``stop_event`` is set."""
     with open_session(settings.bus) as session:
-        handler = RecognitionHandler(session)
+        handler = RecognitionHandler(session, stop=stop_event)
         stats = WorkerStats()
         metrics = MetricsPublisher(
             session, "recognition", settings.instance, histograms=[handler.job_times],

@@ -41,6 +41,7 @@ from services.viz.foxglove_messages import floor_plan_walls
 from services.viz.recording import BusRecorder, LogClock, open_recording
 from shared.bus import keys
 from shared.bus.codec import WireError, decode
+from shared.bus.retry import Backoff, Retry
 from shared.bus.schemas import ErrorReply, MapNodes, MapSummary, StereoModel
 from shared.bus.session import open_session
 
@@ -58,7 +59,8 @@ class VizSettings:
     host: str = "127.0.0.1"
     #: MCAP file to record into (None: no recording)
     record_path: str | None = None
-    #: how long to wait between two map queries while the planner is missing [s]
+    #: the most to wait between two map queries while the planner is missing (the waits back
+    #: off, jittered, up to it) [s]
     map_retry_s: float = 1.0
     query_timeout_s: float = 5.0
     #: bus samples waiting to be converted; past this the oldest is dropped (and counted)
@@ -93,6 +95,8 @@ class Viz:
         self._subs: list[Any] = []
         self._token: Any = None
         self._next_map_try = 0.0
+        self._map_retry = Retry(backoff=Backoff(first_s=min(0.25, self.viz.map_retry_s),
+                                                max_s=self.viz.map_retry_s))
         #: the log time of the sample being handled (None between samples)
         self._now_ns: int | None = None
 
@@ -204,7 +208,7 @@ class Viz:
     def _try_map(self, stop_event: threading.Event) -> None:
         if time.monotonic() < self._next_map_try:
             return
-        self._next_map_try = time.monotonic() + self.viz.map_retry_s
+        self._next_map_try = time.monotonic() + self._map_retry.next_delay_s()
         try:
             summary = self._ask(keys.PLANNER_MAP, MapSummary)
             nodes = self._ask(keys.PLANNER_NODES, MapNodes)
