@@ -131,7 +131,6 @@ def _sqlite(path: Path, *statements: str) -> None:
 
 @pytest.mark.parametrize("damage, words", [
     (("CREATE TABLE other (x)",), "not a goal store"),
-    (("PRAGMA user_version = 99",), "newer stereonav"),
     (("UPDATE goals SET body = '{\"goal_id\": 1}'",), "does not parse"),
     (("UPDATE robots SET body = '[]'",), "anchor does not parse"),
 ])

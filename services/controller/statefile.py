@@ -1,12 +1,18 @@
 """The goal store's SQLite file: its layout, opening it safely, and refusing what is unsound.
 
-Tables (the layout's version is ``PRAGMA user_version``, :data:`SCHEMA_VERSION`):
+Tables (the layout's version is ``PRAGMA user_version``, :data:`SCHEMA_VERSION`; the layout is
+built by :data:`MIGRATIONS`, each taking a store one version up):
 
   goals        seq (submission order), goal_id, robot_id, state, created_at, updated_at, and
                ``body``: the whole goal as JSON (`Goal.to_dict`: target, feedback, residuals,
                error). A new goal field (waypoints) or state (paused) needs no new column.
   robots       per robot, the anchor its next mission starts from (`records.RobotAnchor`)
   idempotency  an ``Idempotency-Key``, the request it came with and the goal it created
+  schema_history  each version the file was brought to (from 2 on), when and by which release
+
+An older store is upgraded in place when it is opened: the migrations it lacks run in one
+transaction, so the file is either upgraded or left as it was. A store of a newer schema than
+this release knows is refused (`StateTooNew`) and left untouched, never treated as corrupt.
 
 WAL journal and ``synchronous=FULL``: a transaction is on disk once committed. A lock file
 beside the database keeps a second controller off it. Nothing here ever resets a file: a
@@ -17,17 +23,20 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import logging
 import os
 import sqlite3
 import time
 from collections.abc import Callable, Iterator
+from importlib import metadata
 from pathlib import Path
 from typing import IO
 
-SCHEMA_VERSION = 1
+log = logging.getLogger(__name__)
+
 STATE_FILE = "goals.sqlite3"
 
-_SCHEMA = (
+_V1 = (
     """CREATE TABLE goals (
         seq INTEGER PRIMARY KEY AUTOINCREMENT,
         goal_id TEXT NOT NULL UNIQUE,
@@ -49,7 +58,18 @@ _SCHEMA = (
         created_at REAL NOT NULL)""",
     "CREATE INDEX idempotency_by_age ON idempotency (created_at)",
 )
-_TABLES = {"goals", "robots", "idempotency"}
+_V2 = (
+    """CREATE TABLE schema_history (
+        version INTEGER PRIMARY KEY,
+        applied_at REAL NOT NULL,
+        release TEXT NOT NULL)""",
+)
+
+#: the layout's upgrades, in order: MIGRATIONS[i] takes a store from version i to i + 1 (a new
+#: file runs them all). To change the layout, append one; never edit one that has shipped.
+MIGRATIONS: tuple[tuple[str, ...], ...] = (_V1, _V2)
+SCHEMA_VERSION = len(MIGRATIONS)
+_TABLES = {"goals", "robots", "idempotency", "schema_history"}
 _RESET_HINT = "start with --reset-state to move it aside and begin with an empty store"
 
 
@@ -66,6 +86,16 @@ class StateCorrupt(StateError):
 
     def __init__(self, path: str | Path, reason: str) -> None:
         super().__init__(path, f"{reason}; {_RESET_HINT}")
+
+
+class StateTooNew(StateError):
+    """The file was written by a newer stereonav: refused and left as it is (not corrupt)."""
+
+    def __init__(self, path: str | Path, version: int) -> None:
+        super().__init__(path, f"written by a newer stereonav (schema {version}; this release "
+                               f"reads schemas up to {SCHEMA_VERSION}): run that release or a "
+                               "later one; the file is left untouched")
+        self.version = version
 
 
 class StateUnwritable(StateError):
@@ -159,19 +189,49 @@ def _prepare(db: sqlite3.Connection, path: Path, *, in_memory: bool) -> bool:
     db.execute("PRAGMA synchronous = FULL")
     version = db.execute("PRAGMA user_version").fetchone()[0]
     tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-    if version == 0 and not tables - {"sqlite_sequence"}:
-        with transaction(db):
-            for statement in _SCHEMA:
-                db.execute(statement)
-            db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-        return True
+    created = version == 0 and not tables - {"sqlite_sequence"}
     if version > SCHEMA_VERSION:
-        raise StateCorrupt(path, f"written by a newer stereonav (schema {version}, this one "
-                                 f"reads {SCHEMA_VERSION})")
-    if version != SCHEMA_VERSION or not tables >= _TABLES:
+        raise StateTooNew(path, version)
+    if version <= 0 and not created:
         raise StateCorrupt(path, f"not a goal store (schema {version}, tables "
                                  f"{sorted(tables)})")
-    check = db.execute("PRAGMA quick_check").fetchone()[0]
-    if check != "ok":
-        raise StateCorrupt(path, f"damaged ({check})")
-    return False
+    if not created:  # never upgrade a damaged file
+        check = db.execute("PRAGMA quick_check").fetchone()[0]
+        if check != "ok":
+            raise StateCorrupt(path, f"damaged ({check})")
+    if version < SCHEMA_VERSION:
+        _migrate(db, path, version)
+        if not created:
+            log.info("goal store %s: upgraded from schema %d to %d", path, version,
+                     SCHEMA_VERSION)
+    else:
+        _check_tables(db, path, version)
+    return created
+
+
+def _check_tables(db: sqlite3.Connection, path: Path, version: int) -> None:
+    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if not tables >= _TABLES:
+        raise StateCorrupt(path, f"not a goal store (schema {version}, tables "
+                                 f"{sorted(tables)})")
+
+
+def _migrate(db: sqlite3.Connection, path: Path, version: int) -> None:
+    """Run MIGRATIONS[version:] in one transaction: a failure leaves the file as it was."""
+    with transaction(db):
+        for to, statements in enumerate(MIGRATIONS[version:], start=version + 1):
+            for statement in statements:
+                db.execute(statement)
+            if to >= 2:  # the history table exists from version 2 on
+                db.execute("INSERT INTO schema_history VALUES (?, ?, ?)",
+                           (to, time.time(), _release()))
+        # checked inside the transaction: a file that is not a store is not upgraded
+        _check_tables(db, path, version)
+        db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+
+def _release() -> str:
+    try:
+        return metadata.version("stereonav")
+    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown"

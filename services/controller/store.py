@@ -38,6 +38,7 @@ from services.controller.statefile import (
     STATE_FILE,
     StateCorrupt,
     StateError,
+    StateTooNew,
     StateUnwritable,
     check_place,
     classify,
@@ -66,7 +67,7 @@ log = logging.getLogger(__name__)
 # the records and the key's conflict are named here too: the store's callers meet them through it
 __all__ = ["IDEMPOTENCY_TTL_S", "KEEP_FINISHED", "STATE_FILE", "GoalPage", "GoalStore",
            "IdempotencyConflict", "Order", "RobotAnchor", "StateCorrupt", "StateError",
-           "StateUnwritable", "open_store"]
+           "StateTooNew", "StateUnwritable", "open_store"]
 
 KEEP_FINISHED = 10_000  #: finished goals kept, newest first; older ones are deleted
 PAGE_LIMIT_MAX = GOAL_PAGE_MAX
@@ -86,7 +87,8 @@ def open_store(
     """The store in file ``path`` (created with its directory if missing).
 
     Raises StateUnwritable (the directory or file cannot be written, or another controller has
-    the file open) or StateCorrupt (not a goal store, or one whose rows do not parse); with
+    the file open), StateTooNew (a newer release's store: left untouched, even with
+    ``reset_corrupt``) or StateCorrupt (not a goal store, or one whose rows do not parse); with
     ``reset_corrupt`` a corrupt file is renamed ``<name>.corrupt-<UTC time>`` and a new, empty
     store is opened instead. ``options``: those of :class:`GoalStore`.
     """
