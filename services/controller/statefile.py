@@ -28,9 +28,10 @@ import os
 import sqlite3
 import time
 from collections.abc import Callable, Iterator
-from importlib import metadata
 from pathlib import Path
 from typing import IO
+
+from services.common.version import package_version
 
 log = logging.getLogger(__name__)
 
@@ -224,14 +225,7 @@ def _migrate(db: sqlite3.Connection, path: Path, version: int) -> None:
                 db.execute(statement)
             if to >= 2:  # the history table exists from version 2 on
                 db.execute("INSERT INTO schema_history VALUES (?, ?, ?)",
-                           (to, time.time(), _release()))
+                           (to, time.time(), package_version()))
         # checked inside the transaction: a file that is not a store is not upgraded
         _check_tables(db, path, version)
         db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-
-
-def _release() -> str:
-    try:
-        return metadata.version("stereonav")
-    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
-        return "unknown"

@@ -24,7 +24,7 @@ import numpy as np
 
 from services.controller.store import GoalPage, GoalStore, IdempotencyConflict
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import MetricsReport
+from shared.bus.schemas import ErrorCode, MetricsReport
 from shared.geometry import Pose2D
 from shared.missions import Goal, GoalNotFound, GoalState, InvalidTransition
 
@@ -34,24 +34,40 @@ REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base",
 
 
 class BackendError(Exception):
-    """Base of the errors a backend may raise."""
+    """Base of the errors a backend may raise; ``code``: the bus's ErrorCode behind it (the
+    problem details' ``code``)."""
+
+    code: str = ErrorCode.INTERNAL
+
+    def __init__(self, message: str = "", code: str | None = None) -> None:
+        super().__init__(message)
+        if code is not None:
+            self.code = code
 
 
 class BackendUnavailable(BackendError):
     """A service behind the gateway is unreachable or timed out."""
 
+    code = ErrorCode.UNAVAILABLE
+
 
 class NotFound(BackendError):
     """An unknown robot, node or goal was named."""
+
+    code = ErrorCode.NOT_FOUND
 
 
 class Conflict(BackendError):
     """The request is valid but the resource's state forbids it (e.g. cancel a final goal)."""
 
+    code = ErrorCode.CONFLICT
+
 
 class BadRequest(BackendError):
     """A service refused the request as unusable (e.g. activate a stored map that does not
     parse)."""
+
+    code = ErrorCode.BAD_REQUEST
 
 
 @dataclass(frozen=True)

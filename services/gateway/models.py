@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -290,6 +290,30 @@ class StoredMapsPublic(BaseModel):
                                            "started with")
 
 
+# -- errors --------------------------------------------------------------------------------------
+
+
+class Problem(BaseModel):
+    """An error, as RFC 9457 problem details (served as `application/problem+json`)."""
+
+    type: str = Field("about:blank", description="about:blank: the title is the HTTP status's")
+    title: str = Field(description="the HTTP status phrase, e.g. Not Found")
+    status: int = Field(ge=400, le=599, description="the HTTP status code")
+    detail: str = Field(description="what went wrong, for a person")
+    code: str = Field(
+        max_length=64,
+        description="machine-readable: the bus's error code (not_found, conflict, bad_request, "
+                    "unavailable, timeout, handler_error, internal, unreachable) or, for what "
+                    "HTTP alone refuses, unauthorized, forbidden, method_not_allowed, "
+                    "invalid_request")
+
+
+class ValidationProblem(Problem):
+    """A request that failed validation (422): the problem, with each error found."""
+
+    errors: list[dict[str, Any]] = Field(description="each error: loc, msg, type")
+
+
 # -- health --------------------------------------------------------------------------------------
 
 
@@ -308,8 +332,8 @@ class ReadinessPublic(BaseModel):
                     "now (a dead worker, by its instance id)")
 
 
-class NotReadyPublic(ReadinessPublic):
-    detail: str
+class NotReadyPublic(ReadinessPublic, Problem):
+    """The system view when something is missing: a problem (503) with the view."""
 
 
 class GatewayReadyPublic(BaseModel):
@@ -319,11 +343,5 @@ class GatewayReadyPublic(BaseModel):
     controller: int = Field(description="live controller instances the gateway sees")
 
 
-class GatewayNotReadyPublic(GatewayReadyPublic):
-    detail: str
-
-
-class Message(BaseModel):
-    """Error body: `{"detail": ...}`."""
-
-    detail: str
+class GatewayNotReadyPublic(GatewayReadyPublic, Problem):
+    """The gateway not ready: a problem (503) with what it sees."""

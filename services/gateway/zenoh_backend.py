@@ -237,7 +237,7 @@ class ZenohBackend:
                 raise Conflict(e.message) from None
             if e.code == ErrorCode.BAD_REQUEST and who in ("controller", "planner"):
                 raise BadRequest(e.message) from None
-            raise BackendUnavailable(f"{who}: {e.code}: {e.message}") from None
+            raise BackendUnavailable(f"{who}: {e.code}: {e.message}", code=e.code) from None
         except zenoh.ZError as e:
             raise BackendUnavailable(f"{who}: {e}") from None
 

@@ -4,12 +4,14 @@ from fastapi import APIRouter, Depends
 
 from services.gateway.api.routes import events, goals, map, maps, robots, system
 from services.gateway.deps import authorize, authorize_stream
-from services.gateway.models import Message
+from services.gateway.models import Problem
 
-#: what every authorised route may answer besides its own responses
+#: what every authorised route may answer besides its own responses (each a problem details
+#: body, see services.gateway.problems)
 AUTH_RESPONSES: dict[int | str, dict] = {
-    401: {"model": Message, "description": "no token, or not a valid one"},
-    403: {"model": Message, "description": "a viewer token on a route that changes something"},
+    401: {"model": Problem, "description": "no token, or not a valid one"},
+    403: {"model": Problem, "description": "a viewer token on a route that changes something"},
+    503: {"model": Problem, "description": "a service behind the gateway did not answer"},
 }
 
 api_router = APIRouter(dependencies=[Depends(authorize)], responses=AUTH_RESPONSES)

@@ -14,7 +14,7 @@ from services.gateway.models import (
     GoalCreate,
     GoalPublic,
     GoalsPublic,
-    Message,
+    Problem,
 )
 from shared.missions import Goal, GoalState
 
@@ -39,11 +39,11 @@ def _public(goal: Goal) -> GoalPublic:
 
 #: FastAPI answers 400 (not 422) for a body it cannot decode at all, e.g. bytes that are not UTF-8
 UNREADABLE_BODY: dict[int | str, dict[str, Any]] = {
-    400: {"model": Message, "description": "the body could not be decoded"}}
+    400: {"model": Problem, "description": "the body could not be decoded"}}
 
 
 @router.post("", status_code=202,
-             responses={404: {"model": Message}, 409: {"model": Message}, **UNREADABLE_BODY})
+             responses={404: {"model": Problem}, 409: {"model": Problem}, **UNREADABLE_BODY})
 def create_goal(backend: BackendDep, goal_in: GoalCreate,
                 idempotency_key: IdempotencyKey = None) -> GoalPublic:
     """Queue a navigation goal (to `target_node`, or through `waypoints` in order; 422 for
@@ -66,7 +66,7 @@ def read_goals(
                        next_cursor=page.next_cursor)
 
 
-@router.get("/{goal_id}", responses={404: {"model": Message}})
+@router.get("/{goal_id}", responses={404: {"model": Problem}})
 def read_goal(backend: BackendDep, goal_id: IdPath) -> GoalPublic:
     """One goal with its latest feedback."""
     goal = backend.goal(goal_id)
@@ -75,20 +75,20 @@ def read_goal(backend: BackendDep, goal_id: IdPath) -> GoalPublic:
     return _public(goal)
 
 
-@router.post("/{goal_id}/cancel", responses={404: {"model": Message}, 409: {"model": Message}})
+@router.post("/{goal_id}/cancel", responses={404: {"model": Problem}, 409: {"model": Problem}})
 def cancel_goal(backend: BackendDep, goal_id: IdPath) -> GoalPublic:
     """Cancel a queued, active or paused goal; 409 if it already ended."""
     return _public(backend.cancel_goal(goal_id))
 
 
-@router.post("/{goal_id}/pause", responses={404: {"model": Message}, 409: {"model": Message}})
+@router.post("/{goal_id}/pause", responses={404: {"model": Problem}, 409: {"model": Problem}})
 def pause_goal(backend: BackendDep, goal_id: IdPath) -> GoalPublic:
     """Stop the robot of an active goal, which becomes `paused`; the robot's other goals wait
     until it is resumed. 409 if the goal is not active (queued, paused or ended)."""
     return _public(backend.pause_goal(goal_id))
 
 
-@router.post("/{goal_id}/resume", responses={404: {"model": Message}, 409: {"model": Message}})
+@router.post("/{goal_id}/resume", responses={404: {"model": Problem}, 409: {"model": Problem}})
 def resume_goal(backend: BackendDep, goal_id: IdPath) -> GoalPublic:
     """Make a paused goal active again: the robot goes on from the node it last reached.
     409 if the goal is not paused."""

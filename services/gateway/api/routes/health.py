@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse
 
 from services.gateway.deps import BackendDep
 from services.gateway.models import GatewayNotReadyPublic, GatewayReadyPublic, HealthPublic
+from services.gateway.problems import problem
 
 router = APIRouter(tags=["health"])
 
@@ -22,13 +23,12 @@ def health() -> HealthPublic:
 
 
 @router.get("/ready", response_model=GatewayReadyPublic,
-            responses={503: {"model": GatewayNotReadyPublic}})
+            responses={503: {"model": GatewayNotReadyPublic,
+                             "description": "no controller on the bus"}})
 def ready(backend: BackendDep) -> GatewayReadyPublic | JSONResponse:
     """Readiness: 200 while the gateway sees a controller on the bus (its readiness token
     reaches the gateway only through the bus, so this also says the bus is reachable)."""
     controllers = backend.readiness().get("controller", 0)
     if controllers < 1:
-        body = GatewayNotReadyPublic(ready=False, controller=0,
-                                     detail="not ready: no controller on the bus")
-        return JSONResponse(status_code=503, content=body.model_dump())
+        return problem(503, "not ready: no controller on the bus", ready=False, controller=0)
     return GatewayReadyPublic(ready=True, controller=controllers)

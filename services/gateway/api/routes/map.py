@@ -7,8 +7,8 @@ from services.gateway.models import (
     EdgePublic,
     FloorPlanPublic,
     MapPublic,
-    Message,
     NodePublic,
+    Problem,
     segments_public,
 )
 
@@ -25,7 +25,7 @@ def read_map(backend: BackendDep) -> MapPublic:
     )
 
 
-@router.get("/floorplan", responses={404: {"model": Message}})
+@router.get("/floorplan", responses={404: {"model": Problem}})
 def read_floorplan(backend: BackendDep) -> FloorPlanPublic:
     """Walls and furniture outlines of the map's world, from above: segments in metres."""
     fp = backend.floorplan()

@@ -12,7 +12,7 @@ from services.gateway.deps import BackendDep, IdPath
 from services.gateway.models import (
     ID_MAX_LEN,
     MAP_NAME_PATTERN,
-    Message,
+    Problem,
     StoredMapPublic,
     StoredMapsPublic,
     TeachCreate,
@@ -43,7 +43,7 @@ def read_maps(backend: BackendDep) -> StoredMapsPublic:
 
 
 @router.post("/teach", status_code=202,
-             responses={404: {"model": Message}, 409: {"model": Message}, **UNREADABLE_BODY})
+             responses={404: {"model": Problem}, 409: {"model": Problem}, **UNREADABLE_BODY})
 def teach_map(backend: BackendDep, teach: TeachCreate) -> TeachPublic:
     """Teach a map: the robot runs the exploration phase (drives the path, learns 12 stereo
     models per node) and the planner stores the map under `name`. 409 while the robot has
@@ -53,21 +53,21 @@ def teach_map(backend: BackendDep, teach: TeachCreate) -> TeachPublic:
         n_nodes=teach.n_nodes, path_m=tuple(tuple(p) for p in teach.path or ()))))
 
 
-@router.get("/teach/{job_id}", responses={404: {"model": Message}})
+@router.get("/teach/{job_id}", responses={404: {"model": Problem}})
 def read_teach_job(backend: BackendDep, job_id: IdPath) -> TeachPublic:
     """A teach job's progress: nodes done of total, time left."""
     return TeachPublic.of(backend.teach_job(_id(job_id, "teach job")))
 
 
 @router.post("/teach/{job_id}/cancel",
-             responses={404: {"model": Message}, 409: {"model": Message}})
+             responses={404: {"model": Problem}, 409: {"model": Problem}})
 def cancel_teach_job(backend: BackendDep, job_id: IdPath) -> TeachPublic:
     """Stop a running teach job (the robot stops; nothing is stored). 409 once it ended."""
     return TeachPublic.of(backend.cancel_teach(_id(job_id, "teach job")))
 
 
-@router.post("/{name}/activate", responses={400: {"model": Message}, 404: {"model": Message},
-                                            409: {"model": Message}})
+@router.post("/{name}/activate", responses={400: {"model": Problem}, 404: {"model": Problem},
+                                            409: {"model": Problem}})
 def activate_map(backend: BackendDep, name: NamePath) -> StoredMapPublic:
     """Switch the planner (and the controller) to stored map `name`. 409 while a goal is
     active, paused or queued, or a map is being taught; 400 for a file that does not parse

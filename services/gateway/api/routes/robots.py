@@ -3,7 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 
 from services.gateway.deps import BackendDep, IdPath
-from services.gateway.models import Message, RobotPublic, RobotsPublic
+from services.gateway.models import Problem, RobotPublic, RobotsPublic
 
 router = APIRouter(prefix="/robots", tags=["robots"])
 
@@ -16,7 +16,7 @@ def read_robots(backend: BackendDep) -> RobotsPublic:
 
 
 @router.post("/{robot_id}/localize", status_code=202,
-             responses={404: {"model": Message}, 409: {"model": Message}})
+             responses={404: {"model": Problem}, 409: {"model": Problem}})
 def localize_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
     """Relocalise the robot (issue 10): it turns on the spot, names the node it is at and
     approaches it; its state is `localizing`, then `localisation` holds the node, view and
@@ -25,7 +25,7 @@ def localize_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
     return RobotPublic.model_validate(backend.localize(robot_id))
 
 
-@router.get("/{robot_id}", responses={404: {"model": Message}})
+@router.get("/{robot_id}", responses={404: {"model": Problem}})
 def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
     """One robot by id."""
     robot = backend.robot(robot_id)

@@ -6,11 +6,12 @@ from fastapi.responses import JSONResponse
 from services.gateway.backend import REQUIRED_SERVICES
 from services.gateway.deps import BackendDep
 from services.gateway.models import NotReadyPublic, ReadinessPublic
+from services.gateway.problems import problem
 
 router = APIRouter(tags=["system"])
 
 
-@router.get("/system", response_model=ReadinessPublic, responses={503: {"model": NotReadyPublic}})
+@router.get("/system", response_model=ReadinessPublic, responses={503: {"model": NotReadyPublic, "description": "something is missing"}})
 def system(request: Request, backend: BackendDep) -> ReadinessPublic | JSONResponse:
     """The whole system: 200 once every required service has its expected live instances (by
     default one each of planner, controller, sensor, base and recognition), else 503 naming
@@ -22,6 +23,5 @@ def system(request: Request, backend: BackendDep) -> ReadinessPublic | JSONRespo
                            missing=missing, gone=backend.gone_instances())
     if missing:
         names = ", ".join(f"{s} ({services.get(s, 0)} of {expected[s]})" for s in missing)
-        return JSONResponse(status_code=503, content={"detail": f"not ready, missing: {names}",
-                                                      **body.model_dump()})
+        return problem(503, f"not ready, missing: {names}", **body.model_dump())
     return body
