@@ -9,8 +9,9 @@ went away keeps retrying its endpoint and, once connected again, declares its su
 queryables and liveliness tokens anew by itself (tests/test_system.py kills the router
 mid-mission). It waits until the gateway's /ready answers 200, and on SIGTERM or Ctrl-C stops
 every child (SIGTERM, then SIGKILL after a grace period; the router last, so the services can
-still leave the bus cleanly). Children also get SIGTERM from the kernel if the launcher itself
-dies (PR_SET_PDEATHSIG), so no process is left behind.
+still leave the bus cleanly). Children also stop by themselves if the launcher dies, SIGKILL
+included (each watches it, named in STEREONAV_PARENT_PID: :mod:`services.common.parent`), so no
+process is left behind.
 
 The gateway's operator token is STEREONAV_API_TOKEN if set, else the one kept in the state
 folder (made there at first start): `api_token` holds it, for the demo and for printing.
@@ -26,7 +27,6 @@ role's user and a password generated for this run, the launcher's own session th
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import logging
 import os
 import signal
@@ -42,6 +42,7 @@ import httpx
 import zenoh
 
 from services.cli.supervisor import ChildSpec, Supervisor, terminate
+from services.common.parent import PARENT_PID_ENV
 from services.common.settings import SERVICE_PROCESS_ENV
 from services.gateway.auth import ApiTokens, operator_token
 from shared.bus import acl, keys
@@ -49,14 +50,7 @@ from shared.bus.session import BusSettings, BusUnavailableError, open_session
 
 log = logging.getLogger(__name__)
 
-_PR_SET_PDEATHSIG = 1
 ROUTER = "router"  #: the embedded router's child
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    # not Linux: no prctl, and the launcher's own shutdown still stops every child
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class LaunchError(RuntimeError):
@@ -82,6 +76,8 @@ class SystemConfig:
     base_noise: str = "biased"  #: the simulated bases' noise model
     log_dir: Path | None = None
     log_level: str = "INFO"
+    #: the children's log lines: text, or json (one object a line, with service and instance)
+    log_format: str = "text"
     #: start node of each robot (default: spread along the map)
     start_nodes: list[int] | None = None
     #: the state worth keeping (the controller's goals, the operator token); None:
@@ -190,6 +186,8 @@ class LocalSystem:
             "STEREONAV_BASE_NOISE": c.base_noise,
             "STEREONAV_CLOCK": c.clock,
             "STEREONAV_LOG_LEVEL": c.log_level,
+            "STEREONAV_LOG_FORMAT": c.log_format,
+            PARENT_PID_ENV: str(os.getpid()),  # the child stops when this process is gone
             "PYTHONUNBUFFERED": "1",
             **SERVICE_PROCESS_ENV,
         })
@@ -258,7 +256,8 @@ class LocalSystem:
         # not _env: its STEREONAV_ZENOH_CONNECT would make the router link to itself
         env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
         env.update(STEREONAV_INSTANCE=ROUTER, STEREONAV_LOG_LEVEL=c.log_level,
-                   PYTHONUNBUFFERED="1")
+                   STEREONAV_LOG_FORMAT=c.log_format, PYTHONUNBUFFERED="1")
+        env[PARENT_PID_ENV] = str(os.getpid())
         return Child(ROUTER, args, env, stop_last=True)
 
     def service_child(self, name: str, module: str, **env: str) -> Child:
@@ -280,8 +279,7 @@ class LocalSystem:
         child.log_path = self.log_dir / f"{child.name}.log"
         with open(child.log_path, "ab") as out:  # appended to across restarts
             child.proc = subprocess.Popen(child.args, env=child.env, stdout=out,
-                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          preexec_fn=_die_with_parent)
+                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         return child.proc
 
     def spawn(self, child: Child) -> Child:

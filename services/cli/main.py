@@ -1,4 +1,8 @@
-"""The `stereonav` command line: thin argument parsing over the library and services."""
+"""The `stereonav` command line: thin argument parsing over the library and services.
+
+Exit status, the same for every command and service (:mod:`services.common.entry`): 0 done,
+1 a failure while running (the system did not come up, the bus is unreachable), 2 a usage or
+configuration error (bad arguments, settings or input files), 130 interrupted by Ctrl-C."""
 
 from __future__ import annotations
 
@@ -12,6 +16,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
+from services.common.settings import LOG_FORMATS, LOG_LEVELS
+from services.common.version import package_version
 from shared.holonomic_base import NOISE_MODELS
 from shared.sim_profiles import SIM_PROFILE_NAMES
 
@@ -200,7 +207,8 @@ def _system_config(args: argparse.Namespace):
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
-                        start_unknown=args.start_unknown)
+                        start_unknown=args.start_unknown, log_level=args.log_level,
+                        log_format=args.log_format)
 
 
 def _start_system(args: argparse.Namespace):
@@ -262,14 +270,16 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     from services.router.service import RouterSettings, serve
 
-    return serve(RouterSettings.from_namespace(args, os.environ))
+    return serve(RouterSettings.from_namespace(args, os.environ), os.environ)
 
 
 def cmd_workers(args: argparse.Namespace) -> int:
     from services.cli.launcher import LocalSystem, SystemConfig, wait_for_signal
 
     system = LocalSystem(SystemConfig(workers=args.count, zenoh_connect=args.zenoh_connect,
-                                      workers_only=True, log_dir=args.log_dir), n_nodes=0)
+                                      workers_only=True, log_dir=args.log_dir,
+                                      log_level=args.log_level, log_format=args.log_format),
+                         n_nodes=0)
     print(f"starting {args.count} recognition workers on the router at {args.zenoh_connect} "
           f"(logs in {system.log_dir}) ...", flush=True)
     try:
@@ -315,6 +325,15 @@ def _add_viz_args(p: argparse.ArgumentParser) -> None:
                    f"{DEFAULT_PORT}; open it in Foxglove with deploy/foxglove-layout.json)")
 
 
+def _add_log_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-dir", type=Path, default=None)
+    p.add_argument("--log-level", default="INFO", choices=LOG_LEVELS, type=str.upper,
+                   help="the services' log level (default INFO)")
+    p.add_argument("--log-format", default="text", choices=LOG_FORMATS,
+                   help="the services' log lines: text, or json (one object a line, with "
+                        "the service and instance ids)")
+
+
 def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="recognition workers")
     p.add_argument("--robots", type=int, default=1)
@@ -331,7 +350,7 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
     p.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
                    help="the simulated bases' noise model")
-    p.add_argument("--log-dir", type=Path, default=None)
+    _add_log_args(p)
     p.add_argument("--state-dir", type=Path, default=None,
                    help="the controller's goal store lives here (default: $STEREONAV_STATE_DIR, "
                         "else ~/.local/state/stereonav)")
@@ -351,7 +370,9 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="stereonav", description=__doc__)
+    p = argparse.ArgumentParser(prog="stereonav", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"stereonav {package_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     m = sub.add_parser("map", help="build, inspect and draw topological maps")
@@ -438,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("workers", help="recognition workers only, on an existing router")
     w.add_argument("--count", type=int, default=2)
     w.add_argument("--zenoh-connect", required=True, metavar="ENDPOINT")
-    w.add_argument("--log-dir", type=Path, default=None)
+    _add_log_args(w)
     w.set_defaults(func=cmd_workers)
     d = sub.add_parser("demo", help="up, one goal over REST with a progress bar, residuals, down")
     _add_system_args(d)
@@ -469,19 +490,22 @@ def main(argv: list[str] | None = None) -> int:
     # when main is called in-process, e.g. from a test)
     args.command_line = " ".join(["stereonav", *argv])
     try:
-        return int(args.func(args) or 0)
+        return int(args.func(args) or EXIT_OK)
     except (MapFormatError, RecordingError, FileExistsError) as e:
         print(f"stereonav: {e}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as e:  # launch failures and bad settings: one clear line, no traceback
         from services.cli.launcher import LaunchError
-        from shared.bus.session import BusUnavailableError, ConfigError
+        from shared.bus.session import BusUnavailableError
 
-        if isinstance(e, LaunchError | BusUnavailableError | ConfigError | ValueError):
+        if isinstance(e, LaunchError | BusUnavailableError):
             print(f"stereonav: {e}", file=sys.stderr)
-            return 1
+            return EXIT_FAILURE
+        if isinstance(e, ValueError):  # ConfigError included: settings that cannot work
+            print(f"stereonav: configuration error: {e}", file=sys.stderr)
+            return EXIT_CONFIG
         raise
 
 

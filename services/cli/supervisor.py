@@ -190,11 +190,8 @@ class Supervisor:
     # -- the loop and the end ---------------------------------------------------------------
 
     def run(self, stop: threading.Event, period_s: float = 0.1) -> None:
-        """Poll until ``stop`` is set, then `stop(self.grace_s)` the children from this thread.
-
-        The restarted children were forked by this thread, and a child made to die with its
-        parent (PR_SET_PDEATHSIG) gets that signal when the *thread* that forked it ends: so
-        this thread outlives them, or they would get a second SIGTERM on top of stop()'s."""
+        """Poll until ``stop`` is set, then `stop(self.grace_s)` the children from this thread
+        (the one that forked the restarted children, and outlives them)."""
         while not stop.wait(period_s):
             self.poll()
         self.stop(self.grace_s)

@@ -10,6 +10,8 @@ readiness token, and serving queries so that a bad payload never takes a service
   STEREONAV_PROFILE      perturbation profile: none | paper | double (default paper)
   STEREONAV_CLOCK        lockstep | realtime (default lockstep)
   STEREONAV_LOG_LEVEL    DEBUG | INFO | WARNING | ERROR | CRITICAL (default INFO)
+  STEREONAV_LOG_FORMAT   text | json (default text; json: one object a line, with the service
+                         and instance ids)
   STEREONAV_INSTANCE     this process's instance id (default: the robot id for a base or a
                          sensor, ``<hostname>-<pid>`` otherwise)
   STEREONAV_START_NODE   map node the simulated robot starts at, int >= 0 (default 0)
@@ -56,6 +58,7 @@ from services.common.queries import (
 )
 from services.common.settings import (
     CLOCKS,
+    LOG_FORMATS,
     LOG_LEVELS,
     PROFILES,
     SERVICE_PROCESS_ENV,
@@ -75,6 +78,7 @@ __all__ = [
     "CLOCKS",
     "EXIT_CONFIG",
     "EXIT_FAILURE",
+    "LOG_FORMATS",
     "LOG_LEVELS",
     "PROFILES",
     "SERVICE_PROCESS_ENV",

@@ -12,15 +12,20 @@ from collections.abc import Callable, Mapping
 from typing import Any, NoReturn
 
 import zenoh
+from pythonjsonlogger.json import JsonFormatter
 
+from services.common.parent import stop_with_parent
 from services.common.settings import ServiceSettings
 from shared.bus import keys
 from shared.bus.session import BusUnavailableError, ConfigError
 
 log = logging.getLogger(__name__)
 
-EXIT_CONFIG = 2
-EXIT_FAILURE = 1
+# One exit-status convention for the `stereonav` command and every service process:
+EXIT_OK = 0  #: done, or stopped cleanly (SIGTERM / Ctrl-C once)
+EXIT_FAILURE = 1  #: a failure while running: cannot start (bus, map, state file) or crashed
+EXIT_CONFIG = 2  #: a usage or configuration error: bad arguments or settings (as argparse's)
+EXIT_INTERRUPTED = 130  #: the command line only: interrupted by Ctrl-C (128 + SIGINT)
 
 
 class StartupError(RuntimeError):
@@ -31,12 +36,21 @@ class StartupError(RuntimeError):
 RunFn = Callable[[ServiceSettings, threading.Event], None]
 
 
-def configure_logging(service: str, level: str) -> None:
-    logging.basicConfig(
-        level=level,
-        format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
+def configure_logging(service: str, level: str, log_format: str = "text",
+                      instance: str | None = None) -> None:
+    """Logging on stderr, once at start-up: ``text`` lines for a person, or ``json`` (one
+    object a line: time, level, logger, message, service, instance; a traceback as
+    ``exc_info``) for a log collector."""
+    handler = logging.StreamHandler(sys.stderr)
+    if log_format == "json":
+        handler.setFormatter(JsonFormatter(
+            "%(levelname)s %(name)s %(message)s", timestamp="time",
+            rename_fields={"levelname": "level", "name": "logger"},
+            static_fields={"service": service, "instance": instance or service}))
+    else:
+        handler.setFormatter(logging.Formatter(
+            f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=level, handlers=[handler])
 
 
 def install_stop_handlers(stop_event: threading.Event) -> None:
@@ -77,10 +91,11 @@ def main_entry(
     except ConfigError as e:
         print(f"stereonav {service_name}: configuration error: {e}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
-    configure_logging(service_name, settings.log_level)
+    configure_logging(service_name, settings.log_level, settings.log_format, settings.instance)
     stop_event = threading.Event()
     install_stop_handlers(stop_event)
-    code = 0
+    stop_with_parent(os.environ if environ is None else environ)
+    code = EXIT_OK
     try:
         run(settings, stop_event)
     except (StartupError, BusUnavailableError) as e:

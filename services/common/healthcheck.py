@@ -27,6 +27,7 @@ import sys
 import threading
 from collections.abc import Mapping, Sequence
 
+from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 from services.common.settings import env_id, instance_host
 from shared.bus import keys
 from shared.bus.session import BusSettings, BusUnavailableError, ConfigError, open_session
@@ -79,16 +80,16 @@ def main(argv: Sequence[str] | None = None, environ: Mapping[str, str] | None = 
         settings = BusSettings.from_env(env)
     except (ConfigError, keys.InvalidIdError) as e:
         print(f"healthcheck: {e}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
     try:
         ok = service_visible(settings, key_expr, args.timeout_s)
     except BusUnavailableError as e:
         print(f"healthcheck: {e}", file=sys.stderr)
-        return 1
+        return EXIT_FAILURE
     if not ok:
         print(f"healthcheck: {key_expr} not ready on the bus within {args.timeout_s} s",
               file=sys.stderr)
-    return 0 if ok else 1
+    return EXIT_OK if ok else EXIT_FAILURE
 
 
 if __name__ == "__main__":

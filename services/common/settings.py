@@ -21,6 +21,8 @@ from shared.sim_profiles import SIM_PROFILE_NAMES
 PROFILES = SIM_PROFILE_NAMES  #: none, paper, double, crowded (shared.sim_profiles)
 CLOCKS = ("lockstep", "realtime")
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+#: text: one line for a person; json: one JSON object a line, with service and instance ids
+LOG_FORMATS = ("text", "json")
 #: The environment every service process is started with, besides its STEREONAV_* settings:
 #: one BLAS thread each. The processes are the parallelism; with OpenBLAS's default (a thread
 #: per core, spinning after each call) six services on 2 cores spend their time waiting on
@@ -134,6 +136,7 @@ class ServiceSettings:
     base_noise: str = "biased"
     clock: str = "lockstep"
     log_level: str = "INFO"
+    log_format: str = "text"
     instance: str = "local"
     start_node: int = 0
     start_pose: Pose2D | None = None
@@ -163,6 +166,8 @@ class ServiceSettings:
             raise ConfigError(f"clock {self.clock!r}: expected one of {' | '.join(CLOCKS)}")
         if self.log_level not in LOG_LEVELS:
             raise ConfigError(f"log level {self.log_level!r}: expected one of {LOG_LEVELS}")
+        if self.log_format not in LOG_FORMATS:
+            raise ConfigError(f"log format {self.log_format!r}: expected one of {LOG_FORMATS}")
         if self.world_seed < 0 or self.start_node < 0:
             raise ConfigError("world_seed and start_node must be >= 0")
 
@@ -183,6 +188,7 @@ class ServiceSettings:
             base_noise=env_choice(environ, "STEREONAV_BASE_NOISE", NOISE_MODELS, "biased"),
             clock=env_choice(environ, "STEREONAV_CLOCK", CLOCKS, "lockstep"),
             log_level=env_choice(environ, "STEREONAV_LOG_LEVEL", LOG_LEVELS, "INFO", upper=True),
+            log_format=env_choice(environ, "STEREONAV_LOG_FORMAT", LOG_FORMATS, "text"),
             instance=env_id(environ, "STEREONAV_INSTANCE",
                             robot_id if per_robot else default_instance(service)),
             start_node=env_int(environ, "STEREONAV_START_NODE", 0),

@@ -5,6 +5,9 @@ Settings (besides ``STEREONAV_ZENOH_*``, see :mod:`shared.bus.session`):
   STEREONAV_HTTP_HOST         address to listen on (default 127.0.0.1; compose sets 0.0.0.0)
   STEREONAV_HTTP_PORT         TCP port, 1-65535 (default 8000)
   STEREONAV_LOG_LEVEL         DEBUG | INFO | WARNING | ERROR | CRITICAL (default INFO)
+  STEREONAV_LOG_FORMAT        text | json (default text)
+  STEREONAV_INSTANCE          this gateway's instance id in its logs (default
+                              ``<hostname>-<pid>``)
   STEREONAV_BUS_TIMEOUT_S     how long a request waits for the controller / planner (default 5)
   STEREONAV_SSE_HEARTBEAT_S   a comment on an idle event stream every so often (default 15)
   STEREONAV_EXPECTED_SERVICES instances /api/v1/system waits for, e.g. ``recognition=3,base=2``
@@ -31,7 +34,10 @@ import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from services.common import LOG_LEVELS, configure_logging, env_choice
+from services.common import LOG_FORMATS, LOG_LEVELS, configure_logging, env_choice, env_id
+from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
+from services.common.parent import stop_with_parent
+from services.common.settings import default_instance
 from services.gateway.auth import ApiTokens
 from services.gateway.backend import REQUIRED_SERVICES
 from services.gateway.console import HEARTBEAT_S, ConsoleSettings
@@ -52,6 +58,8 @@ class GatewaySettings:
     port: int = 8000
     bus: BusSettings = field(default_factory=BusSettings)
     log_level: str = "INFO"
+    log_format: str = "text"
+    instance: str = "gateway"
     bus_timeout_s: float = 5.0
     heartbeat_s: float = HEARTBEAT_S
     #: (service, instances) pairs /api/v1/system waits for beyond the default one each
@@ -70,6 +78,8 @@ class GatewaySettings:
             raise ConfigError(f"STEREONAV_HTTP_PORT={self.port!r}: expected 1-65535")
         if self.log_level not in LOG_LEVELS:
             raise ConfigError(f"log level {self.log_level!r}: expected one of {LOG_LEVELS}")
+        if self.log_format not in LOG_FORMATS:
+            raise ConfigError(f"log format {self.log_format!r}: expected one of {LOG_FORMATS}")
         if not 0 < self.bus_timeout_s <= 300:
             raise ConfigError(f"STEREONAV_BUS_TIMEOUT_S={self.bus_timeout_s}: expected 0-300 s")
         if not 0 < self.heartbeat_s <= 3600:
@@ -93,6 +103,8 @@ class GatewaySettings:
             bus=BusSettings.from_env(environ),
             log_level=env_choice(environ, "STEREONAV_LOG_LEVEL", LOG_LEVELS, "INFO",
                                  upper=True),
+            log_format=env_choice(environ, "STEREONAV_LOG_FORMAT", LOG_FORMATS, "text"),
+            instance=env_id(environ, "STEREONAV_INSTANCE", default_instance("gateway")),
             bus_timeout_s=timeout_s,
             heartbeat_s=heartbeat_s,
             expected=_expected(environ.get("STEREONAV_EXPECTED_SERVICES", "")),
@@ -141,7 +153,8 @@ def serve(settings: GatewaySettings, tokens: ApiTokens) -> bool:
                          console=ConsoleSettings(heartbeat_s=settings.heartbeat_s))
         try:
             config = server_config(app, settings.host, settings.port,
-                                   settings.log_level.lower())
+                                   settings.log_level.lower(),
+                                   own_log_format=settings.log_format == "text")
             server = GatewayServer(config, on_shutdown=lambda: close_streams(app))
             _absorb_stop_signals()
             log.info("gateway on http://%s:%d", settings.host, settings.port)
@@ -156,21 +169,22 @@ def main(environ: Mapping[str, str] | None = None) -> int:
     env = os.environ if environ is None else environ
     try:
         settings = GatewaySettings.from_env(env)
-        configure_logging("gateway", settings.log_level)
+        configure_logging("gateway", settings.log_level, settings.log_format, settings.instance)
         tokens = ApiTokens.from_env(env)  # may make the token file: after logging is set up
     except ConfigError as e:
         print(f"stereonav gateway: configuration error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
+    stop_with_parent(env)
     try:
         clean = serve(settings, tokens)
     except BusUnavailableError as e:
         log.error("gateway cannot run: %s", e)
-        return 1
+        return EXIT_FAILURE
     if not clean:
         log.error("gateway did not start (is port %d free?)", settings.port)
-        return 1
+        return EXIT_FAILURE
     log.info("gateway stopped")
-    return 0
+    return EXIT_OK
 
 
 if __name__ == "__main__":

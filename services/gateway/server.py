@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import uvicorn
+from uvicorn.config import LOGGING_CONFIG
 
 #: how long a stop waits for responses still being sent before it cancels them [s]; with the
 #: streams closed at once, the gateway exits well inside the 2 s a stop is allowed
@@ -33,8 +34,11 @@ class GatewayServer(uvicorn.Server):
         await super().shutdown(sockets)
 
 
-def server_config(app: Any, host: str, port: int, log_level: str) -> uvicorn.Config:
+def server_config(app: Any, host: str, port: int, log_level: str, *,
+                  own_log_format: bool = True) -> uvicorn.Config:
     """The gateway's uvicorn settings; no access log: a request line may carry
-    ``?access_token=`` (event streams)."""
+    ``?access_token=`` (event streams). ``own_log_format`` False: uvicorn's loggers write
+    through the process's own handler (JSON logs) instead of uvicorn's text format."""
     return uvicorn.Config(app, host=host, port=port, log_level=log_level, access_log=False,
-                          lifespan="off", timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
+                          lifespan="off", timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+                          log_config=LOGGING_CONFIG if own_log_format else None)

@@ -21,12 +21,14 @@ from pathlib import Path
 from services.common import (
     EXIT_CONFIG,
     EXIT_FAILURE,
+    LOG_FORMATS,
     LOG_LEVELS,
     configure_logging,
     declare_service_token,
     default_instance,
     install_stop_handlers,
 )
+from services.common.parent import stop_with_parent
 from shared.bus import acl, keys
 from shared.bus.session import BusUnavailableError, ConfigError, start_router, validate_endpoint
 
@@ -42,6 +44,7 @@ class RouterSettings:
     users_file: Path | None = None
     instance: str = "router"
     log_level: str = "INFO"
+    log_format: str = "text"
 
     def __post_init__(self) -> None:
         validate_endpoint(self.listen, listen=True)
@@ -53,6 +56,8 @@ class RouterSettings:
             raise ConfigError(str(e)) from None
         if self.log_level not in LOG_LEVELS:
             raise ConfigError(f"log level {self.log_level!r}: expected one of {LOG_LEVELS}")
+        if self.log_format not in LOG_FORMATS:
+            raise ConfigError(f"log format {self.log_format!r}: expected one of {LOG_FORMATS}")
 
     @classmethod
     def from_args(cls, argv: Sequence[str] | None, environ: Mapping[str, str]) -> RouterSettings:
@@ -78,6 +83,7 @@ class RouterSettings:
             users_file=Path(users) if users else None,
             instance=env("STEREONAV_INSTANCE") or default_instance("router"),
             log_level=(env("STEREONAV_LOG_LEVEL") or "INFO").upper(),
+            log_format=env("STEREONAV_LOG_FORMAT") or "text",
         )
 
 
@@ -107,19 +113,23 @@ def run(settings: RouterSettings, stop_event: threading.Event) -> None:
 
 
 def main(argv: Sequence[str] | None = None, environ: Mapping[str, str] | None = None) -> int:
+    env = os.environ if environ is None else environ
     try:
-        settings = RouterSettings.from_args(argv, os.environ if environ is None else environ)
+        settings = RouterSettings.from_args(argv, env)
     except ConfigError as e:
         print(f"stereonav router: configuration error: {e}", file=sys.stderr)
         return EXIT_CONFIG
-    return serve(settings)
+    return serve(settings, env)
 
 
-def serve(settings: RouterSettings) -> int:
-    """Logging, signal handlers, ``run``; the exit status (0 after a clean stop)."""
-    configure_logging("router", settings.log_level)
+def serve(settings: RouterSettings, environ: Mapping[str, str] | None = None) -> int:
+    """Logging, signal handlers, ``run``; the exit status (0 after a clean stop). With
+    ``environ``'s STEREONAV_PARENT_PID it stops when that process ends."""
+    configure_logging("router", settings.log_level, settings.log_format, settings.instance)
     stop_event = threading.Event()
     install_stop_handlers(stop_event)
+    if environ is not None:
+        stop_with_parent(environ)
     try:
         run(settings, stop_event)
     except (BusUnavailableError, ConfigError) as e:
