@@ -52,6 +52,21 @@ log = logging.getLogger(__name__)
 
 ROUTER = "router"  #: the embedded router's child
 
+#: the launcher's own settings that its children do not inherit: what names one process (the
+#: launcher sets it per child), the tokens (the gateway alone gets them, explicitly)
+_NOT_INHERITED = frozenset({"STEREONAV_INSTANCE", "STEREONAV_ROBOT_ID", "STEREONAV_START_NODE",
+                            "STEREONAV_START_POSE", "STEREONAV_SIM_STATE",
+                            "STEREONAV_START_UNKNOWN", PARENT_PID_ENV,
+                            "STEREONAV_API_TOKEN", "STEREONAV_VIEWER_TOKEN"})
+
+
+def inherited(name: str) -> bool:
+    """Whether a variable of the launcher's environment reaches its service children: every
+    STEREONAV_* setting (STEREONAV_BUS_TIMEOUT_S, STEREONAV_SSE_HEARTBEAT_S, ...) but those
+    that name one process and the bus wiring (STEREONAV_ZENOH_*: the children join the
+    launcher's bus), which the launcher sets itself."""
+    return name not in _NOT_INHERITED and not name.startswith("STEREONAV_ZENOH_")
+
 
 class LaunchError(RuntimeError):
     """The system did not come up: a child kept failing or /ready never answered."""
@@ -175,7 +190,7 @@ class LocalSystem:
 
     def _env(self, role: str, **extra: str) -> dict[str, str]:
         c = self.config
-        env = {k: v for k, v in os.environ.items() if not k.startswith("STEREONAV_")}
+        env = {k: v for k, v in os.environ.items() if inherited(k)}
         if role in self.credentials:
             env.update(STEREONAV_ZENOH_USER=role, STEREONAV_ZENOH_PASSWORD=self.credentials[role])
         env.update({

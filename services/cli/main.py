@@ -327,11 +327,14 @@ def _add_viz_args(p: argparse.ArgumentParser) -> None:
 
 def _add_log_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-dir", type=Path, default=None)
-    p.add_argument("--log-level", default="INFO", choices=LOG_LEVELS, type=str.upper,
-                   help="the services' log level (default INFO)")
-    p.add_argument("--log-format", default="text", choices=LOG_FORMATS,
+    p.add_argument("--log-level", choices=LOG_LEVELS, type=str.upper,
+                   default=os.environ.get("STEREONAV_LOG_LEVEL", "").strip().upper() or "INFO",
+                   help="the services' log level (default: $STEREONAV_LOG_LEVEL, else INFO)")
+    p.add_argument("--log-format", choices=LOG_FORMATS,
+                   default=os.environ.get("STEREONAV_LOG_FORMAT", "").strip() or "text",
                    help="the services' log lines: text, or json (one object a line, with "
-                        "the service and instance ids)")
+                        "the service and instance ids; default: $STEREONAV_LOG_FORMAT, else "
+                        "text)")
 
 
 def _add_system_args(p: argparse.ArgumentParser) -> None:
@@ -357,8 +360,8 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reset-state", action="store_true",
                    help="a corrupt goal store is moved aside (named with the time) and the "
                         "controller starts empty, instead of refusing to start")
-    # (the children get none of this process's STEREONAV_ settings, so the kidnapped robot's
-    # variable is read here, where a user who sets it for `stereonav up` expects it to act)
+    # (the children's start is the launcher's to set, so the kidnapped robot's variable is
+    # read here, where a user who sets it for `stereonav up` expects it to act)
     p.add_argument("--start-unknown", action="store_true",
                    default=os.environ.get("STEREONAV_START_UNKNOWN", "0").strip() == "1",
                    help="the simulated bases report their odometry in an arbitrary frame "
