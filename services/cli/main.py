@@ -197,8 +197,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _system_config(args: argparse.Namespace):
     from services.cli.launcher import SystemConfig
+    from services.common.config import CONFIG_ENV, SERVICES, resolve
 
-    return SystemConfig(workers=args.workers, robots=args.robots, clock=args.clock,
+    extra_env = {}
+    if args.config is not None:  # checked here: a bad file stops `up` before anything starts
+        extra_env[CONFIG_ENV] = str(args.config.resolve())
+        for service in SERVICES:
+            resolve(service, extra_env)
+    return SystemConfig(extra_env=extra_env, workers=args.workers, robots=args.robots, clock=args.clock,
                         port=args.port, zenoh_listen=args.zenoh_listen,
                         zenoh_connect=args.zenoh_connect, secure_bus=args.secure_bus,
                         map_path=str(args.map) if args.map else None,
@@ -291,6 +297,13 @@ def cmd_workers(args: argparse.Namespace) -> int:
         system.stop()
 
 
+def cmd_settings(args: argparse.Namespace) -> int:
+    from services.common.config import markdown
+
+    print(markdown(), end="")
+    return EXIT_OK
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from services.cli.demo import run_demo
 
@@ -338,6 +351,9 @@ def _add_log_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_system_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help="a TOML file of settings for every service (docs/configuration.md); "
+                        "the environment overrides it")
     p.add_argument("--workers", type=int, default=2, help="recognition workers")
     p.add_argument("--robots", type=int, default=1)
     p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
@@ -464,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--zenoh-connect", required=True, metavar="ENDPOINT")
     _add_log_args(w)
     w.set_defaults(func=cmd_workers)
+    st = sub.add_parser("settings", help="every setting of every service (docs/configuration.md)")
+    st.add_argument("--markdown", action="store_true", help="as Markdown (the only format)")
+    st.set_defaults(func=cmd_settings)
     d = sub.add_parser("demo", help="up, one goal over REST with a progress bar, residuals, down")
     _add_system_args(d)
     d.add_argument("--target", type=int, default=None, help="target node (default: 12 hops)")

@@ -14,6 +14,7 @@ from typing import Any, NoReturn
 import zenoh
 from pythonjsonlogger.json import JsonFormatter
 
+from services.common.config import resolve, resolve_process_environ
 from services.common.parent import stop_with_parent
 from services.common.settings import ServiceSettings
 from shared.bus import keys
@@ -85,16 +86,16 @@ def main_entry(
     the service could not start or failed.
     """
     try:
-        settings = ServiceSettings.from_env(
-            os.environ if environ is None else environ, service=service_name
-        )
+        env = (resolve_process_environ(service_name) if environ is None
+               else resolve(service_name, environ))
+        settings = ServiceSettings.from_env(env, service=service_name)
     except ConfigError as e:
         print(f"stereonav {service_name}: configuration error: {e}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
     configure_logging(service_name, settings.log_level, settings.log_format, settings.instance)
     stop_event = threading.Event()
     install_stop_handlers(stop_event)
-    stop_with_parent(os.environ if environ is None else environ)
+    stop_with_parent(env)
     code = EXIT_OK
     try:
         run(settings, stop_event)

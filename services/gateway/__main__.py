@@ -26,7 +26,6 @@ from __future__ import annotations
 import ipaddress
 import logging
 import math
-import os
 import re
 import signal
 import sys
@@ -35,6 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from services.common import LOG_FORMATS, LOG_LEVELS, configure_logging, env_choice, env_id
+from services.common.config import resolve, resolve_process_environ
 from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 from services.common.parent import stop_with_parent
 from services.common.settings import default_instance
@@ -166,8 +166,9 @@ def serve(settings: GatewaySettings, tokens: ApiTokens) -> bool:
 
 
 def main(environ: Mapping[str, str] | None = None) -> int:
-    env = os.environ if environ is None else environ
     try:
+        env = resolve_process_environ("gateway") if environ is None else resolve("gateway",
+                                                                                 environ)
         settings = GatewaySettings.from_env(env)
         configure_logging("gateway", settings.log_level, settings.log_format, settings.instance)
         tokens = ApiTokens.from_env(env)  # may make the token file: after logging is set up

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import threading
 from collections.abc import Mapping, Sequence
@@ -28,6 +27,7 @@ from services.common import (
     default_instance,
     install_stop_handlers,
 )
+from services.common.config import resolve, resolve_process_environ
 from services.common.parent import stop_with_parent
 from shared.bus import acl, keys
 from shared.bus.session import BusUnavailableError, ConfigError, start_router, validate_endpoint
@@ -113,8 +113,9 @@ def run(settings: RouterSettings, stop_event: threading.Event) -> None:
 
 
 def main(argv: Sequence[str] | None = None, environ: Mapping[str, str] | None = None) -> int:
-    env = os.environ if environ is None else environ
     try:
+        env = resolve_process_environ("router") if environ is None else resolve("router",
+                                                                                environ)
         settings = RouterSettings.from_args(argv, env)
     except ConfigError as e:
         print(f"stereonav router: configuration error: {e}", file=sys.stderr)

@@ -8,11 +8,11 @@ Besides the common settings (services.common), it reads
 """
 
 import functools
-import os
 import sys
 from collections.abc import Mapping
 
 from services.common import EXIT_CONFIG, main_entry
+from services.common.config import resolve_process_environ
 from services.viz import DEFAULT_PORT
 from services.viz.service import VizSettings, run
 
@@ -37,8 +37,8 @@ def viz_settings(environ: Mapping[str, str]) -> VizSettings:
 
 if __name__ == "__main__":
     try:
-        settings = viz_settings(os.environ)
-    except ValueError as e:
+        settings = viz_settings(resolve_process_environ("viz"))
+    except ValueError as e:  # ConfigError included
         print(f"stereonav viz: configuration error: {e}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
     main_entry("viz", functools.partial(run, viz=settings))
