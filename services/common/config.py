@@ -190,7 +190,7 @@ def resolve(service: str, environ: Mapping[str, str]) -> dict[str, str]:
     """``environ`` with the settings of ``service`` that the secrets directory and the config
     file give (where the environment gives none) added as ``STEREONAV_*`` variables; each
     value's type checked. Raises ConfigError naming the setting."""
-    cls = SERVICES[service]
+    cls = SERVICES.get(service, ServiceSettingsSpec)  # a service of another's making: common
     config = environ.get(CONFIG_ENV, "").strip()
     secrets = environ.get(SECRETS_DIR_ENV, "").strip()
     if secrets and not Path(secrets).is_dir():
