@@ -1,4 +1,8 @@
-"""The `stereonav` command line: thin argument parsing over the library and services."""
+"""The `stereonav` command line: thin argument parsing over the library and services.
+
+Exit status, the same for every command and service (:mod:`services.common.entry`): 0 done,
+1 a failure while running (the system did not come up, the bus is unreachable), 2 a usage or
+configuration error (bad arguments, settings or input files), 130 interrupted by Ctrl-C."""
 
 from __future__ import annotations
 
@@ -13,6 +17,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from services.cli import extras, tune
+from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
+from services.common.settings import LOG_FORMATS, LOG_LEVELS
+from services.common.version import package_version
 from shared.holonomic_base import NOISE_MODELS
 from shared.sim_profiles import SIM_PROFILE_NAMES
 
@@ -199,8 +206,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _system_config(args: argparse.Namespace):
     from services.cli.launcher import SystemConfig
+    from services.common.config import CONFIG_ENV, SERVICES, resolve
 
-    return SystemConfig(workers=args.workers, robots=args.robots, clock=args.clock,
+    extra_env = {}
+    if args.config is not None:  # checked here: a bad file stops `up` before anything starts
+        extra_env[CONFIG_ENV] = str(args.config.resolve())
+        for service in SERVICES:
+            resolve(service, extra_env)
+    return SystemConfig(extra_env=extra_env, workers=args.workers, robots=args.robots, clock=args.clock,
                         port=args.port, zenoh_listen=args.zenoh_listen,
                         zenoh_connect=args.zenoh_connect, secure_bus=args.secure_bus,
                         map_path=str(args.map) if args.map else None,
@@ -211,7 +224,8 @@ def _system_config(args: argparse.Namespace):
                         record_path=str(args.record) if args.record else None,
                         record_ros2=_ros2_schemas(args, args.record, "--record"),
                         start_unknown=args.start_unknown,
-                        ros_domain=_ros_domain(args))
+                        ros_domain=_ros_domain(args), log_level=args.log_level,
+                        log_format=args.log_format)
 
 
 def _ros2_schemas(args: argparse.Namespace, recording: object, option: str) -> bool:
@@ -302,14 +316,16 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     from services.router.service import RouterSettings, serve
 
-    return serve(RouterSettings.from_namespace(args, os.environ))
+    return serve(RouterSettings.from_namespace(args, os.environ), os.environ)
 
 
 def cmd_workers(args: argparse.Namespace) -> int:
     from services.cli.launcher import LocalSystem, SystemConfig, wait_for_signal
 
     system = LocalSystem(SystemConfig(workers=args.count, zenoh_connect=args.zenoh_connect,
-                                      workers_only=True, log_dir=args.log_dir), n_nodes=0)
+                                      workers_only=True, log_dir=args.log_dir,
+                                      log_level=args.log_level, log_format=args.log_format),
+                         n_nodes=0)
     print(f"starting {args.count} recognition workers on the router at {args.zenoh_connect} "
           f"(logs in {system.log_dir}) ...", flush=True)
     try:
@@ -319,6 +335,13 @@ def cmd_workers(args: argparse.Namespace) -> int:
         return wait_for_signal(system)
     finally:
         system.stop()
+
+
+def cmd_settings(args: argparse.Namespace) -> int:
+    from services.common.config import markdown
+
+    print(markdown(), end="")
+    return EXIT_OK
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -366,9 +389,22 @@ def _domain_id(text: str) -> int:
     if not 0 <= value <= MAX_DOMAIN_ID:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a ROS domain id 0..{MAX_DOMAIN_ID}")
     return value
+def _add_log_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-dir", type=Path, default=None)
+    p.add_argument("--log-level", choices=LOG_LEVELS, type=str.upper,
+                   default=os.environ.get("STEREONAV_LOG_LEVEL", "").strip().upper() or "INFO",
+                   help="the services' log level (default: $STEREONAV_LOG_LEVEL, else INFO)")
+    p.add_argument("--log-format", choices=LOG_FORMATS,
+                   default=os.environ.get("STEREONAV_LOG_FORMAT", "").strip() or "text",
+                   help="the services' log lines: text, or json (one object a line, with "
+                        "the service and instance ids; default: $STEREONAV_LOG_FORMAT, else "
+                        "text)")
 
 
 def _add_system_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help="a TOML file of settings for every service (docs/configuration.md); "
+                        "the environment overrides it")
     p.add_argument("--workers", type=int, default=2, help="recognition workers")
     p.add_argument("--robots", type=int, default=1)
     p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
@@ -384,15 +420,15 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
     p.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
                    help="the simulated bases' noise model")
-    p.add_argument("--log-dir", type=Path, default=None)
+    _add_log_args(p)
     p.add_argument("--state-dir", type=Path, default=None,
                    help="the controller's goal store lives here (default: $STEREONAV_STATE_DIR, "
                         "else ~/.local/state/stereonav)")
     p.add_argument("--reset-state", action="store_true",
                    help="a corrupt goal store is moved aside (named with the time) and the "
                         "controller starts empty, instead of refusing to start")
-    # (the children get none of this process's STEREONAV_ settings, so the kidnapped robot's
-    # variable is read here, where a user who sets it for `stereonav up` expects it to act)
+    # (the children's start is the launcher's to set, so the kidnapped robot's variable is
+    # read here, where a user who sets it for `stereonav up` expects it to act)
     p.add_argument("--start-unknown", action="store_true",
                    default=os.environ.get("STEREONAV_START_UNKNOWN", "0").strip() == "1",
                    help="the simulated bases report their odometry in an arbitrary frame "
@@ -417,7 +453,9 @@ def _add_ros2_schemas_arg(p: argparse.ArgumentParser, recording: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="stereonav", description=__doc__)
+    p = argparse.ArgumentParser(prog="stereonav", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"stereonav {package_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     m = sub.add_parser("map", help="build, inspect and draw topological maps")
@@ -513,8 +551,11 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("workers", help="recognition workers only, on an existing router")
     w.add_argument("--count", type=int, default=2)
     w.add_argument("--zenoh-connect", required=True, metavar="ENDPOINT")
-    w.add_argument("--log-dir", type=Path, default=None)
+    _add_log_args(w)
     w.set_defaults(func=cmd_workers)
+    st = sub.add_parser("settings", help="every setting of every service (docs/configuration.md)")
+    st.add_argument("--markdown", action="store_true", help="as Markdown (the only format)")
+    st.set_defaults(func=cmd_settings)
     d = sub.add_parser("demo", help="up, one goal over REST with a progress bar, residuals, down")
     _add_system_args(d)
     d.add_argument("--target", type=int, default=None, help="target node (default: 12 hops)")
@@ -552,19 +593,22 @@ def main(argv: list[str] | None = None) -> int:
     # when main is called in-process, e.g. from a test)
     args.command_line = " ".join(["stereonav", *argv])
     try:
-        return int(args.func(args) or 0)
+        return int(args.func(args) or EXIT_OK)
     except (MapFormatError, RecordingError, FileExistsError) as e:
         print(f"stereonav: {e}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as e:  # launch failures and bad settings: one clear line, no traceback
         from services.cli.launcher import LaunchError
-        from shared.bus.session import BusUnavailableError, ConfigError
+        from shared.bus.session import BusUnavailableError
 
-        if isinstance(e, LaunchError | BusUnavailableError | ConfigError | ValueError):
+        if isinstance(e, LaunchError | BusUnavailableError):
             print(f"stereonav: {e}", file=sys.stderr)
-            return 1
+            return EXIT_FAILURE
+        if isinstance(e, ValueError):  # ConfigError included: settings that cannot work
+            print(f"stereonav: configuration error: {e}", file=sys.stderr)
+            return EXIT_CONFIG
         raise
 
 

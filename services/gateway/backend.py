@@ -24,34 +24,50 @@ import numpy as np
 
 from services.controller.store import GoalPage, GoalStore, IdempotencyConflict
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import MetricsReport
+from shared.bus.schemas import ErrorCode, MetricsReport
 from shared.geometry import Pose2D
 from shared.missions import Goal, GoalNotFound, GoalState, InvalidTransition
 
-#: services `/ready` waits for (one instance each unless told more); "recognition" counts the
-#: live recognition workers.
+#: services the system view (`/api/v1/system`) waits for (one instance each unless told
+#: more); "recognition" counts the live recognition workers.
 REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base", "recognition")
 
 
 class BackendError(Exception):
-    """Base of the errors a backend may raise."""
+    """Base of the errors a backend may raise; ``code``: the bus's ErrorCode behind it (the
+    problem details' ``code``)."""
+
+    code: str = ErrorCode.INTERNAL
+
+    def __init__(self, message: str = "", code: str | None = None) -> None:
+        super().__init__(message)
+        if code is not None:
+            self.code = code
 
 
 class BackendUnavailable(BackendError):
     """A service behind the gateway is unreachable or timed out."""
 
+    code = ErrorCode.UNAVAILABLE
+
 
 class NotFound(BackendError):
     """An unknown robot, node or goal was named."""
+
+    code = ErrorCode.NOT_FOUND
 
 
 class Conflict(BackendError):
     """The request is valid but the resource's state forbids it (e.g. cancel a final goal)."""
 
+    code = ErrorCode.CONFLICT
+
 
 class BadRequest(BackendError):
     """A service refused the request as unusable (e.g. activate a stored map that does not
     parse)."""
+
+    code = ErrorCode.BAD_REQUEST
 
 
 @dataclass(frozen=True)
@@ -189,6 +205,11 @@ class GatewayBackend(Protocol):
     def readiness(self) -> dict[str, int]:
         """Live instances of each service in REQUIRED_SERVICES (extra keys are shown, not
         required)."""
+        ...
+
+    def gone_instances(self) -> dict[str, list[str]]:
+        """Instance ids of each service seen live while the gateway listened and gone since
+        (not back): what the system view names as dead."""
         ...
 
     def watch_goals(self, listener: GoalListener) -> Callable[[], None]:
@@ -343,6 +364,9 @@ class InProcessBackend:
         if r is None:
             return dict.fromkeys(REQUIRED_SERVICES, 1)
         return {k: int(v) for k, v in (r() if callable(r) else r).items()}  # a bool: 0 or 1
+
+    def gone_instances(self) -> dict[str, list[str]]:
+        return {}  # everything lives in this process: nothing can be gone on its own
 
     def watch_goals(self, listener: GoalListener) -> Callable[[], None]:
         return self._store.subscribe(listener)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -290,6 +290,30 @@ class StoredMapsPublic(BaseModel):
                                            "started with")
 
 
+# -- errors --------------------------------------------------------------------------------------
+
+
+class Problem(BaseModel):
+    """An error, as RFC 9457 problem details (served as `application/problem+json`)."""
+
+    type: str = Field("about:blank", description="about:blank: the title is the HTTP status's")
+    title: str = Field(description="the HTTP status phrase, e.g. Not Found")
+    status: int = Field(ge=400, le=599, description="the HTTP status code")
+    detail: str = Field(description="what went wrong, for a person")
+    code: str = Field(
+        max_length=64,
+        description="machine-readable: the bus's error code (not_found, conflict, bad_request, "
+                    "unavailable, timeout, handler_error, internal, unreachable) or, for what "
+                    "HTTP alone refuses, unauthorized, forbidden, method_not_allowed, "
+                    "invalid_request")
+
+
+class ValidationProblem(Problem):
+    """A request that failed validation (422): the problem, with each error found."""
+
+    errors: list[dict[str, Any]] = Field(description="each error: loc, msg, type")
+
+
 # -- health --------------------------------------------------------------------------------------
 
 
@@ -302,13 +326,22 @@ class ReadinessPublic(BaseModel):
     services: dict[str, int] = Field(description="live instances of each service")
     expected: dict[str, int] = Field(description="instances of each service the system waits for")
     missing: list[str] = Field(description="services with fewer live instances than expected")
+    gone: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="instances of each service seen live since the gateway started and gone "
+                    "now (a dead worker, by its instance id)")
 
 
-class NotReadyPublic(ReadinessPublic):
-    detail: str
+class NotReadyPublic(ReadinessPublic, Problem):
+    """The system view when something is missing: a problem (503) with the view."""
 
 
-class Message(BaseModel):
-    """Error body: `{"detail": ...}`."""
+class GatewayReadyPublic(BaseModel):
+    """Readiness of the gateway itself: it sees the controller over the bus."""
 
-    detail: str
+    ready: bool
+    controller: int = Field(description="live controller instances the gateway sees")
+
+
+class GatewayNotReadyPublic(GatewayReadyPublic, Problem):
+    """The gateway not ready: a problem (503) with what it sees."""

@@ -6,11 +6,11 @@ Besides the common settings (services.common), it reads
 """
 
 import functools
-import os
 import sys
 from collections.abc import Mapping
 
 from services.common import EXIT_CONFIG, main_entry
+from services.common.config import ConfigError, resolve_process_environ
 from services.ros2 import Ros2Settings, run
 from shared.bus.rmw_zenoh import RmwError
 
@@ -27,9 +27,9 @@ def ros2_settings(environ: Mapping[str, str]) -> Ros2Settings:
 
 
 if __name__ == "__main__":
-    try:
-        settings = ros2_settings(os.environ)
-    except ValueError as e:
+    try:  # the domain, like every setting, from the environment, secrets or --config's file
+        settings = ros2_settings(resolve_process_environ("ros2"))
+    except (ValueError, ConfigError) as e:
         print(f"stereonav ros2: configuration error: {e}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
     main_entry("ros2", functools.partial(run, ros=settings))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from services.cli.main import main
+from services.common.entry import EXIT_CONFIG
 from shared.method.stereo.calibration import (
     StereoCalibration,
     board_points,
@@ -180,7 +181,7 @@ def test_stereonav_edges_refuses_a_broken_calibration(tmp_path, capsys):
     rc = main(["edges", "--calib", str(bad), "--left", str(image), "--right", str(image),
                "--json", str(tmp_path / "e.json")])
     err = capsys.readouterr().err
-    assert rc == 1 and "does not parse as OpenCV YAML/XML" in err and "Traceback" not in err
+    assert rc == EXIT_CONFIG and "does not parse as OpenCV YAML/XML" in err and "Traceback" not in err
     rc = main(["edges", "--left", str(image), "--right", str(image), "--json",
                str(tmp_path / "e.json")])
-    assert rc == 1 and "needs --calib FILE or --focal-px" in capsys.readouterr().err
+    assert rc == EXIT_CONFIG and "needs --calib FILE or --focal-px" in capsys.readouterr().err

@@ -11,6 +11,7 @@ import pytest
 
 from services.cli.camera import calibration_id
 from services.cli.main import main
+from services.common.entry import EXIT_CONFIG
 from shared.bus import keys
 from shared.bus.codec import decode
 from shared.bus.schemas import StereoFrame
@@ -77,8 +78,8 @@ def test_camera_refuses_a_broken_calibration_and_unpaired_folders(recording, tmp
     bad.write_text("<opencv_storage><M1>")
     rc = main(["camera", "--left-dir", str(left_dir), "--right-dir", str(right_dir),
                "--calib", str(bad), "--zenoh-connect", "tcp/127.0.0.1:9"])
-    assert rc == 1 and "does not parse as OpenCV YAML/XML" in capsys.readouterr().err
+    assert rc == EXIT_CONFIG and "does not parse as OpenCV YAML/XML" in capsys.readouterr().err
     (right_dir / "frame003.png").unlink()
     rc = main(["camera", "--left-dir", str(left_dir), "--right-dir", str(right_dir),
                "--calib", str(calib), "--zenoh-connect", "tcp/127.0.0.1:9"])
-    assert rc == 1 and "4 images in" in capsys.readouterr().err
+    assert rc == EXIT_CONFIG and "4 images in" in capsys.readouterr().err

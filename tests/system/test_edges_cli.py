@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from services.cli.main import main
+from services.common.entry import EXIT_CONFIG
 from tests.method.stereo_pairs import endpoint_errors, motorcycle_grey
 
 # DESIGN §10: the pair's calibration, quarter size as scikit-image ships it
@@ -63,7 +64,7 @@ def test_edges_refuses_unreadable_images_with_one_line(motorcycle_files, tmp_pat
         rc = main(["edges", "--left", str(left), "--right", str(folder / "right.png"),
                    *CALIBRATION, "--json", str(tmp_path / "out.json")])
         err = capsys.readouterr().err
-        assert rc == 1 and message in err and "Traceback" not in err
+        assert rc == EXIT_CONFIG and message in err and "Traceback" not in err
     assert not (tmp_path / "out.json").exists()
 
 
@@ -73,7 +74,7 @@ def test_edges_refuses_a_pair_of_two_sizes(motorcycle_files, tmp_path, capsys):
     cv2.imwrite(str(small), np.zeros((100, 120), np.uint8))
     rc = main(["edges", "--left", str(folder / "left.png"), "--right", str(small),
                *CALIBRATION, "--json", str(tmp_path / "out.json")])
-    assert rc == 1 and "differ in size" in capsys.readouterr().err
+    assert rc == EXIT_CONFIG and "differ in size" in capsys.readouterr().err
 
 
 def test_front_end_benchmark_reports_every_step_and_combination():
