@@ -24,6 +24,7 @@ test-slow: setup
 lint: setup
 	$(BIN)/ruff check shared services tests
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 demo: setup
 	$(BIN)/stereonav demo

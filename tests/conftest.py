@@ -34,7 +34,7 @@ def _state_dir_of_the_session(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def world0():
-    from shared.world import generate_world
+    from shared.sim.world import generate_world
 
     return generate_world(0)
 
@@ -53,7 +53,7 @@ def synthetic_world0():
 @pytest.fixture(scope="session")
 def map0(tmp_path_factory):
     """The default map (world seed 0, `paper` profile), built through the CLI's own path."""
-    from shared.mapbuild import build_map
+    from shared.sim.mapbuild import build_map
 
     return build_map(0, "paper", jobs=2)
 
@@ -64,8 +64,9 @@ def corridor_map(tmp_path_factory, world0) -> Path:
     services of `tests.scripted_system.real_services` (test_system.py has its own)."""
     import numpy as np
 
-    from shared.exploration import ExplorationParams, exploration_path, explore
-    from shared.topomap import save_map
+    from shared.method.teaching import ExplorationParams
+    from shared.method.topomap import save_map
+    from shared.sim.exploration import exploration_path, explore
 
     start = exploration_path(world0)[0]
     tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),

@@ -1,7 +1,7 @@
 """Plain-Python reference for Pairwise Geometric Histograms (DESIGN §4, PGH) — the test oracle.
 
 Pure Python loops over lines, pairs and bins, written the obvious way so that it can be read
-against the definition in :mod:`shared.pgh`; no numpy. It follows the same conventions
+against the definition in :mod:`shared.method.pgh`; no numpy. It follows the same conventions
 (canonical direction wrapped at the diagonal, angle bins centred on 0°, distance bins in
 bin units ``u = (d + d_max) / w``, near-parallel spans below ``PARALLEL_SPAN_BINS`` put whole,
 isolated lines uniform), so agreement with the fast build is a check of the algorithm, not of

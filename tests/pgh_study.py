@@ -18,8 +18,8 @@ import math
 import numpy as np
 
 from services.cli.bench.pgh import indoor_like_lines
-from shared.pgh import bhattacharyya_from_sqrt, pairwise_histograms, sqrt_histograms
-from shared.recognition.model_database import PGHParams
+from shared.method.pgh import bhattacharyya_from_sqrt, pairwise_histograms, sqrt_histograms
+from shared.method.recognition.model_database import PGHParams
 
 Setting = PGHParams  #: a setting of the study is the recognition's PGH settings
 

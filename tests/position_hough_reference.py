@@ -1,6 +1,6 @@
 """The position Hough as it was before the faster accumulation, kept as the oracle of the new one.
 
-`accumulator_reference` is the accumulation `shared.recognition.position_hough` had up to the
+`accumulator_reference` is the accumulation `shared.method.recognition.position_hough` had up to the
 float32, padded-grid one: every vote accumulated as its Gaussian on a patch of float64 cells
 with bounds tests (its 2×2 inverses now numpy's). `hough_position_reference` seeds the mean
 shift at its peak cell and writes the mean shift as its fixed-point equation in matrix form,
@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from shared.recognition.params import RecognitionParams
-from shared.recognition.position_hough import PositionVotes
+from shared.method.recognition.params import RecognitionParams
+from shared.method.recognition.position_hough import PositionVotes
 
 
 def _mahalanobis2(x: np.ndarray, mu: np.ndarray, inv: np.ndarray) -> np.ndarray:

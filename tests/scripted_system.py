@@ -42,9 +42,9 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import Router, open_session, start_router
-from shared.geometry import Pose2D, compose
-from shared.navigation import NavigationParams
-from shared.topomap import Node, StereoModel, TopologicalMap, save_map
+from shared.method.geometry import Pose2D, compose
+from shared.method.navigation import NavigationParams
+from shared.method.topomap import Node, StereoModel, TopologicalMap, save_map
 from tests.service_harness import WAIT_S, ServiceThread, running, settings_for, wait_ready
 
 ROBOT = "robot-1"

@@ -23,8 +23,8 @@ import zenoh
 from services.common import SERVICE_PROCESS_ENV, ServiceSettings
 from shared.bus import keys
 from shared.bus.session import Router
-from shared.topomap import TopologicalMap
-from shared.world import World
+from shared.method.topomap import TopologicalMap
+from shared.sim.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 WAIT_S = 20.0  #: upper bound on any wait; tests finish far sooner
@@ -150,9 +150,10 @@ def get_replies(session: zenoh.Session, key: str, payload: bytes | None,
 @functools.cache
 def small_map() -> TopologicalMap:
     """An 8-node map of world 0 (paper profile), explored once per test process (~2.5 s)."""
-    from shared.exploration import ExplorationParams, exploration_path, explore
-    from shared.perturbation import profile
-    from shared.world import generate_world
+    from shared.method.teaching import ExplorationParams
+    from shared.sim.exploration import exploration_path, explore
+    from shared.sim.perturbation import profile
+    from shared.sim.world import generate_world
 
     world = generate_world(0)
     return explore(world, exploration_path(world), profile=profile("paper"),
@@ -170,8 +171,9 @@ def corridor_stretch(world: World, n_nodes: int, length_m: float,
                      **params: float) -> TopologicalMap:
     """`n_nodes` explored eastwards along `length_m` of the corridor from `mid_corridor_m`,
     12 views a node, under the `none` profile (`params`: other ExplorationParams fields)."""
-    from shared.exploration import ExplorationParams, explore
-    from shared.perturbation import profile
+    from shared.method.teaching import ExplorationParams
+    from shared.sim.exploration import explore
+    from shared.sim.perturbation import profile
 
     start = mid_corridor_m(world)
     return explore(world, np.array([start, start + np.array([length_m, 0.0])]),

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.camera import CameraPose, StereoRig, camera_pose, triangulate
-from shared.geometry import Pose2D
-from shared.perturbation import PerturbationProfile, perturb_disparity, perturb_lines
-from shared.recognition import clip_to_view, project_segments
+from shared.method.camera import CameraPose, StereoRig, camera_pose, triangulate
+from shared.method.geometry import Pose2D
+from shared.method.recognition import clip_to_view, project_segments
+from shared.sim.perturbation import PerturbationProfile, perturb_disparity, perturb_lines
 
 
 def _box(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -82,7 +82,7 @@ def noisy_view(world_segments: np.ndarray, robot: Pose2D, profile: PerturbationP
 
 def noisy_model(world_segments: np.ndarray, node: Pose2D, profile: PerturbationProfile,
                 rng: np.random.Generator, rig: StereoRig | None = None) -> np.ndarray:
-    """A 3D stereo edge model as `shared.sensing.capture_model` makes one (sources 1-7 on the
+    """A 3D stereo edge model as `shared.sim.stereo_head.capture_model` makes one (sources 1-7 on the
     nominal rig): perturbed left lines, their true 3D points, perturbed disparities,
     triangulation."""
     rig = rig or StereoRig()

@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.evaluation import run_experiment, summary
-from shared.local_navigation import LocalNavigator
-from shared.perturbation import profile as perturbation_profile
+from shared.experiments.table1 import run_experiment, summary
+from shared.method.local_navigation import LocalNavigator
+from shared.sim.perturbation import DetectorNoise
+from shared.sim.perturbation import profile as perturbation_profile
 
 #: README's bounds for `paper` (means over the approached nodes)
 PAPER_DX_CM, PAPER_DY_CM, PAPER_DTHETA_DEG = 3.0, 3.0, 0.3
@@ -23,7 +24,7 @@ PAPER_DX_CM, PAPER_DY_CM, PAPER_DTHETA_DEG = 3.0, 3.0, 0.3
 def test_a_short_path_under_paper_meets_the_bounds(map0, world0):
     target = next(t for t in range(1, len(map0.nodes)) if len(map0.plan(0, t)) == 6)
     paper = perturbation_profile("paper")
-    nav = LocalNavigator(rng=np.random.default_rng([0, 6, 0]), profile=paper)
+    nav = LocalNavigator(rng=np.random.default_rng([0, 6, 0]), line_noise=DetectorNoise(paper))
     result = run_experiment(map0, world0, 0, target, paper, nav, seed=0)
     assert result.reached, result.error
     assert result.nodes_approached == 5
@@ -41,16 +42,16 @@ def test_a_view_whose_scale_reading_sticks_is_not_declared_reached_short():
     scale labelled at the entry 1.00 reads 1.00 (the entry below reads 0.93), and the visual
     loops used to declare the node reached 24-27 cm short. The runner doubts a declaration
     made well inside the standoff and approaches again from nearer."""
-    from shared.mapbuild import load_or_build
-    from shared.navigation import NavigationParams
-    from shared.sim_profiles import sim_profile
-    from shared.world import generate_world
+    from shared.method.navigation import NavigationParams
+    from shared.sim.mapbuild import load_or_build
+    from shared.sim.profiles import sim_profile
+    from shared.sim.world import generate_world
 
     tmap, world = load_or_build(104, "paper"), generate_world(104)
     sim = sim_profile("paper")
 
     def approach(seed: int, params: NavigationParams | None = None):
-        nav = LocalNavigator(rng=np.random.default_rng([seed, 6, 0]), profile=sim.perturbation)
+        nav = LocalNavigator(rng=np.random.default_rng([seed, 6, 0]), line_noise=DetectorNoise(sim.perturbation))
         r = run_experiment(tmap, world, 19, 18, sim.perturbation, nav, seed=seed, params=params,
                            base_params=sim.base_params("biased"))
         assert r.reached, r.error

@@ -7,7 +7,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from shared.astar import NoPathError, adjacency, astar
+from shared.method.astar import NoPathError, adjacency, astar
 
 
 def bfs_hops(adj, start, goal):

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from shared.geometry import Pose2D, wrap_angle
-from shared.holonomic_base import BaseParams, HolonomicBase
-from shared.magnetic_field import MagneticDistortion
+from shared.method.geometry import Pose2D, wrap_angle
+from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.magnetic_field import MagneticDistortion
 
 
 def heading_rate(base: HolonomicBase, seconds: float, vx: float = 0.4) -> float:

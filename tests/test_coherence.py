@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from shared import coherence as C
-from shared import local_navigation as LN
-from shared import recognition as R
-from shared.geometry import Pose2D, compose
-from shared.recognition.job import entry_window
+from shared.method import coherence as C
+from shared.method import local_navigation as LN
+from shared.method import recognition as R
+from shared.method.geometry import Pose2D, compose
+from shared.method.recognition.job import entry_window
 from tests.synthetic_scene import model_segments, synthetic_world, view_lines
 
 NODE = Pose2D(0.0, 0.0, 0.0)

@@ -31,7 +31,7 @@ import httpx
 import pytest
 
 from shared.bus.session import free_tcp_port
-from shared.topomap import save_map
+from shared.method.topomap import save_map
 from tests.service_harness import corridor_stretch
 
 pytestmark = [pytest.mark.compose, pytest.mark.timeout(600)]

@@ -23,11 +23,12 @@ import zenoh
 
 from services import controller
 from services.common import declare_service_token, request
+from services.common.goals.model import GoalState, Residual
+from services.common.goals.store import GoalStore
+from services.common.goals.wire import goal_from_wire, goal_to_wire
 from services.controller import ControllerParams
 from services.controller.adapters import PoolLocalNavigator
 from services.controller.maps import fetch_map
-from services.controller.store import GoalStore
-from services.controller.wire import goal_from_wire, goal_to_wire
 from shared.bus import keys
 from shared.bus.codec import decode, encode
 from shared.bus.pool import WorkerPool
@@ -44,9 +45,8 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import Router, open_session, start_router
-from shared.local_navigation import LocalNavigator
-from shared.missions import GoalState, Residual
-from shared.navigation import NavigationParams
+from shared.method.local_navigation import LocalNavigator
+from shared.method.navigation import NavigationParams
 from tests.scripted_system import (
     OFFSET,
     ROBOT,

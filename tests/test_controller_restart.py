@@ -15,13 +15,13 @@ import pytest
 
 from services import controller
 from services.common import ServiceSettings, StartupError, declare_service_token
+from services.common.goals.store import RobotAnchor, open_store
 from services.controller.adapters import BaseReading
 from services.controller.mission import return_to_anchor
-from services.controller.store import RobotAnchor, open_store
 from shared.bus import keys
 from shared.bus.schemas import GoalGetRequest, GoalListRequest, GoalStatusList
-from shared.geometry import Pose2D
-from shared.navigation import NavigationParams
+from shared.method.geometry import Pose2D
+from shared.method.navigation import NavigationParams
 from tests.scripted_system import FAST, MAP, ROBOT, System
 
 #: a node is never reached (scale 0.9) within a budget this large: the goal stays active

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from shared.camera import StereoRig, camera_pose
-from shared.crowd import (
+from shared.method.camera import StereoRig, camera_pose
+from shared.method.geometry import Pose2D
+from shared.sim.crowd import (
     PERSON,
     PERSON_SIZE_M,
     ROBOT,
@@ -17,12 +18,11 @@ from shared.crowd import (
     place,
     with_obstacles,
 )
-from shared.geometry import Pose2D
-from shared.perturbation import profile as perturbation_profile
-from shared.render import render_view
-from shared.sim_profiles import sim_profile
-from shared.simulation import SimulatedRobot
-from shared.world import World
+from shared.sim.perturbation import profile as perturbation_profile
+from shared.sim.profiles import sim_profile
+from shared.sim.render import render_view
+from shared.sim.robot import SimulatedRobot
+from shared.sim.world import World
 
 
 @pytest.fixture(scope="module")

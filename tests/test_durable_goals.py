@@ -18,7 +18,7 @@ import pytest
 
 from shared.bus import keys
 from shared.bus.schemas import GoalGetRequest, GoalRequest, GoalStatus
-from shared.topomap import save_map
+from shared.method.topomap import save_map
 from tests.scripted_system import ROBOT, StatusLog, real_services
 from tests.service_harness import PYTHON, REPO, child_env, corridor_stretch
 

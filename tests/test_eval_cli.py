@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from services.cli.evaluate import write_figures, write_json
-from shared.evaluation import ExperimentResult
+from shared.experiments.table1 import ExperimentResult
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -68,10 +68,10 @@ def test_eval_over_several_worlds_writes_the_summary(tmp_path):
 def _scripted_runs(monkeypatch, map0, fail_on_call: int | None) -> None:
     """Experiments that return at once (the `fail_on_call`-th raising): the pool, the files
     and the command around them are the real ones."""
-    import shared.mapbuild
+    import shared.sim.mapbuild
     from services.cli import evaluate
 
-    monkeypatch.setattr(shared.mapbuild, "load_or_build", lambda *a, **k: map0)
+    monkeypatch.setattr(shared.sim.mapbuild, "load_or_build", lambda *a, **k: map0)
     calls = []
 
     def run_task(config, world, tmap, k, start, target, world_seed, on_node_reached=None):
@@ -104,7 +104,7 @@ def test_a_run_stopped_early_keeps_the_experiments_that_finished(map0, tmp_path,
 
 def test_a_finished_run_is_marked_complete_in_task_order(map0, tmp_path, monkeypatch):
     from services.cli.main import main
-    from shared.evaluation import choose_experiments
+    from shared.experiments.table1 import choose_experiments
 
     _scripted_runs(monkeypatch, map0, fail_on_call=None)
     out = tmp_path / "e.json"

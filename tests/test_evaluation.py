@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from shared.evaluation import choose_experiments, summarise, table
-from shared.navigation import NodeApproach
+from shared.experiments.table1 import choose_experiments, summarise, table
+from shared.method.navigation import NodeApproach
 
 
 def test_experiments_are_reproducible_and_long_enough(map0):
@@ -36,7 +36,7 @@ def test_summary_is_mean_and_std_of_absolute_residuals():
 
 
 def test_table_layout_has_a_row_per_experiment_and_the_mean():
-    from shared.evaluation import ExperimentResult
+    from shared.experiments.table1 import ExperimentResult
 
     r = ExperimentResult(0, 9, list(range(10)), True, 9, 8.0, 2.0, 3.0, 1.0, 0.4, 0.1, 300)
     text = table([r, r])
@@ -46,7 +46,7 @@ def test_table_layout_has_a_row_per_experiment_and_the_mean():
 
 
 def _result(reached: bool, residuals: list[tuple[float, float, float]]):
-    from shared.evaluation import ExperimentResult
+    from shared.experiments.table1 import ExperimentResult
 
     approaches = [{"node": k, "view": 0, "steps": 10, "dx_cm": dx, "dy_cm": dy,
                    "dtheta_deg": dth} for k, (dx, dy, dth) in enumerate(residuals)]
@@ -58,7 +58,7 @@ def _result(reached: bool, residuals: list[tuple[float, float, float]]):
 
 
 def test_summary_pools_every_approached_node_and_counts_failures():
-    from shared.evaluation import summary, summary_table
+    from shared.experiments.table1 import summary, summary_table
 
     ok = _result(True, [(1.0, -2.0, 0.1), (-3.0, 1.0, -0.3)])
     failed = _result(False, [(20.0, 4.0, 0.5)])  # stopped after one node, far off
@@ -78,7 +78,7 @@ def test_summary_pools_every_approached_node_and_counts_failures():
 
 
 def test_world_seeds_parse_ranges_and_lists():
-    from shared.evaluation import parse_world_seeds
+    from shared.experiments.table1 import parse_world_seeds
 
     assert parse_world_seeds("100-119") == list(range(100, 120))
     assert parse_world_seeds("3,5,8") == [3, 5, 8]
@@ -89,9 +89,9 @@ def test_world_seeds_parse_ranges_and_lists():
 
 
 def test_paper_mode_switches_every_addition_off():
-    from shared.evaluation import paper_mode
-    from shared.local_navigation import NavigatorParams
-    from shared.navigation import NavigationParams
+    from shared.experiments.table1 import paper_mode
+    from shared.method.local_navigation import NavigatorParams
+    from shared.method.navigation import NavigationParams
 
     nav, local = paper_mode()
     default_nav, default_local = NavigationParams(), NavigatorParams()

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 
-from shared.exploration import ExplorationParams, exploration_path, explore, resample_polyline
-from shared.perturbation import profile
-from shared.topomap import TopologicalMap
+from shared.method.teaching import ExplorationParams, resample_polyline
+from shared.method.topomap import TopologicalMap
+from shared.sim.exploration import exploration_path, explore
+from shared.sim.perturbation import profile
 
 
 def test_path_stays_in_free_space_and_reaches_every_room(world0):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.floorplan import floor_plan
-from shared.world import World
+from shared.sim.floorplan import floor_plan
+from shared.sim.world import World
 
 
 def test_floor_plan_of_world0(world0) -> None:

@@ -9,22 +9,21 @@ import warnings
 import numpy as np
 import pytest
 
-from services.controller.store import GoalStore
+from services.common.goals.model import GoalErrorCode, Residual
+from services.common.goals.store import GoalStore
 from services.gateway.auth import ApiTokens
 from services.gateway.backend import (
     REQUIRED_SERVICES,
     BackendUnavailable,
     Conflict,
     FloorPlanInfo,
-    InProcessBackend,
     MapInfo,
     NotFound,
-    RobotSnapshot,
 )
 from services.gateway.main import create_app
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.geometry import Pose2D
-from shared.missions import GoalErrorCode, Residual
+from shared.method.geometry import Pose2D
+from tests.support.in_process_backend import InProcessBackend, RobotSnapshot
 
 with warnings.catch_warnings():  # starlette's note that it prefers httpx2 over httpx
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")

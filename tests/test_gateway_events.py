@@ -13,14 +13,15 @@ import time
 import httpx
 import pytest
 
-from services.controller.store import GoalStore
-from services.gateway.backend import InProcessBackend, MapInfo, RobotSnapshot
+from services.common.goals.model import Residual
+from services.common.goals.store import GoalStore
+from services.gateway.backend import MapInfo
 from services.gateway.console import ConsoleSettings
 from services.gateway.events import ClientTooSlow, EventHub, parse_event_id
 from services.gateway.main import create_app
-from shared.geometry import Pose2D
-from shared.missions import Residual
+from shared.method.geometry import Pose2D
 from tests.gateway_server import WAIT_S, serving, sse_events
+from tests.support.in_process_backend import InProcessBackend, RobotSnapshot
 from tests.test_gateway import AS_OPERATOR, OPERATOR_TOKEN, TOKENS, VIEWER_TOKEN
 
 EVENTS = "/api/v1/events"

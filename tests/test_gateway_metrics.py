@@ -7,13 +7,14 @@ import warnings
 
 from prometheus_client.parser import text_string_to_metric_families
 
+from services.common.goals.model import GoalErrorCode
+from services.common.goals.store import GoalStore
 from services.common.telemetry import DurationHistogram
-from services.controller.store import GoalStore
-from services.gateway.backend import InProcessBackend, MapInfo, RobotSnapshot, Telemetry
+from services.gateway.backend import MapInfo, Telemetry
 from services.gateway.main import create_app
 from shared.bus.schemas import MetricsReport
-from shared.geometry import Pose2D
-from shared.missions import GoalErrorCode
+from shared.method.geometry import Pose2D
+from tests.support.in_process_backend import InProcessBackend, RobotSnapshot
 from tests.test_gateway import AS_OPERATOR, TOKENS
 
 with warnings.catch_warnings():

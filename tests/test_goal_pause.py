@@ -19,7 +19,7 @@ from shared.bus.schemas import (
     ResumeRequest,
     VelocityCommand,
 )
-from shared.navigation import NavigationParams
+from shared.method.navigation import NavigationParams
 from tests.scripted_system import FAST, System
 
 #: the robot may spend long on a node: a paused goal is stopped by the pause, not the budget

@@ -12,16 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.controller.store import (
-    GoalStore,
-    IdempotencyConflict,
-    RobotAnchor,
-    StateCorrupt,
-    StateUnwritable,
-    open_store,
-)
-from shared.geometry import Pose2D
-from shared.missions import (
+from services.common.goals.model import (
     GoalErrorCode,
     GoalFinalError,
     GoalState,
@@ -29,6 +20,15 @@ from shared.missions import (
     Residual,
     RobotBusy,
 )
+from services.common.goals.store import (
+    GoalStore,
+    IdempotencyConflict,
+    RobotAnchor,
+    StateCorrupt,
+    StateUnwritable,
+    open_store,
+)
+from shared.method.geometry import Pose2D
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -78,7 +78,7 @@ def test_a_sigkilled_writer_loses_nothing_it_returned(tmp_path: Path) -> None:
     path = tmp_path / "goals.sqlite3"
     script = textwrap.dedent(f"""
         import os, signal
-        from services.controller.store import open_store
+        from services.common.goals.store import open_store
         s = open_store({str(path)!r})
         ids = [s.submit("r1", n).goal_id for n in range(5)]
         s.activate("r1")
@@ -261,7 +261,7 @@ def test_a_key_whose_goal_retention_deleted_is_a_conflict_not_a_second_goal() ->
 
 
 def test_a_full_page_of_the_longest_goals_fits_one_bus_message() -> None:
-    from services.controller.wire import goal_to_wire
+    from services.common.goals.wire import goal_to_wire
     from shared.bus.codec import MAX_PAYLOAD_BYTES, encode
     from shared.bus.schemas import GOAL_PAGE_MAX, GoalStatusList
 
@@ -315,7 +315,7 @@ def test_pause_holds_the_robot_and_its_queue_until_resume_and_survives_a_reopen(
 
 def test_waypoint_goals_are_stored_with_their_index_and_keyed_by_their_route(
         tmp_path: Path) -> None:
-    from services.controller.wire import goal_from_wire, goal_to_wire
+    from services.common.goals.wire import goal_from_wire, goal_to_wire
 
     path = tmp_path / "goals.sqlite3"
     store = open_store(path)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from shared.geometry import Pose2D, wrap_angle
-from shared.holonomic_base import BaseParams, HolonomicBase, Twist, integrate_twist
+from shared.method.geometry import Pose2D, wrap_angle
+from shared.sim.base import BaseParams, HolonomicBase, Twist, integrate_twist
 
 
 def noise_free_base(pose: Pose2D | None = None) -> HolonomicBase:

@@ -15,9 +15,9 @@ import httpx
 import pytest
 
 from services.cli.launcher import LocalSystem, SystemConfig
-from services.controller.store import STATE_FILE, open_store
+from services.common.goals.model import GoalState
+from services.common.goals.store import STATE_FILE, open_store
 from shared.bus.session import free_tcp_port
-from shared.missions import GoalState
 from tests.test_system import N_NODES, corridor_map  # noqa: F401 - the fixture
 
 ROBOTS, GOALS_EACH = 8, 5

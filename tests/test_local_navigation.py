@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from shared import local_navigation as LN
-from shared import recognition as R
-from shared.geometry import Pose2D, compose, relative_pose
-from shared.perturbation import profile
-from shared.recognition import out_of_plane as OOP
+from shared.method import local_navigation as LN
+from shared.method import recognition as R
+from shared.method.geometry import Pose2D, compose, relative_pose
+from shared.method.recognition import out_of_plane as OOP
+from shared.sim.perturbation import profile
 from tests.synthetic_scene import (
     model_segments,
     noisy_model,
@@ -393,10 +393,10 @@ def test_closed_loop_converges_under_paper_noise(seed: int) -> None:
 @pytest.mark.parametrize("room, yaw_deg", [(1, 0.0), (3, 90.0), (4, 180.0)])
 def test_closed_loop_in_the_generated_world(room: int, yaw_deg: float) -> None:
     """With occlusion, the paper noise and the calibration error of the true rig."""
-    from shared.camera import StereoRig
-    from shared.perturbation import true_rig
-    from shared.sensing import capture_model, capture_scene
-    from shared.world import generate_world
+    from shared.method.camera import StereoRig
+    from shared.sim.perturbation import true_rig
+    from shared.sim.stereo_head import capture_model, capture_scene
+    from shared.sim.world import generate_world
 
     w = generate_world(0)
     prof = profile("paper")

@@ -14,7 +14,7 @@ from services.planner.library import MapLibrary
 from shared.bus.codec import FieldError, decode, encode
 from shared.bus.map_schemas import MapChunk, StoredMap, TeachRequest
 from shared.bus.schemas import ErrorCode
-from shared.topomap import load_map, map_to_bytes
+from shared.method.topomap import load_map, map_to_bytes
 from tests.scripted_system import LOOP_MAP
 
 

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from shared.mapbuild import (
+from shared.method.topomap import MapFormatError, save_map
+from shared.sim.mapbuild import (
     WorldMismatchError,
     cached_map_path,
     check_world,
     load_or_build,
     world_digest,
 )
-from shared.topomap import MapFormatError, save_map
 from tests.test_topomap import small_map
 
 

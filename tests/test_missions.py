@@ -9,8 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from services.controller.store import GoalStore, open_store
-from shared.missions import (
+from services.common.goals.model import (
     Goal,
     GoalErrorCode,
     GoalFinalError,
@@ -20,6 +19,7 @@ from shared.missions import (
     Residual,
     RobotBusy,
 )
+from services.common.goals.store import GoalStore, open_store
 
 
 class FakeClock:

@@ -11,10 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from shared.astar import NoPathError
-from shared.geometry import Pose2D, relative_pose
-from shared.holonomic_base import BaseParams, HolonomicBase
-from shared.navigation import (
+from shared.method.astar import NoPathError
+from shared.method.geometry import Pose2D, relative_pose
+from shared.method.navigation import (
     Canceled,
     LocalStep,
     MissionEvents,
@@ -23,7 +22,8 @@ from shared.navigation import (
     residual,
     run_mission,
 )
-from shared.topomap import Node, StereoModel, TopologicalMap
+from shared.method.topomap import Node, StereoModel, TopologicalMap
+from shared.sim.base import BaseParams, HolonomicBase
 
 
 def line_map(n=5, spacing_m=1.2):
@@ -135,7 +135,7 @@ def test_residual_is_expressed_along_the_reference_heading():
 
 
 def test_dead_reckoning_stops_the_standoff_short_of_the_next_node():
-    from shared.navigation import dead_reckon
+    from shared.method.navigation import dead_reckon
 
     tmap = line_map()
     a, b = tmap.node(0), tmap.node(1)
@@ -365,7 +365,7 @@ def test_a_node_whose_every_view_is_weak_fails_within_its_budget():
 def test_the_fallback_view_is_the_next_usable_one_best_aligned():
     """Views too poor to servo on (view 1: 10 segments) are never fallen back on; among the
     usable ones the best aligned with the travel direction comes first."""
-    from shared.navigation import next_reference_view
+    from shared.method.navigation import next_reference_view
 
     tmap = servable_map()
     poor = np.zeros((10, 2, 3), np.float32)

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shared.camera import StereoRig
-from shared.geometry import rotation_xyz
-from shared.perturbation import (
+from shared.method.camera import StereoRig
+from shared.method.geometry import rotation_xyz
+from shared.sim.perturbation import (
     PROFILE_NAMES,
     SOURCES,
     PerturbationProfile,

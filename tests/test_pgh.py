@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from services.cli.bench.pgh import indoor_like_lines
-from shared.pgh import (
+from shared.method.pgh import (
     bhattacharyya_from_sqrt,
     bhattacharyya_matrix,
     label_model_lines,

@@ -12,14 +12,14 @@ import math
 import numpy as np
 import pytest
 
-from shared.camera import StereoRig
-from shared.geometry import Pose2D
-from shared.perturbation import profile, true_rig
-from shared.recognition import build_model_database, run_job
-from shared.recognition import job as job_module
-from shared.recognition.params import RecognitionParams
-from shared.recognition.position_hough import PositionVotes, accumulate, hough_position
-from shared.sensing import capture_scene
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.method.recognition import build_model_database, run_job
+from shared.method.recognition import job as job_module
+from shared.method.recognition.params import RecognitionParams
+from shared.method.recognition.position_hough import PositionVotes, accumulate, hough_position
+from shared.sim.perturbation import profile, true_rig
+from shared.sim.stereo_head import capture_scene
 from tests.position_hough_reference import accumulator_reference, hough_position_reference
 from tests.service_harness import small_map
 

@@ -7,21 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from shared import pgh
-from shared import recognition as R
-from shared.camera import StereoRig
-from shared.geometry import Pose2D
-from shared.perturbation import profile
-from shared.recognition.lines import (
+from shared.method import pgh
+from shared.method import recognition as R
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.method.recognition.lines import (
     clip_lines,
     longest_lines,
     reference_point,
     scale_lines,
     signed_distances,
 )
-from shared.recognition.model_database import measure_scale_ratio
-from shared.recognition.position_hough import PositionVotes, hough_position, position_votes
-from shared.recognition.projection import rotate_model
+from shared.method.recognition.model_database import measure_scale_ratio
+from shared.method.recognition.position_hough import PositionVotes, hough_position, position_votes
+from shared.method.recognition.projection import rotate_model
+from shared.sim.perturbation import DetectorNoise, profile
 from tests.synthetic_scene import model_segments, noisy_view, synthetic_world, view_lines
 
 RIG = StereoRig()
@@ -259,7 +259,7 @@ def test_empty_scene_gives_an_untrusted_result(db: R.ScaledModelDatabase) -> Non
 def test_noise_matched_database_matches_its_scene(scene: np.ndarray) -> None:
     rng = np.random.default_rng(1)
     params = R.DatabaseParams(noise_renders=2, scale_min=0.8, scale_max=1.25)
-    ndb = R.build_database(scene, params, rng=rng, profile=profile("paper"))
+    ndb = R.build_database(scene, params, rng=rng, line_noise=DetectorNoise(profile("paper")))
     r = R.run_job(noisy_view(synthetic_world(0), NODE, profile("paper"), rng), ndb)
     assert r.trusted and abs(r.scale - 1.0) < 0.01
 

@@ -1,7 +1,7 @@
 """Recovery instead of failure (issue #10): back off, relocalise, retry once, block the edge
 and re-plan; the goal fails only when no path is left.
 
-The policy (`shared.recovery`) with scripted drive / recover ports; then through the real
+The policy (`shared.method.recovery`) with scripted drive / recover ports; then through the real
 controller, planner and gateway against the scripted robot and workers of
 :mod:`tests.scripted_system` on `LOOP_MAP` (0-1-2, and the detour 0-3-4-2), where a node in
 ``Script.unreachable`` is never reached — an obstacle across the edge to it.
@@ -17,20 +17,20 @@ from pathlib import Path
 import pytest
 
 from services.common import ServiceError, request
-from services.controller.store import RobotAnchor
+from services.common.goals.store import RobotAnchor
 from services.gateway.zenoh_backend import ZenohBackend
-from shared.astar import NoPathError, astar
 from shared.bus import keys
 from shared.bus.codec import FieldError
 from shared.bus.schemas import ErrorCode, Plan, PlanRequest
-from shared.navigation import NodeApproach, NodeNotReached
-from shared.recovery import (
+from shared.method.astar import NoPathError, astar
+from shared.method.navigation import NodeApproach, NodeNotReached
+from shared.method.recovery import (
     RecoveryParams,
     RecoveryState,
     navigate_with_recovery,
     relocalise_step,
 )
-from shared.relocalisation import Localisation
+from shared.method.relocalisation import Localisation
 from tests.scripted_system import LOOP_MAP, System
 from tests.test_gateway import OPERATOR_TOKEN, client_of
 
@@ -303,7 +303,7 @@ def test_a_goal_canceled_during_its_recoverys_relocalisation_leaves_the_robot_no
     state is the one it had before (none), and its next goal is driven, not failed `lost`."""
     from services.controller import localize as localize_module
     from shared.bus.schemas import CancelRequest
-    from shared.navigation import Canceled
+    from shared.method.navigation import Canceled
 
     missions = system.controller.missions
     seen: list[bool] = []
@@ -400,7 +400,7 @@ def test_a_relocalisation_canceled_during_its_approach_leaves_the_robot_as_it_wa
     the node: Canceled passes through and the robot's state is the one from before (none),
     not ``lost``, and no second look is taken."""
     from services.controller import localize as localize_module
-    from shared.navigation import Canceled
+    from shared.method.navigation import Canceled
 
     missions = system.controller.missions
     stop = threading.Event()

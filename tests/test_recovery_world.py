@@ -21,12 +21,13 @@ from services.common import request
 from services.controller import ControllerParams
 from shared.bus import keys
 from shared.bus.schemas import GoalRequest, GoalStatus
-from shared.crowd import box, bumps_into, place, with_obstacles
-from shared.exploration import ExplorationParams, explore
-from shared.geometry import Pose2D
-from shared.navigation import NavigationParams
-from shared.perturbation import profile
-from shared.topomap import save_map
+from shared.method.geometry import Pose2D
+from shared.method.navigation import NavigationParams
+from shared.method.teaching import ExplorationParams
+from shared.method.topomap import save_map
+from shared.sim.crowd import box, bumps_into, place, with_obstacles
+from shared.sim.exploration import explore
+from shared.sim.perturbation import profile
 from tests.scripted_system import ROBOT, StatusLog, real_services
 from tests.service_harness import (
     ServiceThread,

@@ -12,24 +12,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shared.relocalisation import (
+from shared.experiments.kidnapped import draw_starts, run_trial
+from shared.method.relocalisation import (
     ConfirmJob,
     InProcessConfirmer,
     RelocalisationParams,
     decide,
     load_or_build_index,
 )
-from shared.relocalisation.relocalise import estimate_offset_m
-from shared.relocalisation.shortlist import (
+from shared.method.relocalisation.relocalise import estimate_offset_m
+from shared.method.relocalisation.shortlist import (
     ModelIndex,
     NodeScore,
     rank_nodes,
     rank_nodes_reference,
     tfidf_vectors,
 )
-from shared.relocalisation.trial import draw_starts, run_trial
-from shared.relocalisation.vocabulary import assign_words, kmeans
-from shared.topomap import TopologicalMap
+from shared.method.relocalisation.vocabulary import assign_words, kmeans
+from shared.method.topomap import TopologicalMap
 
 # --- the words ------------------------------------------------------------------------------
 
@@ -173,7 +173,7 @@ def test_index_is_cached_atomically_and_a_corrupt_cache_is_rebuilt(map0, tmp_pat
         calls.append((n, v))
         return tmap.node(n).models[v].segments_cam_m
 
-    from shared.relocalisation import VocabularyParams
+    from shared.method.relocalisation import VocabularyParams
     vocab = VocabularyParams(n_words=16, sample_lines=2000, iterations=4)
     first = load_or_build_index(tmap, segments, "fp0", tmp_path, params=vocab)
     files = list(tmp_path.iterdir())
@@ -207,7 +207,7 @@ def test_relocalisation_from_ten_random_poses(world0, map0):
     look), 1 lost (0.33 summed after the probe reached its node), the same one wrong. With
     weak answers probed too (`weak_margin`): that one (0.70 summed, for candidate 17) is
     probed and then correct (5.26 on node 17): 9 correct, 1 lost, none wrong."""
-    from shared.perturbation import profile
+    from shared.sim.perturbation import profile
 
     tmap = small_map(map0, 24)
     index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
@@ -227,11 +227,11 @@ def test_in_process_confirmation_equals_the_workers_full_databases(world0, map0)
     """The confirmer's databases hold the confirming scale range only and its scenes are
     prepared once per view: every result equals ``run_job`` on the full database (as the
     recognition workers build it) with the same scale range."""
-    from shared.geometry import Pose2D
-    from shared.perturbation import profile
-    from shared.recognition import build_model_database, run_job
-    from shared.relocalisation import TurnViews
-    from shared.simulation import SimulatedRobot
+    from shared.method.geometry import Pose2D
+    from shared.method.recognition import build_model_database, run_job
+    from shared.method.relocalisation import TurnViews
+    from shared.sim.perturbation import profile
+    from shared.sim.robot import SimulatedRobot
 
     node = map0.node(5)
     robot = SimulatedRobot(world0, Pose2D(node.true_pose.x_m + 0.2, node.true_pose.y_m, 0.0),
@@ -252,7 +252,7 @@ def test_in_process_confirmation_equals_the_workers_full_databases(world0, map0)
 
 def three_node_index(map0: TopologicalMap, fingerprint: str, cache_dir):
     """The first 3 nodes of the default map and a small index of them (16 words)."""
-    from shared.relocalisation import VocabularyParams
+    from shared.method.relocalisation import VocabularyParams
 
     tmap = small_map(map0, 3)
     return tmap, load_or_build_index(
@@ -290,7 +290,7 @@ def test_a_lost_robot_with_a_hint_steps_towards_it_and_looks_again(map0, tmp_pat
     view (scale 0.9: the robot behind that node) says where it is; it steps
     `retry_step_m` towards the node and turns again, and the second look names the node.
     Without a hint, or with no retries, it stays lost where it is."""
-    from shared.relocalisation import locate
+    from shared.method.relocalisation import locate
 
     tmap, index = three_node_index(map0, "fp-locate", tmp_path)
     looks: list[list[ConfirmJob]] = []
@@ -336,8 +336,8 @@ def test_a_lost_robot_with_a_hint_steps_towards_it_and_looks_again(map0, tmp_pat
 def test_a_trial_is_on_the_node_it_named_when_another_lies_at_the_same_place():
     """Two nodes 1 cm apart (a path through a junction twice, as world 11's 44 and 48): a
     robot stopped on them is on either; a node 0.4 m off is not the one it is on."""
-    from shared.geometry import Pose2D
-    from shared.relocalisation.trial import on_node
+    from shared.experiments.kidnapped import on_node
+    from shared.method.geometry import Pose2D
     from tests.scripted_system import synthetic_map
 
     tmap = synthetic_map(((0.0, 0.0), (0.01, 0.0), (0.4, 0.0)), ((0, 1), (1, 2)))
@@ -358,7 +358,7 @@ def test_a_lost_robot_with_a_probe_servos_onto_its_best_candidate_and_looks_agai
     looks, the base left to the probe — and the second look (strong) names the node. A probe
     that does not get there still leads to the second look, judged by the same bar; with no
     retries there is no probe."""
-    from shared.relocalisation import locate
+    from shared.method.relocalisation import locate
 
     tmap, index = three_node_index(map0, "fp-probe", tmp_path)
     looks: list[list[ConfirmJob]] = []
@@ -410,7 +410,7 @@ def test_a_candidate_put_beyond_the_offset_guard_is_probed_and_the_second_look_d
     from. The candidate is still a place to look from: the robot probes it on its best
     trusted view, and the second look (within the guard) names the node. Without a probe,
     or with `probe_far` off, such a robot is lost after one look."""
-    from shared.relocalisation import locate
+    from shared.method.relocalisation import locate
 
     tmap, index = three_node_index(map0, "fp-far", tmp_path)
     looks: list[int] = []
@@ -453,7 +453,7 @@ class _ScriptedLoops:
         self.begun.append((node.id, view))
 
     def step(self, scene_lines_px):
-        from shared.navigation import LocalStep
+        from shared.method.navigation import LocalStep
 
         self.steps += 1
         return LocalStep(0.1, 0.0, 0.0, self.steps == self.reach_at)
@@ -463,7 +463,7 @@ def test_servo_probe_turns_to_the_view_and_gives_up_after_its_steps(map0):
     """`servo_probe`: the robot turns by compass to the view's direction, servos onto the node
     on that view, and says whether it got there; loops that never get there stop after
     `probe_steps` control steps (not the mission's budget), the robot left where they were."""
-    from shared.relocalisation import servo_probe
+    from shared.method.relocalisation import servo_probe
 
     node = map0.node(4)
     params = RelocalisationParams(probe_steps=7)
@@ -479,8 +479,8 @@ def test_servo_probe_turns_to_the_view_and_gives_up_after_its_steps(map0):
 def test_a_canceled_relocalisation_stops_between_the_turns_steps(map0, tmp_path):
     """`locate` checks `should_cancel` before each capture of the turn: Canceled, no
     confirmation asked."""
-    from shared.navigation import Canceled
-    from shared.relocalisation import locate
+    from shared.method.navigation import Canceled
+    from shared.method.relocalisation import locate
 
     tmap, index = three_node_index(map0, "fp-cancel", tmp_path)
     sensor, asked = _Sensor(), []
@@ -496,7 +496,7 @@ def test_a_weak_answer_is_probed_and_the_look_from_the_candidate_decides(map0, t
     weak) does not answer yet: the robot probes the candidate and the second look decides —
     here it sees nothing, so the robot is lost, not named on the weak evidence. Without a
     probe, or with `weak_margin` 0, the first look's answer stands."""
-    from shared.relocalisation import locate
+    from shared.method.relocalisation import locate
 
     tmap, index = three_node_index(map0, "fp-weak", tmp_path)
     looks: list[int] = []
@@ -535,10 +535,10 @@ def test_a_trial_whose_approach_fails_is_judged_lost_as_the_controller_answers(
     """The controller answers `lost` when it cannot reach the node it named, after looking
     again once from where the approach stopped (it never names such a node); the trial judges
     what the system says, so the same case is lost, not wrong."""
-    from shared.navigation import NodeNotReached
-    from shared.perturbation import profile
-    from shared.relocalisation import trial
-    from shared.relocalisation.relocalise import Localisation
+    from shared.experiments import kidnapped as trial
+    from shared.method.navigation import NodeNotReached
+    from shared.method.relocalisation.relocalise import Localisation
+    from shared.sim.perturbation import profile
 
     node, start = draw_starts(world0, map0, 1, seed=3)[0]
     named = next(n.id for n in map0.nodes if n.id != node)
@@ -565,9 +565,9 @@ def test_a_named_node_not_reached_is_looked_for_again_once_and_never_named():
     followed by a look from where the robot stopped, whose node is approached; a second miss,
     or a second look that is lost, leaves the robot lost, naming no node. `looks_after_miss`
     0 answers the first miss lost. A cancel is no miss: Canceled passes, no look after it."""
-    from shared.navigation import Canceled, NodeNotReached
-    from shared.relocalisation import reach_named_node
-    from shared.relocalisation.relocalise import Localisation
+    from shared.method.navigation import Canceled, NodeNotReached
+    from shared.method.relocalisation import reach_named_node
+    from shared.method.relocalisation.relocalise import Localisation
 
     def run(answers, misses, params=None):
         looks, approached = [], []

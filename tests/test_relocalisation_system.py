@@ -16,7 +16,7 @@ import time
 import httpx
 import pytest
 
-from shared.topomap import load_map
+from shared.method.topomap import load_map
 from tests.test_system import (
     N_NODES,
     ROBOT,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from services.cli.bench.render import benchmark_view_ms, random_free_poses
-from shared.camera import CameraPose, StereoRig, camera_pose, project_points, triangulate
-from shared.geometry import Pose2D, rotation_xyz
-from shared.render import RenderParams, render_stereo, render_view
-from shared.world import World
+from shared.method.camera import CameraPose, StereoRig, camera_pose, project_points, triangulate
+from shared.method.geometry import Pose2D, rotation_xyz
+from shared.sim.render import RenderParams, render_stereo, render_view
+from shared.sim.world import World
 
 RIG = StereoRig()
 #: camera at the origin looking along +z: camera frame = world frame

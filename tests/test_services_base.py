@@ -38,8 +38,8 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import Router
-from shared.geometry import Pose2D
-from shared.holonomic_base import BaseParams, HolonomicBase
+from shared.method.geometry import Pose2D
+from shared.sim.base import BaseParams, HolonomicBase
 from tests.service_harness import (
     GARBAGE,
     WAIT_S,

@@ -24,7 +24,7 @@ from shared.bus import keys
 from shared.bus.codec import decode, encode
 from shared.bus.schemas import ErrorCode, ErrorReply, Plan, PlanRequest
 from shared.bus.session import Router, open_session
-from shared.geometry import Pose2D
+from shared.method.geometry import Pose2D
 from tests.service_harness import GARBAGE, PYTHON, REPO, WAIT_S, child_env, run_service
 
 # --- settings -------------------------------------------------------------------------------

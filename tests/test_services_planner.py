@@ -29,7 +29,7 @@ from shared.bus.schemas import (
     StereoModel,
 )
 from shared.bus.session import Router, open_session
-from shared.topomap import TopologicalMap, save_map
+from shared.method.topomap import TopologicalMap, save_map
 from tests.service_harness import (
     GARBAGE,
     WAIT_S,
@@ -142,7 +142,7 @@ def test_garbage_on_every_key_is_rejected_and_the_planner_still_answers(
 
 
 def test_floorplan_of_the_maps_world(session: zenoh.Session, world0) -> None:
-    from shared.floorplan import floor_plan
+    from shared.sim.floorplan import floor_plan
 
     fp = request(session, keys.PLANNER_FLOORPLAN, None, FloorPlan, timeout_s=10.0)
     want = floor_plan(world0)  # the small map was explored in world 0

@@ -28,18 +28,18 @@ from shared.bus.codec import decode
 from shared.bus.pool import JobFailedError, WorkerPool
 from shared.bus.schemas import ErrorCode, ErrorReply, RecognitionJob
 from shared.bus.session import Router, open_session, start_router
-from shared.camera import StereoRig
-from shared.local_navigation import LocalNavigator
-from shared.perturbation import profile, true_rig
-from shared.recognition import (
+from shared.method.camera import StereoRig
+from shared.method.local_navigation import LocalNavigator
+from shared.method.recognition import (
     RecognitionParams,
     RecognitionResult,
     build_model_database,
     run_job,
     run_jobs,
 )
-from shared.sensing import capture_scene
-from shared.topomap import TopologicalMap, save_map
+from shared.method.topomap import TopologicalMap, save_map
+from shared.sim.perturbation import profile, true_rig
+from shared.sim.stereo_head import capture_scene
 from tests.service_harness import GARBAGE, WAIT_S, running, settings_for, small_map
 
 NODE, VIEW = 2, 0

@@ -23,10 +23,10 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import Router, open_session, start_router
-from shared.camera import StereoRig
-from shared.geometry import Pose2D
-from shared.perturbation import profile, true_rig
-from shared.sensing import capture_model, capture_scene
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.sim.perturbation import profile, true_rig
+from shared.sim.stereo_head import capture_model, capture_scene
 from tests.service_harness import GARBAGE, running, settings_for
 
 # a pose in the corridor of world 0 (node 0 of the exploration path), facing along it
@@ -131,9 +131,9 @@ def test_garbage_is_rejected_and_the_sensor_still_answers(
 def test_crowded_scenes_show_the_people_and_the_other_robots(
     router: Router, session: zenoh.Session, base: None, world0
 ) -> None:
-    from shared.camera import camera_pose
-    from shared.crowd import Crowd, with_obstacles
-    from shared.render import render_view
+    from shared.method.camera import camera_pose
+    from shared.sim.crowd import Crowd, with_obstacles
+    from shared.sim.render import render_view
 
     # robot-2 stands 2 m ahead of robot-1 and never moves: the sensor asks every base for its
     # true pose when it starts, and follows their publications after

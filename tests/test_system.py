@@ -22,7 +22,7 @@ import zenoh
 from services.cli.launcher import LocalSystem, SystemConfig
 from shared.bus import keys
 from shared.bus.session import free_tcp_port
-from shared.topomap import save_map
+from shared.method.topomap import save_map
 from tests.service_harness import corridor_stretch
 
 ROBOT = "robot-1"

@@ -5,7 +5,7 @@ controller run in threads on a loopback router, the gateway over them (ZenohBack
 world is world 0, profile `none` (this is about the plumbing: the robot drives the path over
 the bus, the sensor triangulates the models, the planner stores them). The planner starts on
 a 3-node map of a stretch of the corridor; a 4-node map of the same stretch is taught, compared
-with the one the offline build (`shared.exploration.explore`, what `stereonav map build` runs)
+with the one the offline build (`shared.sim.exploration.explore`, what `stereonav map build` runs)
 makes of the same path, activated, and navigated on. The whole default map taught and compared
 with `stereonav map build`'s: the last test. All slow (`make test-slow`); the quick suite has
 the planner's map library (tests/test_map_library.py) and the routes (test_gateway*.py).
@@ -25,9 +25,10 @@ import pytest
 from services import controller
 from services.controller import ControllerParams
 from services.gateway.zenoh_backend import ZenohBackend
-from shared.exploration import ExplorationParams, explore
-from shared.perturbation import profile
-from shared.topomap import TopologicalMap, load_map, save_map
+from shared.method.teaching import ExplorationParams
+from shared.method.topomap import TopologicalMap, load_map, save_map
+from shared.sim.exploration import explore
+from shared.sim.perturbation import profile
 from tests.scripted_system import ROBOT, real_services
 from tests.service_harness import (
     ServiceThread,
@@ -115,7 +116,7 @@ def world0_maps(world0, tmp_path_factory) -> tuple[Path, TopologicalMap]:
 
 
 def _digest() -> str:
-    from shared.mapbuild import world_digest
+    from shared.sim.mapbuild import world_digest
 
     return world_digest(0)
 
@@ -212,7 +213,7 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         world0, map0, tmp_path) -> None:
     """The paper's exploration (72 nodes × 12 models, profile `paper`) through the services,
     against `stereonav map build`'s map of the same world and profile (`map0`, built by
-    `shared.mapbuild.build_map`); then navigate on it. The odometry reaches the same stops in
+    `shared.sim.mapbuild.build_map`); then navigate on it. The odometry reaches the same stops in
     both, so the believed poses agree closely; the true ones differ by the two runs' own base
     noise (the system's base drifts as DESIGN §3's biased model, the offline build's as the
     white one), and the models with them."""
@@ -220,7 +221,7 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
     save_map(map0, start)
     params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
     with ExitStack() as stack:
-        # the base's white noise model, as `stereonav map build` teaches (shared.exploration:
+        # the base's white noise model, as `stereonav map build` teaches (shared.sim.exploration:
         # maps are shared by world and profile); under the biased one the truth drifted
         # 11.8 m from the belief by the path's end (median 1.8 m over the nodes)
         s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params,

@@ -6,7 +6,7 @@ import itertools
 
 from services.common import MessageCounters
 from services.common.telemetry import DurationHistogram, message_counts, timed_steps
-from shared.navigation import MissionEvents
+from shared.method.navigation import MissionEvents
 
 
 def test_histogram_buckets_are_inclusive_upper_bounds() -> None:

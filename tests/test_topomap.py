@@ -9,9 +9,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from shared.astar import NoPathError
-from shared.geometry import Pose2D
-from shared.topomap import (
+from shared.method.astar import NoPathError
+from shared.method.geometry import Pose2D
+from shared.method.topomap import (
     FORMAT_VERSION,
     MapFormatError,
     Node,

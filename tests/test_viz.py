@@ -28,8 +28,8 @@ from mcap.reader import make_reader
 
 from services import controller
 from services.common import request
+from services.common.step_reports import StepReports, step_report
 from services.controller import ControllerParams
-from services.controller.step_reports import StepReports, step_report
 from services.viz.__main__ import viz_settings
 from services.viz.bridge import BusDispatcher, FoxgloveBridge, robot_topics
 from services.viz.match import aligned_model_lines
@@ -47,9 +47,9 @@ from shared.bus.schemas import (
     TruthPose,
 )
 from shared.bus.session import open_session, start_router
-from shared.local_navigation import LocalNavigator
-from shared.navigation import MissionEvents
-from shared.recognition import RecognitionResult, model_view
+from shared.method.local_navigation import LocalNavigator
+from shared.method.navigation import MissionEvents
+from shared.method.recognition import RecognitionResult, model_view
 from tests.foxglove_client import FoxgloveClient
 from tests.scripted_system import (
     ROBOT,
@@ -440,9 +440,9 @@ def test_the_foxglove_layout_shows_topics_and_fields_the_viz_service_serves() ->
 
 def test_an_experiment_recorded_in_process_reads_like_a_live_one(tmp_path, world0) -> None:
     from services.cli.evaluate import recording_path
-    from services.viz.experiment_recording import ExperimentRecording
-    from shared.evaluation import run_experiment
-    from shared.perturbation import profile
+    from services.cli.experiment_recording import ExperimentRecording
+    from shared.experiments.table1 import run_experiment
+    from shared.sim.perturbation import profile
     from tests.service_harness import small_map
 
     tmap = small_map()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from shared.world import (
+from shared.sim.world import (
     CENTRE_FREE_M,
     CORRIDOR_BAND_M,
     DOOR_HEIGHT_M,

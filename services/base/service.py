@@ -53,9 +53,9 @@ from shared.bus.schemas import (
     VelocityCommand,
 )
 from shared.bus.session import open_session
-from shared.geometry import Pose2D, compose
-from shared.holonomic_base import BaseParams, HolonomicBase
-from shared.sim_profiles import sim_profile
+from shared.method.geometry import Pose2D, compose
+from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.profiles import sim_profile
 
 log = logging.getLogger(__name__)
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from services.common import StartupError
-from shared.geometry import Pose2D
+from shared.method.geometry import Pose2D
 
 VERSION = 1
 

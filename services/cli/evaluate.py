@@ -20,18 +20,19 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from shared.crowd import Crowd
-from shared.evaluation import (
+from shared.experiments.table1 import (
     ExperimentResult,
     choose_experiments,
     paper_mode,
     run_experiment,
     summary,
 )
-from shared.local_navigation import LocalNavigator
-from shared.sim_profiles import sim_profile
-from shared.topomap import TopologicalMap
-from shared.world import generate_world
+from shared.method.local_navigation import LocalNavigator
+from shared.method.topomap import TopologicalMap
+from shared.sim.crowd import Crowd
+from shared.sim.perturbation import DetectorNoise
+from shared.sim.profiles import sim_profile
+from shared.sim.world import generate_world
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ def _init(config: EvalConfig, maps: dict[int, str | None], queue) -> None:
 def _world_and_map(world_seed: int) -> tuple:
     loaded = _STATE["loaded"]
     if world_seed not in loaded:
-        from shared.mapbuild import load_or_build
+        from shared.sim.mapbuild import load_or_build
 
         if len(loaded) >= 4:  # longest tasks first mixes the worlds: keep a few in memory
             loaded.pop(next(iter(loaded)))
@@ -86,11 +87,11 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
     nav_params, local_params = paper_mode() if config.paper_mode else (None, None)
     exp_seed = world_seed * 1000 + config.seed  # each world's robots draw their own noise
     local = LocalNavigator(rng=np.random.default_rng([exp_seed, 6, k]),
-                           profile=sim.perturbation, params=local_params)
+                           line_noise=DetectorNoise(sim.perturbation), params=local_params)
     crowd = Crowd(world, seed=exp_seed * 100 + k, n_people=sim.people) if sim.people else None
     recording = None
     if config.mcap_dir is not None:  # the SDK is imported in the worker, after the fork
-        from services.viz.experiment_recording import ExperimentRecording
+        from services.cli.experiment_recording import ExperimentRecording
 
         several = len(config.world_seeds) > 1
         path = recording_path(config.mcap_dir, k, start, target,
@@ -118,7 +119,7 @@ def _run(indexed: tuple[int, tuple[int, int, int, int]]) -> tuple[int, dict]:
 def load_maps(config: EvalConfig, map_path: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> dict[int, TopologicalMap]:
     """Every world's map (built and cached where missing); `map_path` only for one world."""
-    from shared.mapbuild import load_or_build
+    from shared.sim.mapbuild import load_or_build
 
     if map_path is not None and len(config.world_seeds) != 1:
         raise ValueError("--map names one world's map: give one world seed with it")
@@ -199,11 +200,11 @@ def write_figures(out_dir: Path, tmap: TopologicalMap, world_seed: int, profile:
                   results: list[ExperimentResult], seed: int) -> list[Path]:
     """Figure 9 (trajectories over the map) and Figure 8 (a model over its scene)."""
     from services.cli.figures import draw_map, draw_overlay
-    from shared.camera import StereoRig
-    from shared.geometry import Pose2D
-    from shared.perturbation import true_rig
-    from shared.recognition import model_view
-    from shared.sensing import capture_scene
+    from shared.method.camera import StereoRig
+    from shared.method.geometry import Pose2D
+    from shared.method.recognition import model_view
+    from shared.sim.perturbation import true_rig
+    from shared.sim.stereo_head import capture_scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
     world = generate_world(world_seed)

@@ -12,8 +12,8 @@ matplotlib.use("Agg")  # headless: figures are files, never windows
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.topomap import TopologicalMap  # noqa: E402
-from shared.world import World  # noqa: E402
+from shared.method.topomap import TopologicalMap  # noqa: E402
+from shared.sim.world import World  # noqa: E402
 
 TRAJECTORY_COLOURS = ("black", "deeppink", "saddlebrown", "red", "tab:blue", "tab:green")
 

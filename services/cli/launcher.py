@@ -492,7 +492,7 @@ def default_instance_prefix() -> str:
 
 def prepare_map(config: SystemConfig, progress=None) -> tuple[str, int]:
     """The map the planner will serve: validated if given, else built once and cached."""
-    from shared.mapbuild import cached_map_path, load_or_build
+    from shared.sim.mapbuild import cached_map_path, load_or_build
 
     tmap = load_or_build(config.world_seed, config.profile, map_path=config.map_path,
                          progress=progress)

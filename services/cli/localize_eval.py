@@ -2,7 +2,7 @@
 
 The world's map is loaded or built (cached), its relocalisation index loaded or built (cached
 beside the maps under the map's fingerprint), then `trials` trials
-(``shared.relocalisation.trial``: a random free pose within 1 m of a random node, a random
+(``shared.experiments.kidnapped``: a random free pose within 1 m of a random node, a random
 heading) run on `jobs` processes (fresh ones with one BLAS thread each, as the services run),
 each loading the world, map and index once. The JSON holds
 the rates, `median_s` (the relocalisation's compute per trial: shortlist and confirmation,
@@ -20,16 +20,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from services.common.settings import SERVICE_PROCESS_ENV
-from shared.mapbuild import cache_dir, load_or_build
-from shared.relocalisation import (
+from shared.experiments.kidnapped import TrialResult, draw_starts, run_trial, summary
+from shared.method.relocalisation import (
     InProcessConfirmer,
     RelocalisationParams,
     load_or_build_index,
 )
-from shared.relocalisation.trial import TrialResult, draw_starts, run_trial, summary
-from shared.sim_profiles import sim_profile
-from shared.topomap import map_fingerprint
-from shared.world import generate_world
+from shared.method.topomap import map_fingerprint
+from shared.sim.mapbuild import cache_dir, load_or_build
+from shared.sim.profiles import sim_profile
+from shared.sim.world import generate_world
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def _init(config: LocalizeEvalConfig) -> None:
 
 
 def _trial(task: tuple[int, int, tuple[float, float, float]]) -> dict:
-    from shared.geometry import Pose2D
+    from shared.method.geometry import Pose2D
 
     k, node, start = task
     c: LocalizeEvalConfig = _STATE["config"]

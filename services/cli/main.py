@@ -12,8 +12,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from shared.holonomic_base import NOISE_MODELS
-from shared.sim_profiles import SIM_PROFILE_NAMES
+from shared.sim.base import NOISE_MODELS
+from shared.sim.profiles import SIM_PROFILE_NAMES
 
 
 def _progress_bar(desc: str, total: int | None = None):
@@ -28,8 +28,8 @@ def _progress_bar(desc: str, total: int | None = None):
 
 
 def cmd_map_build(args: argparse.Namespace) -> int:
-    from shared.mapbuild import build_map
-    from shared.topomap import save_map
+    from shared.method.topomap import save_map
+    from shared.sim.mapbuild import build_map
 
     bar, update = _progress_bar("exploring")
     with bar:
@@ -42,7 +42,7 @@ def cmd_map_build(args: argparse.Namespace) -> int:
 
 
 def cmd_map_info(args: argparse.Namespace) -> int:
-    from shared.topomap import load_map
+    from shared.method.topomap import load_map
 
     s = load_map(args.path).summary()
     if args.json:
@@ -55,8 +55,8 @@ def cmd_map_info(args: argparse.Namespace) -> int:
 
 def cmd_map_show(args: argparse.Namespace) -> int:
     from services.cli.figures import draw_map
-    from shared.topomap import load_map
-    from shared.world import generate_world
+    from shared.method.topomap import load_map
+    from shared.sim.world import generate_world
 
     tmap = load_map(args.path)
     world = generate_world(int(tmap.meta.get("world_seed", 0)))
@@ -76,7 +76,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         write_figures,
         write_json,
     )
-    from shared.evaluation import parse_world_seeds, summary, summary_table, table
+    from shared.experiments.table1 import parse_world_seeds, summary, summary_table, table
 
     seeds = (parse_world_seeds(args.world_seeds) if args.world_seeds is not None
              else [args.world_seed])
@@ -85,7 +85,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                         mcap_dir=args.mcap)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
-    from shared.mapbuild import cached_map_path
+    from shared.sim.mapbuild import cached_map_path
 
     # how much of the wall time is building maps: a cold cache costs ~10 s a world
     built = [] if args.map else [ws for ws in seeds
@@ -147,7 +147,7 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from services.cli.localize_eval import LocalizeEvalConfig, evaluate, write_json
-    from shared.relocalisation import RelocalisationParams
+    from shared.method.relocalisation import RelocalisationParams
 
     params = RelocalisationParams(confirm_views=args.confirm_views, shortlist=args.shortlist,
                                   retries=args.retries,
@@ -461,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from services.viz.replay import RecordingError
-    from shared.topomap import MapFormatError
+    from shared.method.topomap import MapFormatError
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)

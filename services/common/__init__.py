@@ -32,6 +32,7 @@ session's other callbacks, and a handler may itself query other services. Each s
 metrics go on the bus through :mod:`services.common.telemetry`.
 """
 
+from services.common.counters import MessageCounters
 from services.common.entry import (
     EXIT_CONFIG,
     EXIT_FAILURE,
@@ -43,7 +44,6 @@ from services.common.entry import (
     main_entry,
 )
 from services.common.queries import (
-    MessageCounters,
     QueryHandler,
     QueryServer,
     ServiceError,

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import logging
 import queue
-import threading
 import time
-from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -15,7 +13,9 @@ from typing import Any, Protocol, TypeVar
 
 import zenoh
 
+from services.common.counters import MessageCounters
 from services.common.entry import declare_service_token
+from services.common.telemetry import server_metrics
 from shared.bus.codec import MAX_PAYLOAD_BYTES, Message, WireError, decode, encode
 from shared.bus.schemas import ErrorCode, ErrorReply
 
@@ -34,25 +34,6 @@ class StopFlag(Protocol):
     def is_set(self) -> bool: ...
     def wait(self, timeout: float | None = None) -> bool: ...
 
-
-
-class MessageCounters:
-    """Messages received and rejected (did not decode), per key expression; thread-safe."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self.received: Counter[str] = Counter()
-        self.rejected: Counter[str] = Counter()
-
-    def count(self, key: str, *, rejected: bool = False) -> None:
-        with self._lock:
-            self.received[key] += 1
-            if rejected:
-                self.rejected[key] += 1
-
-    def snapshot(self) -> dict[str, dict[str, int]]:
-        with self._lock:
-            return {"received": dict(self.received), "rejected": dict(self.rejected)}
 
 
 _M = TypeVar("_M", bound=Message)
@@ -214,8 +195,6 @@ def serving(session: zenoh.Session, server: QueryServer, name: str, instance: st
     (so enter once every queryable of ``server`` is up); on exit the token goes, the server
     closes and its counters are logged. Meanwhile the counters are published every second
     (``services.common.telemetry``: the gateway's /metrics)."""
-    from services.common.telemetry import server_metrics  # telemetry builds on this module
-
     token = declare_service_token(session, name, instance)
     metrics = server_metrics(session, name, instance, server.counters)
     try:

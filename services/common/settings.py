@@ -14,11 +14,11 @@ import numpy as np
 
 from shared.bus import keys
 from shared.bus.session import BusSettings, ConfigError
-from shared.geometry import Pose2D
-from shared.holonomic_base import NOISE_MODELS
-from shared.sim_profiles import SIM_PROFILE_NAMES
+from shared.method.geometry import Pose2D
+from shared.sim.base import NOISE_MODELS
+from shared.sim.profiles import SIM_PROFILE_NAMES
 
-PROFILES = SIM_PROFILE_NAMES  #: none, paper, double, crowded (shared.sim_profiles)
+PROFILES = SIM_PROFILE_NAMES  #: none, paper, double, crowded (shared.sim.profiles)
 CLOCKS = ("lockstep", "realtime")
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 #: The environment every service process is started with, besides its STEREONAV_* settings:

@@ -21,11 +21,11 @@ from dataclasses import replace
 
 import zenoh
 
-from services.common.queries import MessageCounters
+from services.common.counters import MessageCounters
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import HistogramSnapshot, MetricsReport
-from shared.navigation import MissionEvents
+from shared.method.navigation import MissionEvents
 
 log = logging.getLogger(__name__)
 

@@ -5,8 +5,8 @@ import argparse
 import functools
 
 from services.common import main_entry
+from services.common.goals.store import KEEP_FINISHED
 from services.controller import ControllerParams, run
-from services.controller.store import KEEP_FINISHED
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(

@@ -1,4 +1,4 @@
-"""The navigation ports of `shared.navigation` over the bus, for the controller's missions.
+"""The navigation ports of `shared.method.navigation` over the bus, for the controller's missions.
 
 - :class:`BusSensor` — `Sensor`: one ``robot_capture`` query per control step (head forward);
   with the realtime clock the next capture is asked for while this one is recognised.
@@ -9,7 +9,7 @@
   the worker pool at once (``WorkerPool.map``), one job per live worker (each job carries
   the scene once for its angles; one locates the angle predicted to score best, the others
   only score, :func:`plan_step`), and their results are combined by the same code as in
-  process (`shared.local_navigation.LocalNavigator.finish`).
+  process (`shared.method.local_navigation.LocalNavigator.finish`).
 - :class:`BusTruth` — the simulation's true pose (``sim_truth``), for residuals only.
 
 A service that does not answer raises :class:`ServiceMissing` (the controller fails the goal
@@ -45,11 +45,11 @@ from shared.bus.schemas import (
     TruthPose,
     VelocityCommand,
 )
-from shared.camera import StereoRig
-from shared.geometry import Pose2D
-from shared.local_navigation import LocalNavigator, NavigationStep, NavigatorParams
-from shared.recognition import RecognitionResult, as_unlocated, best_scoring
-from shared.topomap import Node
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.method.local_navigation import LocalNavigator, NavigationStep, NavigatorParams
+from shared.method.recognition import RecognitionResult, as_unlocated, best_scoring
+from shared.method.topomap import Node
 
 log = logging.getLogger(__name__)
 

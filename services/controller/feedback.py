@@ -9,13 +9,13 @@ import math
 import time
 from collections.abc import Callable
 
+from services.common.goals.model import GoalState, InvalidTransition, Residual
+from services.common.goals.store import GoalStore, RobotAnchor
 from services.controller.adapters import BadReply, BaseReading, ServiceMissing
 from services.controller.maps import path_length_m
-from services.controller.store import GoalStore, RobotAnchor
-from shared.geometry import Pose2D
-from shared.missions import GoalState, InvalidTransition, Residual
-from shared.navigation import MissionEvents, NodeApproach, residual
-from shared.topomap import TopologicalMap
+from shared.method.geometry import Pose2D
+from shared.method.navigation import MissionEvents, NodeApproach, residual
+from shared.method.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,5 @@
 """Relocalisation in the controller (DESIGN §8, issue 10): a robot whose place is unknown turns
-on the spot, names its node (``shared.relocalisation``: shortlist over every model, confirmed by
+on the spot, names its node (``shared.method.relocalisation``: shortlist over every model, confirmed by
 the worker pool) and servos onto it; its anchor becomes that node, so its next goal plans from
 there.
 
@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from services.common.goals.store import GoalStore, RobotAnchor
 from services.controller.adapters import (
     BadReply,
     BusBase,
@@ -40,14 +41,13 @@ from services.controller.adapters import (
 )
 from services.controller.maps import ModelCache
 from services.controller.params import ControllerParams
-from services.controller.store import GoalStore, RobotAnchor
 from shared.bus import keys
 from shared.bus.codec import WireError, decode
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import LocalisationStatus, Odometry, RecognitionJob
-from shared.navigation import Canceled, MissionEvents
-from shared.recognition import RecognitionResult
-from shared.relocalisation import (
+from shared.method.navigation import Canceled, MissionEvents
+from shared.method.recognition import RecognitionResult
+from shared.method.relocalisation import (
     ConfirmJob,
     Localisation,
     ModelIndex,
@@ -59,7 +59,7 @@ from shared.relocalisation import (
     reach_named_node,
     servo_probe,
 )
-from shared.topomap import TopologicalMap
+from shared.method.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +130,7 @@ class Localisations:
 
 
 class PoolConfirmer:
-    """``shared.relocalisation.Confirm`` over the worker pool: one job per (model, view) at
+    """``shared.method.relocalisation.Confirm`` over the worker pool: one job per (model, view) at
     view angle 0, the scale range of a robot near the node, all sent at once."""
 
     def __init__(self, pool: WorkerPool, params: RelocalisationParams, *, timeout_s: float,

@@ -14,8 +14,8 @@ import zenoh
 from services.controller.adapters import BadReply, ModelFetcher, ServiceMissing, ask
 from shared.bus import keys
 from shared.bus.schemas import MapNodes
-from shared.geometry import Pose2D
-from shared.topomap import Node, StereoModel, TopologicalMap
+from shared.method.geometry import Pose2D
+from shared.method.topomap import Node, StereoModel, TopologicalMap
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,5 @@
 """The mission loop: one thread per robot pulls its next goal from the store and drives it
-node by node (``shared.navigation.run_mission`` over the bus ports of `adapters`).
+node by node (``shared.method.navigation.run_mission`` over the bus ports of `adapters`).
 
 A mission starts from the robot's anchor (the node it last stood on, the model it reached it
 on, its odometry then); a robot that moved since — a mission canceled or killed mid-hop — is
@@ -11,7 +11,7 @@ once its base is back (DESIGN §8), its path reading start to target across the 
 that cannot (base gone, map changed, robot too far from its anchor) fails with
 ``controller_restarted``. Goals queued before the restart, too, give their base
 ``resume_wait_s`` to come back before they fail. A node not reached within its step budget
-is recovered from (``shared.recovery``: back off to the node last reached, re-approach it —
+is recovered from (``shared.method.recovery``: back off to the node last reached, re-approach it —
 or, when that fails, relocalise globally and re-plan from the node found — try the edge once
 more, then block it for the goal and re-plan; the goal's feedback counts
 ``recoveries`` and lists ``blocked_edges``). Other failures: ``unreachable`` (no path, or
@@ -34,6 +34,15 @@ from pathlib import Path
 
 import zenoh
 
+from services.common.goals.model import (
+    Goal,
+    GoalErrorCode,
+    GoalFinalError,
+    GoalState,
+    InvalidTransition,
+)
+from services.common.goals.store import GoalStore, RobotAnchor
+from services.common.step_reports import StepReports
 from services.common.telemetry import DurationHistogram, timed_steps
 from services.controller.adapters import (
     MISSING_CODES,
@@ -56,19 +65,10 @@ from services.controller.localize import (
 )
 from services.controller.maps import ModelCache, nearest_node
 from services.controller.params import ControllerParams
-from services.controller.step_reports import StepReports
-from services.controller.store import GoalStore, RobotAnchor
 from services.controller.tracker import RobotTracker
-from shared.astar import NoPathError
 from shared.bus.pool import JobFailedError, JobTimeoutError, NoWorkersError, WorkerPool
-from shared.missions import (
-    Goal,
-    GoalErrorCode,
-    GoalFinalError,
-    GoalState,
-    InvalidTransition,
-)
-from shared.navigation import (
+from shared.method.astar import NoPathError
+from shared.method.navigation import (
     Canceled,
     MissionEvents,
     NavigationParams,
@@ -77,9 +77,9 @@ from shared.navigation import (
     servo_to,
     turn_to,
 )
-from shared.recovery import RecoveryState, navigate_with_recovery, relocalise_step
-from shared.relocalisation import Localisation
-from shared.topomap import TopologicalMap, map_fingerprint
+from shared.method.recovery import RecoveryState, navigate_with_recovery, relocalise_step
+from shared.method.relocalisation import Localisation
+from shared.method.topomap import TopologicalMap, map_fingerprint
 
 log = logging.getLogger(__name__)
 
@@ -448,7 +448,7 @@ class MissionRunner:
              base: BusBase, sensor: BusSensor, truth: BusTruth,
              local: PoolLocalNavigator) -> tuple[int, ...]:
         """Drive from ``anchor`` to ``target``, recovering from nodes not reached
-        (`shared.recovery`); returns the path driven so far (the next leg's prefix: every
+        (`shared.method.recovery`); returns the path driven so far (the next leg's prefix: every
         node but this leg's last)."""
         known = self.store.get(goal.goal_id)  # an earlier leg's (or run's) recoveries count
         recovery = RecoveryState(known.recoveries, list(known.blocked_edges))
@@ -489,7 +489,7 @@ class MissionRunner:
     def _recover(self, goal: Goal, node: int, view: int | None, failed: int, base: BusBase,
                  sensor: BusSensor, local: PoolLocalNavigator) -> tuple[int, int | None]:
         """Back off from the way to ``failed`` onto ``node`` (the robot's anchor, where it
-        last stood) by odometry, then relocalise (`shared.recovery.relocalise_step`): the
+        last stood) by odometry, then relocalise (`shared.method.recovery.relocalise_step`): the
         visual re-approach of ``node``, and when that fails the global relocalisation
         (``localize``). Returns the node the robot stands on and its model; raises
         NodeNotReached when it is on none."""

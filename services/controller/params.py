@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from services.controller.store import IDEMPOTENCY_TTL_S, KEEP_FINISHED
-from shared.local_navigation import NavigatorParams
-from shared.navigation import NavigationParams
-from shared.recovery import RecoveryParams
+from services.common.goals.store import IDEMPOTENCY_TTL_S, KEEP_FINISHED
+from shared.method.local_navigation import NavigatorParams
+from shared.method.navigation import NavigationParams
+from shared.method.recovery import RecoveryParams
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,15 @@ from services.common import (
     declare_service_token,
     request,
 )
+from services.common.goals.model import Goal, GoalNotFound, InvalidTransition
+from services.common.goals.store import (
+    STATE_FILE,
+    GoalStore,
+    IdempotencyConflict,
+    StateError,
+    open_store,
+)
+from services.common.goals.wire import goal_to_wire
 from services.common.telemetry import (
     CONTROL_STEP_BOUNDS_S,
     DurationHistogram,
@@ -68,16 +77,8 @@ from services.controller.adapters import (
 from services.controller.maps import ModelCache, fetch_map, wait_for_map
 from services.controller.mission import MissionRunner
 from services.controller.params import ControllerParams
-from services.controller.store import (
-    STATE_FILE,
-    GoalStore,
-    IdempotencyConflict,
-    StateError,
-    open_store,
-)
 from services.controller.teach import Teacher
 from services.controller.tracker import RobotTracker
-from services.controller.wire import goal_to_wire
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.map_schemas import (
@@ -104,9 +105,8 @@ from shared.bus.schemas import (
     ResumeRequest,
 )
 from shared.bus.session import open_session
-from shared.missions import Goal, GoalNotFound, InvalidTransition
-from shared.sim_profiles import sim_profile
-from shared.topomap import TopologicalMap
+from shared.method.topomap import TopologicalMap
+from shared.sim.profiles import sim_profile
 
 log = logging.getLogger(__name__)
 

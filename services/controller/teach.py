@@ -2,7 +2,7 @@
 
 A teach job drives one robot along the predefined path over the bus (its base), stops at the
 nodes spaced along it, and has the sensor triangulate the 12 stereo models at each; the map
-is assembled as the offline build assembles it (`shared.exploration`: the same stops, the
+is assembled as the offline build assembles it (`shared.sim.exploration`: the same stops, the
 same edges, the same provenance) and uploaded to the planner in chunks, which stores it under
 the job's name. The node poses the map keeps are the robot's odometry at each stop (its
 belief), the true capture poses come from the simulation's truth, as in the offline build.
@@ -35,19 +35,14 @@ from shared.bus.map_schemas import (
     TeachStatus,
 )
 from shared.bus.schemas import CaptureReply, CaptureRequest, ErrorCode
-from shared.camera import pan_angles_rad
-from shared.exploration import (
-    ExplorationParams,
-    assemble_map,
-    drive_to,
-    exploration_path,
-    resample_polyline,
-)
-from shared.geometry import Pose2D
-from shared.holonomic_base import BaseParams
-from shared.mapbuild import world_digest
-from shared.topomap import StereoModel, TopologicalMap, map_to_bytes
-from shared.world import generate_world
+from shared.method.camera import pan_angles_rad
+from shared.method.geometry import Pose2D
+from shared.method.ports import BaseLimits
+from shared.method.teaching import ExplorationParams, drive_to, resample_polyline
+from shared.method.topomap import StereoModel, TopologicalMap, map_to_bytes
+from shared.sim.exploration import assemble_map, exploration_path
+from shared.sim.mapbuild import world_digest
+from shared.sim.world import generate_world
 
 log = logging.getLogger(__name__)
 
@@ -83,10 +78,10 @@ class TeachJob:
 
 
 class _BusExplorer:
-    """The robot's base as `shared.exploration.drive_to` drives it: params, odometry and
+    """The robot's base as `shared.method.teaching.drive_to` drives it: params, odometry and
     command, over the bus; a canceled job stops at the next command."""
 
-    def __init__(self, base: BusBase, params: BaseParams, cancel: threading.Event) -> None:
+    def __init__(self, base: BusBase, params: BaseLimits, cancel: threading.Event) -> None:
         self._base, self.params, self._cancel = base, params, cancel
 
     @property
@@ -208,7 +203,7 @@ class Teacher:
         world = generate_world(job.world_seed)
         path = np.array(req.path_m, np.float64) if req.path_m else exploration_path(world)
         stops = resample_polyline(path, params.n_nodes)
-        explorer = _BusExplorer(base, BaseParams(control_period_s=self.period_s), job.cancel)
+        explorer = _BusExplorer(base, BaseLimits(control_period_s=self.period_s), job.cancel)
         truth = BusTruth(self.session, job.robot_id, timeout_s=self.timeout_s)
         pans = pan_angles_rad(params.views_per_node)
         believed, true, models = [], [], []

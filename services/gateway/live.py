@@ -14,11 +14,11 @@ from __future__ import annotations
 import logging
 import threading
 
+from services.common.goals.model import Goal
 from services.gateway.backend import BackendError, GatewayBackend
 from services.gateway.events import EventHub
 from services.gateway.metrics import GatewayMetrics
 from services.gateway.models import GoalPublic, RobotPublic
-from shared.missions import Goal
 
 log = logging.getLogger(__name__)
 

@@ -29,9 +29,9 @@ from prometheus_client.core import (
 )
 from prometheus_client.registry import Collector
 
+from services.common.goals.model import Goal, GoalState
 from services.gateway.backend import BackendError, Telemetry
 from shared.bus.schemas import HISTOGRAM_NAMES, HistogramSnapshot
-from shared.missions import Goal, GoalState
 
 GOAL_DURATION_BUCKETS_S = (1, 2, 5, 10, 20, 30, 60, 120, 300, 600, 1800, 3600)
 HTTP_BUCKETS_S = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10)

@@ -14,9 +14,9 @@ from pydantic import (
 )
 from pydantic.json_schema import SkipJsonSchema
 
+from services.common.goals.model import Goal, GoalErrorCode, GoalState
 from shared.bus.map_schemas import TEACH_PATH_MAX
 from shared.bus.schemas import GOAL_PAGE_MAX, WAYPOINTS_MAX
-from shared.missions import Goal, GoalErrorCode, GoalState
 
 #: robot and goal ids: letters, digits, '_', '-', '.'; 1-64 characters.
 ID_PATTERN = r"^[A-Za-z0-9_.\-]{1,64}$"

@@ -31,8 +31,9 @@ from typing import TypeVar
 import zenoh
 
 from services.common import MessageCounters, ServiceError, request
-from services.controller.store import GoalPage
-from services.controller.wire import goal_from_wire
+from services.common.goals.model import Goal, GoalState
+from services.common.goals.store import GoalPage
+from services.common.goals.wire import goal_from_wire
 from services.gateway.backend import (
     REQUIRED_SERVICES,
     BackendError,
@@ -78,8 +79,7 @@ from shared.bus.schemas import (
     PauseRequest,
     ResumeRequest,
 )
-from shared.geometry import Pose2D
-from shared.missions import Goal, GoalState
+from shared.method.geometry import Pose2D
 
 log = logging.getLogger(__name__)
 

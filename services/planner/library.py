@@ -21,7 +21,13 @@ import numpy as np
 from services.common import ServiceError
 from shared.bus.map_schemas import MapChunk, MapChunkReply, StoredMap
 from shared.bus.schemas import ErrorCode
-from shared.topomap import MapFormatError, TopologicalMap, load_map, map_from_bytes, write_atomic
+from shared.method.topomap import (
+    MapFormatError,
+    TopologicalMap,
+    load_map,
+    map_from_bytes,
+    write_atomic,
+)
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""The planner service: the map from ``shared.mapbuild.load_or_build``, served over the bus.
+"""The planner service: the map from ``shared.sim.mapbuild.load_or_build``, served over the bus.
 
 The map is loaded (or built and cached, ~10 s the first time) before the Zenoh session is
 opened: the build forks worker processes, which must not inherit a live session. A map file
@@ -25,7 +25,6 @@ from services.common import (
     serving,
 )
 from services.planner.library import MapLibrary
-from shared.astar import NoPathError
 from shared.bus import keys
 from shared.bus.map_schemas import MapActivateRequest, MapChunk, StoredMap, StoredMapList
 from shared.bus.schemas import (
@@ -39,10 +38,11 @@ from shared.bus.schemas import (
     StereoModel,
 )
 from shared.bus.session import open_session
-from shared.floorplan import floor_plan
-from shared.mapbuild import check_world, load_or_build
-from shared.topomap import MapFormatError, Node, TopologicalMap
-from shared.world import generate_world
+from shared.method.astar import NoPathError
+from shared.method.topomap import MapFormatError, Node, TopologicalMap
+from shared.sim.floorplan import floor_plan
+from shared.sim.mapbuild import check_world, load_or_build
+from shared.sim.world import generate_world
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The recognition worker: one job = one scene against the scaled model databases of one model
 at one or more view angles (the scene travels and its PGHs are built once for all of them).
 
-A job's ``params`` override fields of ``shared.recognition.RecognitionParams`` by name (an int
+A job's ``params`` override fields of ``shared.method.recognition.RecognitionParams`` by name (an int
 field takes an integral value); an unknown name fails the job. The database of (node, view,
 angle) is built exactly as the in-process ``LocalNavigator`` builds it (nominal rig, default
 ``DatabaseParams``, the builder's fixed seed), with the angle rounded to a millidegree, so a
@@ -28,9 +28,9 @@ from shared.bus import keys
 from shared.bus.pool import WorkerStats, serve_worker
 from shared.bus.schemas import ErrorCode, RecognitionJob, StereoModel
 from shared.bus.session import open_session
-from shared.camera import StereoRig
-from shared.local_navigation import DatabaseCache
-from shared.recognition import (
+from shared.method.camera import StereoRig
+from shared.method.local_navigation import DatabaseCache
+from shared.method.recognition import (
     DatabaseParams,
     RecognitionParams,
     ScaledModelDatabase,

@@ -1,8 +1,8 @@
 """The sensor service: renders what the robot's stereo head sees at its true pose.
 
-The scene is the left view perturbed by sources 1-5 (``shared.sensing.capture_scene``); a
+The scene is the left view perturbed by sources 1-5 (``shared.sim.stereo_head.capture_scene``); a
 model, when asked, is triangulated with the nominal rig (sources 1-8,
-``shared.sensing.capture_model``). Randomness comes from one generator seeded from (world
+``shared.sim.stereo_head.capture_model``). Randomness comes from one generator seeded from (world
 seed, robot id), so a lockstep run is reproducible.
 
 Profile ``crowded`` renders people and the fleet's other robots into the scenes (never into
@@ -38,13 +38,13 @@ from shared.bus.schemas import (
     TruthPose,
 )
 from shared.bus.session import open_session
-from shared.camera import StereoRig
-from shared.crowd import ROBOT, Crowd, place, with_obstacles
-from shared.geometry import Pose2D
-from shared.perturbation import true_rig
-from shared.sensing import capture_model, capture_scene
-from shared.sim_profiles import sim_profile
-from shared.world import World, generate_world
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.sim.crowd import ROBOT, Crowd, place, with_obstacles
+from shared.sim.perturbation import true_rig
+from shared.sim.profiles import sim_profile
+from shared.sim.stereo_head import capture_model, capture_scene
+from shared.sim.world import World, generate_world
 
 log = logging.getLogger(__name__)
 

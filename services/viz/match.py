@@ -2,7 +2,7 @@
 
 A step report names the reference model (node, view), the best job's out-of-plane angle, and
 where that job put the model's reference point in the scene and at which scale. The model
-rotated by that angle and reprojected (``shared.recognition.model_view``) is then mapped
+rotated by that angle and reprojected (``shared.method.recognition.model_view``) is then mapped
 point by point: ``p -> position + scale · (p − model_reference)``.
 """
 
@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 from shared.bus.schemas import NavigationStepReport
-from shared.camera import StereoRig
-from shared.recognition import model_view
+from shared.method.camera import StereoRig
+from shared.method.recognition import model_view
 
 
 def aligned_model_lines(segments_cam_m: np.ndarray, report: NavigationStepReport,

@@ -214,7 +214,7 @@ class Viz:
         walls = np.zeros((0, 2, 3))
         segments = None
         if summary.world_seed is not None:
-            from shared.world import WALL, generate_world
+            from shared.sim.world import WALL, generate_world
 
             world = generate_world(summary.world_seed)
             walls = floor_plan_walls(world.segments, world.segment_labels, WALL)

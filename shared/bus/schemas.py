@@ -312,8 +312,8 @@ class LocalisationList(Message, tag="localisation_list"):
     robots: Annotated[tuple[LocalisationStatus, ...], MaxLen(1000)] = ()
 
 
-# --- controller / missions: shared.missions.Goal on the wire --------------------------------
-# The controller's goals follow shared.missions (queued → active ⇄ paused; → succeeded |
+# --- controller / missions: services.common.goals.model.Goal on the wire --------------------------------
+# The controller's goals follow services.common.goals.model (queued → active ⇄ paused; → succeeded |
 # failed | canceled).
 
 WAYPOINTS_MAX = 100  #: nodes in one goal's waypoints
@@ -486,7 +486,7 @@ Segments2D = Annotated[np.ndarray, ArraySpec("float32", (None, 2, 2))]
 
 
 class FloorPlan(Message, tag="floor_plan"):
-    """What PLANNER_FLOORPLAN answers: the map's world seen from above (shared.floorplan)."""
+    """What PLANNER_FLOORPLAN answers: the map's world seen from above (shared.sim.floorplan)."""
 
     world_seed: int
     bounds_m: tuple[float, ...]

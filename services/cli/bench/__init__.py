@@ -2,7 +2,7 @@
 (:mod:`.pgh`), render (:mod:`.render`) and recognition figures side by side) and the worker
 pool's throughput (``python -m services.cli.bench.bus``). Benchmarks are not library code.
 
-The controller's own benchmark stays with the controller: ``python -m services.controller.bench``.
+The controller's own benchmark stays with the controller: ``python -m services.cli.bench.controller``.
 """
 
 

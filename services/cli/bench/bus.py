@@ -28,14 +28,15 @@ from services.controller.adapters import plan_step, split_angles
 from shared.bus.pool import WorkerPool
 from shared.bus.schemas import RecognitionJob
 from shared.bus.session import free_tcp_port, open_session
-from shared.camera import StereoRig
-from shared.exploration import ExplorationParams, explore
-from shared.geometry import Pose2D
-from shared.perturbation import profile, true_rig
-from shared.recognition import RecognitionResult, best_scoring, build_model_database, run_job
-from shared.sensing import capture_scene
-from shared.topomap import save_map
-from shared.world import generate_world
+from shared.method.camera import StereoRig
+from shared.method.geometry import Pose2D
+from shared.method.recognition import RecognitionResult, best_scoring, build_model_database, run_job
+from shared.method.teaching import ExplorationParams
+from shared.method.topomap import save_map
+from shared.sim.exploration import explore
+from shared.sim.perturbation import profile, true_rig
+from shared.sim.stereo_head import capture_scene
+from shared.sim.world import generate_world
 
 
 def corridor_map(path: Path) -> tuple[Path, np.ndarray, tuple[float, float]]:

@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from shared.pgh import label_model_lines, pairwise_histograms, sqrt_histograms
+from shared.method.pgh import label_model_lines, pairwise_histograms, sqrt_histograms
 
 #: the default job shape: scene lines, model rows (all variants stacked), image size.
 SCENE_LINES = 300
@@ -151,7 +151,7 @@ def bench_match(
 
     GFLOP counts ``2 * scene * model * bins`` for both, so the ratio is the share of the GEMM
     rate the matcher keeps after its square roots, max and mean. ``label_ms`` times
-    :func:`shared.pgh.label_model_lines` (labels and scores) on the same job, for reference.
+    :func:`shared.method.pgh.label_model_lines` (labels and scores) on the same job, for reference.
     """
     import cv2
 

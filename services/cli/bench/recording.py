@@ -150,11 +150,11 @@ def system_arms(map_path: Path, pairs: int, workers: int, rec_dir: Path) -> dict
 def step_hook_us(map_path: Path, scene: np.ndarray, n: int) -> dict:
     """The controller's step-report hook per step, in process: nobody subscribed vs a
     subscriber (report built, encoded, put), on a real step of the corridor's scene."""
-    from services.controller.step_reports import StepReports
+    from services.common.step_reports import StepReports
     from shared.bus.session import start_router
-    from shared.local_navigation import LocalNavigator
-    from shared.navigation import MissionEvents
-    from shared.topomap import load_map
+    from shared.method.local_navigation import LocalNavigator
+    from shared.method.navigation import MissionEvents
+    from shared.method.topomap import load_map
 
     nav = LocalNavigator()
     nav.begin(load_map(map_path).node(1), 0)

@@ -7,10 +7,10 @@ import time
 
 import numpy as np
 
-from shared.camera import StereoRig, camera_pose
-from shared.geometry import Pose2D
-from shared.render import DEFAULT_PARAMS, RenderParams, render_view
-from shared.world import World
+from shared.method.camera import StereoRig, camera_pose
+from shared.method.geometry import Pose2D
+from shared.sim.render import DEFAULT_PARAMS, RenderParams, render_view
+from shared.sim.world import World
 
 
 def random_free_poses(world: World, n: int, rng: np.random.Generator,

@@ -14,13 +14,14 @@ import numpy as np
 
 from services.cli.bench.pgh import run_all as pgh_figures
 from services.cli.bench.render import benchmark_view_ms
-from shared.coherence import CoherenceParams
-from shared.geometry import Pose2D
-from shared.local_navigation import LocalNavigator, NavigatorParams
-from shared.perturbation import profile as perturbation_profile
-from shared.recognition import prepare_scene, run_job
-from shared.simulation import SimulatedRobot
-from shared.world import generate_world
+from shared.method.coherence import CoherenceParams
+from shared.method.geometry import Pose2D
+from shared.method.local_navigation import LocalNavigator, NavigatorParams
+from shared.method.recognition import prepare_scene, run_job
+from shared.sim.perturbation import DetectorNoise
+from shared.sim.perturbation import profile as perturbation_profile
+from shared.sim.robot import SimulatedRobot
+from shared.sim.world import generate_world
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -39,7 +40,7 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
     the temporal coherence (what the controller does per frame) and, on the same scene, a
     navigator without it (the full search), side by side; `recognition_job_ms`: one scene
     against the three view angles' databases, each located, at the full search."""
-    from shared.mapbuild import load_or_build
+    from shared.sim.mapbuild import load_or_build
 
     tmap = load_or_build(world_seed, "paper")
     prof = perturbation_profile("paper")
@@ -53,7 +54,7 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
     navs = []
     for enabled in (True, False):
         nav = LocalNavigator(NavigatorParams(coherence=CoherenceParams(enabled=enabled)),
-                             rng=np.random.default_rng(1), profile=prof)
+                             rng=np.random.default_rng(1), line_noise=DetectorNoise(prof))
         nav.begin(node, view)
         nav.precompute()
         navs.append(nav)
@@ -107,7 +108,7 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
 
 
 def map_build_figures(world_seed: int) -> dict[str, float]:
-    from shared.mapbuild import build_map
+    from shared.sim.mapbuild import build_map
 
     t = time.perf_counter()
     tmap = build_map(world_seed, "paper")

@@ -16,12 +16,12 @@ import time
 
 import numpy as np
 
-from shared.geometry import Pose2D
-from shared.local_navigation import LocalNavigator
-from shared.mapbuild import load_or_build
-from shared.perturbation import profile
-from shared.simulation import SimulatedRobot
-from shared.world import generate_world
+from shared.method.geometry import Pose2D
+from shared.method.local_navigation import LocalNavigator
+from shared.sim.mapbuild import load_or_build
+from shared.sim.perturbation import DetectorNoise, profile
+from shared.sim.robot import SimulatedRobot
+from shared.sim.world import generate_world
 
 
 def main(steps: int) -> dict:
@@ -30,7 +30,7 @@ def main(steps: int) -> dict:
     h = node.view_direction_rad(0, true=True)
     pose = Pose2D(node.true_pose.x_m - 0.3 * np.cos(h), node.true_pose.y_m - 0.3 * np.sin(h), h)
     robot = SimulatedRobot(world, pose, prof, np.random.default_rng(0))
-    nav = LocalNavigator(rng=np.random.default_rng(1), profile=prof)
+    nav = LocalNavigator(rng=np.random.default_rng(1), line_noise=DetectorNoise(prof))
     nav.begin(node, 0)
     nav.precompute()
     wall, cpu = [], []

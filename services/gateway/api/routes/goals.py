@@ -4,6 +4,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Query
 
+from services.common.goals.model import Goal, GoalState
 from services.gateway.deps import BackendDep, IdPath
 from services.gateway.models import (
     CURSOR_PATTERN,
@@ -16,7 +17,6 @@ from services.gateway.models import (
     GoalsPublic,
     Message,
 )
-from shared.missions import Goal, GoalState
 
 router = APIRouter(prefix="/goals", tags=["goals"])
 

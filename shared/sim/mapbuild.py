@@ -1,0 +1,125 @@
+"""Building, caching and loading the default map: the one place that knows how.
+
+The planner service, the CLI and the evaluation all get their map through here, so the
+cache key (world seed, a fingerprint of the world this code generates for it, perturbation
+profile, map-format version) is defined once.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import multiprocessing as mp
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from shared.method.topomap import FORMAT_VERSION, MapFormatError, TopologicalMap, load_map, save_map
+from shared.sim.exploration import exploration_path, explore
+from shared.sim.perturbation import profile as perturbation_profile
+from shared.sim.profiles import sim_profile
+from shared.sim.world import generate_world
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("STEREONAV_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "stereonav"
+    )
+    return Path(base)
+
+
+@functools.lru_cache(maxsize=256)
+def world_digest(world_seed: int) -> str:
+    """A fingerprint of the world a seed generates *with this code*: a map cached for an
+    older world generator must never be served for the current one. Memoised: generating a
+    world takes ~0.4 s, and an evaluation's processes (forked after its maps are loaded) ask
+    for every world's digest again."""
+    world = generate_world(world_seed)
+    h = hashlib.sha256()
+    for a in (world.segments, world.faces):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:12]
+
+
+def cached_map_path(world_seed: int, profile: str) -> Path:
+    """Keyed by world seed, world fingerprint, perturbation profile and map-format version.
+
+    A simulation profile names its map's profile (`crowded`: `paper`'s map, taught with
+    nobody there)."""
+    profile = sim_profile(profile).map_profile
+    return cache_dir() / (f"map-world{world_seed}-{world_digest(world_seed)}-{profile}"
+                          f"-v{FORMAT_VERSION}.snmap")
+
+
+def build_map(
+    world_seed: int = 0,
+    profile: str = "paper",
+    *,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TopologicalMap:
+    """Explore the seeded world; the per-node model capture runs on `jobs` processes."""
+    tmap = _explore(world_seed, profile, jobs, progress)
+    tmap.meta["world_digest"] = world_digest(world_seed)
+    return tmap
+
+
+def _explore(world_seed: int, profile: str, jobs: int | None,
+             progress: Callable[[int, int], None] | None) -> TopologicalMap:
+    world = generate_world(world_seed)
+    prof = perturbation_profile(profile)
+    jobs = jobs or min(2, os.cpu_count() or 1)
+    path = exploration_path(world)
+    if jobs <= 1:
+        return explore(world, path, profile=prof, seed=world_seed, progress=progress)
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(jobs) as pool:
+        def run(fn, args_list):
+            return pool.imap(_star, [(fn, a) for a in args_list])
+
+        return explore(world, path, profile=prof, seed=world_seed, progress=progress,
+                       map_nodes=run)
+
+
+def _star(fn_args):
+    fn, args = fn_args
+    return fn(*args)
+
+
+class WorldMismatchError(MapFormatError):
+    """A map file made for another world than the one the services simulate."""
+
+
+def check_world(tmap: TopologicalMap, world_seed: int) -> None:
+    """Refuse a map whose recorded world differs from the world of `world_seed` (its models
+    would be compared with scenes of another world: every recognition would be wrong)."""
+    seed = tmap.meta.get("world_seed")
+    digest = tmap.meta.get("world_digest")
+    if seed is not None and int(seed) != world_seed:
+        raise WorldMismatchError(f"the map was built for world seed {seed}, not {world_seed}")
+    if digest is not None and digest != world_digest(world_seed):
+        raise WorldMismatchError(
+            f"the map was built for another version of world {world_seed} "
+            f"(fingerprint {digest}, now {world_digest(world_seed)}): rebuild it with "
+            f"`stereonav map build --world-seed {world_seed}`")
+
+
+def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
+    """The map at `map_path`, or the cached default map (built and cached on first use)."""
+    profile = sim_profile(profile).map_profile
+    if map_path:
+        tmap = load_map(map_path)
+        check_world(tmap, world_seed)
+        return tmap
+    path = cached_map_path(world_seed, profile)
+    if path.exists():
+        try:
+            return load_map(path)
+        except Exception:  # a corrupt cache entry is rebuilt, never trusted
+            path.unlink(missing_ok=True)
+    tmap = build_map(world_seed, profile, progress=progress)
+    save_map(tmap, path)
+    return tmap
