@@ -48,7 +48,7 @@ compose-down:
 # the image first (its build is not the test's to time); no engine: the test skips, saying so
 compose-test: setup
 	-bash deploy/compose.sh image
-	$(BIN)/python -m pytest -q -m compose --durations=0 tests/test_compose_up.py
+	$(BIN)/python -m pytest -q -m compose --durations=0 tests/system/test_compose_up.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build *.egg-info

@@ -41,9 +41,9 @@ def world0():
 
 @pytest.fixture(scope="session")
 def synthetic_world0():
-    """The small synthetic scene of `tests.synthetic_scene` (seed 0), read-only: the
+    """The small synthetic scene of `tests.support.synthetic_scene` (seed 0), read-only: the
     recognition and navigation tests share it."""
-    from tests.synthetic_scene import synthetic_world
+    from tests.support.synthetic_scene import synthetic_world
 
     segments = synthetic_world(0)
     segments.setflags(write=False)
@@ -61,7 +61,7 @@ def map0(tmp_path_factory):
 @pytest.fixture(scope="module")
 def corridor_map(tmp_path_factory, world0) -> Path:
     """Four nodes 0.8 m apart along the corridor of world 0 (paper profile), for the real
-    services of `tests.scripted_system.real_services` (test_system.py has its own)."""
+    services of `tests.support.scripted_system.real_services` (test_system.py has its own)."""
     import numpy as np
 
     from shared.method.teaching import ExplorationParams

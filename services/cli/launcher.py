@@ -6,7 +6,7 @@ planner, one sensor and one base per robot, `workers` recognition workers, the c
 the gateway. A :class:`~services.cli.supervisor.Supervisor` restarts any child that exits, the
 router included: every service's session is a Zenoh client of it, and a client whose router
 went away keeps retrying its endpoint and, once connected again, declares its subscribers,
-queryables and liveliness tokens anew by itself (tests/test_system.py kills the router
+queryables and liveliness tokens anew by itself (tests/system/test_system.py kills the router
 mid-mission). It waits until the gateway's /ready answers 200, and on SIGTERM or Ctrl-C stops
 every child (SIGTERM, then SIGKILL after a grace period; the router last, so the services can
 still leave the bus cleanly). Children also get SIGTERM from the kernel if the launcher itself

@@ -6,7 +6,7 @@ perpendicular-distance bins its two endpoints' signed distances to the infinite 
 span, each bin getting the length of j that falls in it. Matching two sets is the Bhattacharyya
 coefficient Σ √a √b between every pair of histograms: one float32 GEMM of square roots.
 
-Conventions (the definition; `tests/pgh_reference.py` is the plain-Python oracle of it):
+Conventions (the definition; `tests/support/pgh_reference.py` is the plain-Python oracle of it):
 
 - Lines are ``(N, 4)`` x1, y1, x2, y2 in px. Each line gets a canonical direction with angle in
   [-45°, 135°) — wrapped at the diagonal, so near-horizontal and near-vertical lines never flip
@@ -43,7 +43,7 @@ temporary stays in cache; the angle bin's "mod A" is deferred to a fold of 2A + 
 Parameter choices
 -----------------
 Defaults 16 angle bins x 32 distance bins, d_max = 150 px (DESIGN §4's start), kept after a
-small study (``tests/pgh_study.py``; 220-line indoor-like 640 x 480 views, 8 draws; score = mean
+small study (``tests/support/pgh_study.py``; 220-line indoor-like 640 x 480 views, 8 draws; score = mean
 over model lines of the best Bhattacharyya over the scene lines)::
 
     setting            self, 0.5 px noise   self, 1.0 px     unrelated view   separation

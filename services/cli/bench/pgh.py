@@ -3,7 +3,7 @@
 Each ``bench_*`` function returns a dict of plain floats/ints (JSON-ready); none prints. The
 peers are numpy's own float32 GEMM (the rate the matcher should approach), a per-pair loop
 over ``cv2.compareHist(..., HISTCMP_BHATTACHARYYA)`` (what a user would write) and the
-plain-Python oracle in ``tests/pgh_reference.py``. Slow peers are timed on a subset and
+plain-Python oracle in ``tests/support/pgh_reference.py``. Slow peers are timed on a subset and
 extrapolated by the number of pairs (both are O(pairs) with no set-up worth counting).
 
 The job shape is DESIGN's: a 300-line scene (``16 x 32 = 512`` bins) against 7200 model rows
@@ -222,13 +222,13 @@ def match_scores_full(h_scene: np.ndarray, sqrt_model: np.ndarray) -> np.ndarray
 def _oracle():
     """The plain-Python oracle lives with the tests; the benchmark runs from a checkout."""
     try:
-        from tests import pgh_reference
+        from tests.support import pgh_reference
     except ModuleNotFoundError:
         import sys
         from pathlib import Path
 
         sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # the checkout
-        from tests import pgh_reference
+        from tests.support import pgh_reference
     return pgh_reference.bhattacharyya_reference, pgh_reference.pairwise_histograms_reference
 
 

@@ -116,7 +116,7 @@ def accumulate(
     pieces — the x and y offsets of the patch columns and rows (P, 2r+1) combine into the
     quadratic form by broadcasting — on a grid padded by r cells, so no cell needs a bounds
     test; the padding is cut off at the end. Same cells, same weights as the float64 loop it
-    replaced (tests/position_hough_reference.py) to float32 rounding: on recorded scenes of
+    replaced (tests/support/position_hough_reference.py) to float32 rounding: on recorded scenes of
     world 0 the peak cell is the same, 2.3× faster.
     """
     cell, x0, y0, nx, ny = hough_grid(image_size_px, params)

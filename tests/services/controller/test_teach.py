@@ -1,0 +1,253 @@
+"""Teaching a map through the running system (issue #10), over REST.
+
+The real planner (with a state directory), base, sensor, two recognition workers and
+controller run in threads on a loopback router, the gateway over them (ZenohBackend); the
+world is world 0, profile `none` (this is about the plumbing: the robot drives the path over
+the bus, the sensor triangulates the models, the planner stores them). The planner starts on
+a 3-node map of a stretch of the corridor; a 4-node map of the same stretch is taught, compared
+with the one the offline build (`shared.sim.exploration.explore`, what `stereonav map build` runs)
+makes of the same path, activated, and navigated on. The whole default map taught and compared
+with `stereonav map build`'s: the last test. All slow (`make test-slow`); the quick suite has
+the planner's map library (tests/services/planner/test_map_library.py) and the routes (test_gateway*.py).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services import controller
+from services.controller import ControllerParams
+from services.gateway.zenoh_backend import ZenohBackend
+from shared.method.teaching import ExplorationParams
+from shared.method.topomap import TopologicalMap, load_map, save_map
+from shared.sim.exploration import explore
+from shared.sim.perturbation import profile
+from tests.services.gateway.test_gateway import client_of
+from tests.support.scripted_system import ROBOT, real_services
+from tests.support.service_harness import (
+    ServiceThread,
+    mid_corridor_m,
+    settings_for,
+    wait_ready,
+)
+
+API = "/api/v1"
+WAIT_S = 240.0
+
+
+def corridor_path(world) -> np.ndarray:
+    start = mid_corridor_m(world)
+    # 0.9 m between the 4 taught nodes: no edge between every other node (1.8 m > 1.6 m)
+    return np.array([start, start + np.array([2.7, 0.0])])
+
+
+class TaughtSystem:
+    """The services, a gateway client; ``state``: the planner's state directory."""
+
+    def __init__(self, stack: ExitStack, start_map: Path, state: Path, world, sim: str,
+                 params: ControllerParams, base_noise: str | None = None) -> None:
+        router, client = stack.enter_context(real_services(
+            start_map, world, profile=sim, planner_state_dir=state, base_noise=base_noise))
+        ctl = ServiceThread(controller.run, settings_for(router, "controller", profile=sim,
+                                                         state_dir=state / "controller"),
+                            params=params)
+        stack.callback(ctl.stop)
+        wait_ready(client, ctl, timeout_s=60.0)
+        backend = ZenohBackend(client, timeout_s=30.0)
+        stack.callback(backend.close)
+        self.http = stack.enter_context(client_of(backend))
+        self.state = state
+
+    def wait(self, url: str, states: tuple[str, ...], timeout_s: float = WAIT_S,
+             seen: list | None = None) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            body = self.http.get(url).json()
+            if seen is not None:
+                seen.append(body)
+            if body["state"] in states:
+                return body
+            time.sleep(0.2)
+        raise AssertionError(f"{url} still {body['state']} after {timeout_s} s: {body}")
+
+    def goal(self, target: int) -> dict:
+        r = self.http.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": target})
+        assert r.status_code == 202, r.text
+        return r.json()
+
+
+def assert_same_map_within_noise(taught: TopologicalMap, built: TopologicalMap,
+                                 tol_m: float) -> None:
+    """Same nodes (poses within ``tol_m``), same edges, the same views, models of similar
+    size; the same provenance."""
+    assert len(taught.nodes) == len(built.nodes)
+    assert taught.edges == built.edges
+    for a, b in zip(taught.nodes, built.nodes, strict=True):
+        for pa, pb in ((a.pose, b.pose), (a.true_pose, b.true_pose)):
+            assert np.hypot(pa.x_m - pb.x_m, pa.y_m - pb.y_m) < tol_m, (a.id, pa, pb)
+        assert [m.pan_rad for m in a.models] == pytest.approx([m.pan_rad for m in b.models])
+        na = np.array([m.n_segments for m in a.models])
+        nb = np.array([m.n_segments for m in b.models])
+        assert np.all(np.abs(na - nb) <= 0.25 * nb + 5), (a.id, na, nb)
+    for key in ("world_seed", "profile", "world_segments", "world_digest"):
+        assert taught.meta.get(key) == built.meta.get(key), key
+
+
+@pytest.fixture(scope="module")
+def world0_maps(world0, tmp_path_factory) -> tuple[Path, TopologicalMap]:
+    """The planner's start map (3 nodes) and the offline build of the map to teach (4)."""
+    path = corridor_path(world0)
+    start = explore(world0, path, profile=profile("none"),
+                    params=ExplorationParams(n_nodes=3, views_per_node=12))
+    start.meta["world_digest"] = _digest()
+    file = tmp_path_factory.mktemp("maps") / "start.snmap"
+    save_map(start, file)
+    built = explore(world0, path, profile=profile("none"),
+                    params=ExplorationParams(n_nodes=4, views_per_node=12))
+    built.meta["world_digest"] = _digest()
+    return file, built
+
+
+def _digest() -> str:
+    from shared.sim.mapbuild import world_digest
+
+    return world_digest(0)
+
+
+@pytest.fixture
+def system(world0, world0_maps, tmp_path) -> Iterator[TaughtSystem]:
+    params = ControllerParams(sensor_timeout_s=20.0, job_timeout_s=60.0)
+    with ExitStack() as stack:
+        yield TaughtSystem(stack, world0_maps[0], tmp_path / "state", world0, "none", params)
+
+
+@pytest.mark.slow  # ~45 s; and run before tests/services/viz/test_viz.py in one process it made that
+# module's foxglove client miss its estimates channel ("unknown channel"), not yet understood
+def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world0,
+                                                     world0_maps) -> None:
+    http, built = system.http, world0_maps[1]
+    path = [list(map(float, p)) for p in corridor_path(world0)]
+    assert http.get(f"{API}/maps").json() == {"data": [], "count": 0, "active": None}
+    r = http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "corridor",
+                                             "n_nodes": 4, "path": path})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert (job["state"], job["nodes_total"], job["name"]) == ("running", 4, "corridor")
+    # the robot teaches: no goal for it meanwhile, nor a second job
+    assert http.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 1}
+                     ).status_code == 409
+    assert http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "other"}
+                     ).status_code == 409
+    seen: list[dict] = []
+    done = system.wait(f"{API}/maps/teach/{job['job_id']}", ("succeeded", "failed",
+                                                              "canceled"), seen=seen)
+    assert done["state"] == "succeeded", done
+    assert done["nodes_done"] == 4
+    progress = [b["nodes_done"] for b in seen]
+    assert progress == sorted(progress)  # nodes done only go up, with an ETA while running
+    assert any(b["eta_s"] is not None and b["state"] == "running" for b in seen)
+
+    # stored atomically under the planner's state dir: no temporary file is left
+    files = sorted(p.name for p in (system.state / "maps").iterdir())
+    assert files == ["corridor.snmap"]
+    taught = load_map(system.state / "maps" / "corridor.snmap")
+    assert_same_map_within_noise(taught, built, tol_m=0.05)
+
+    listed = http.get(f"{API}/maps").json()
+    assert listed["count"] == 1 and listed["active"] is None
+    assert {k: listed["data"][0][k] for k in ("name", "active", "nodes", "edges", "error")} == {
+        "name": "corridor", "active": False, "nodes": 4, "edges": len(built.edges),
+        "error": None}
+
+    # a file that does not parse is listed with its error, refused, and nothing breaks
+    (system.state / "maps" / "broken.snmap").write_bytes(b"not a map")
+    broken = next(m for m in http.get(f"{API}/maps").json()["data"] if m["name"] == "broken")
+    assert "not a stereonav map" in broken["error"]
+    r = http.post(f"{API}/maps/broken/activate")
+    assert r.status_code == 400 and "not a stereonav map" in r.json()["detail"]
+    assert http.post(f"{API}/maps/nope/activate").status_code == 404
+
+    # not while a goal is queued or active (one to the node the teach run left the robot on,
+    # the last: node 2 of the start map; it stays)
+    goal = system.goal(2)
+    r = http.post(f"{API}/maps/corridor/activate")
+    assert r.status_code == 409 and "goals" in r.json()["detail"]
+    system.wait(f"{API}/goals/{goal['goal_id']}", ("canceled", "succeeded", "failed"))
+
+    r = http.post(f"{API}/maps/corridor/activate")
+    assert r.status_code == 200, r.text
+    assert r.json()["active"] is True and r.json()["nodes"] == 4
+    assert len(http.get(f"{API}/map").json()["nodes"]) == 4
+    assert http.get(f"{API}/maps").json()["active"] == "corridor"
+    goal = system.goal(0)  # back along the taught map: from its node 3, the start map's 2
+    final = system.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
+    assert final["state"] == "succeeded", json.dumps(final)
+    assert final["path"] == [3, 2, 1, 0]
+
+
+@pytest.mark.slow  # see above
+def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem) -> None:
+    http = system.http
+    job = http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "never"}).json()
+    r = http.post(f"{API}/maps/teach/{job['job_id']}/cancel")
+    assert r.status_code == 200 and r.json()["state"] == "canceled"
+    assert http.post(f"{API}/maps/teach/{job['job_id']}/cancel").status_code == 409
+    assert http.get(f"{API}/maps/teach/unknown-job").status_code == 404
+    # the robot is free again: a goal runs (on the map the planner started with)
+    goal = system.goal(1)
+    final = system.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
+    assert final["state"] == "succeeded", final
+    assert not (system.state / "maps" / "never.snmap").exists()
+    assert http.get(f"{API}/maps/teach/{job['job_id']}").json()["state"] == "canceled"
+
+
+@pytest.mark.slow
+def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
+        world0, map0, tmp_path) -> None:
+    """The paper's exploration (72 nodes × 12 models, profile `paper`) through the services,
+    against `stereonav map build`'s map of the same world and profile (`map0`, built by
+    `shared.sim.mapbuild.build_map`); then navigate on it. The odometry reaches the same stops in
+    both, so the believed poses agree closely; the true ones differ by the two runs' own base
+    noise (the system's base drifts as DESIGN §3's biased model, the offline build's as the
+    white one), and the models with them."""
+    start = tmp_path / "default.snmap"
+    save_map(map0, start)
+    params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
+    with ExitStack() as stack:
+        # the base's white noise model, as `stereonav map build` teaches (shared.sim.exploration:
+        # maps are shared by world and profile); under the biased one the truth drifted
+        # 11.8 m from the belief by the path's end (median 1.8 m over the nodes)
+        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params,
+                         base_noise="white")
+        r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught"})
+        assert r.status_code == 202, r.text
+        done = s.wait(f"{API}/maps/teach/{r.json()['job_id']}",
+                      ("succeeded", "failed", "canceled"), timeout_s=5400.0)
+        assert done["state"] == "succeeded", done
+        taught = load_map(s.state / "maps" / "taught.snmap")
+        assert len(taught.nodes) == len(map0.nodes) == 72
+        believed = [np.hypot(a.pose.x_m - b.pose.x_m, a.pose.y_m - b.pose.y_m)
+                    for a, b in zip(taught.nodes, map0.nodes, strict=True)]
+        true = [np.hypot(a.true_pose.x_m - b.true_pose.x_m, a.true_pose.y_m - b.true_pose.y_m)
+                for a, b in zip(taught.nodes, map0.nodes, strict=True)]
+        print(f"believed poses apart: max {max(believed):.3f} m; true poses apart: median "
+              f"{np.median(true):.2f} m, max {max(true):.2f} m")
+        assert max(believed) < 0.05
+        # the two runs' own noise (seeds differ): the truth is compared loosely
+        assert np.median(true) < 0.5 and max(true) < 1.5
+        edges_a, edges_b = set(taught.edges), set(map0.edges)
+        assert len(edges_a ^ edges_b) <= 0.05 * len(edges_b), edges_a ^ edges_b
+        na = np.array([m.n_segments for n in taught.nodes for m in n.models], np.float64)
+        nb = np.array([m.n_segments for n in map0.nodes for m in n.models], np.float64)
+        assert np.median(np.abs(na - nb) / np.maximum(nb, 1.0)) < 0.2
+        assert s.http.post(f"{API}/maps/taught/activate").status_code == 200
+        goal = s.goal(5)
+        final = s.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
+        assert final["state"] == "succeeded", json.dumps(final)
