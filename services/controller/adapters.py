@@ -1,4 +1,5 @@
-"""The navigation ports of `shared.method.navigation` over the bus, for the controller's missions.
+"""The method's ports (`shared.method.ports`) over the bus, for the controller's missions: the
+bus is one implementation of them, the simulator in process (`shared.sim.robot`) another.
 
 - :class:`BusSensor` — `Sensor`: one ``robot_capture`` query per control step (head forward);
   with the realtime clock the next capture is asked for while this one is recognised.
@@ -10,7 +11,8 @@
   the scene once for its angles; one locates the angle predicted to score best, the others
   only score, :func:`plan_step`), and their results are combined by the same code as in
   process (`shared.method.local_navigation.LocalNavigator.finish`).
-- :class:`BusTruth` — the simulation's true pose (``sim_truth``), for residuals only.
+- :class:`BusTruth` — `GroundTruth`: the simulation's true pose (``sim_truth``), for
+  residuals only.
 
 A service that does not answer raises :class:`ServiceMissing` (the controller fails the goal
 with ``service_missing``); the pool's own errors (NoWorkersError, JobTimeoutError) are left to

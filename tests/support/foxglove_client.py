@@ -1,8 +1,12 @@
 """A minimal Foxglove WebSocket client for the tests (the `websockets` package, in a thread).
 
 It speaks the Foxglove WebSocket protocol: JSON control messages (``serverInfo``,
-``advertise``, ``subscribe``) and binary message data (opcode 1, uint32 subscription id,
-uint64 log time in ns, then the payload). The installed SDK's server negotiates the
+``advertise``, ``unadvertise``, ``status``, ``subscribe``) and binary message data (opcode 1,
+uint32 subscription id, uint64 log time in ns, then the payload). Like the Foxglove app, it
+follows a subscribed topic that the server advertises again under a new channel id, so a
+re-advertised channel cannot leave it subscribed to an id the server no longer knows
+("subscribe to unknown channel"); the server's status messages are kept and reported by a
+wait that times out. The installed SDK's server negotiates the
 subprotocol ``foxglove.sdk.v1``, the successor of ``foxglove.websocket.v1``; the client
 offers both, as the Foxglove app does.
 """
@@ -34,7 +38,9 @@ class FoxgloveClient:
         self.closed: str | None = None
         self.channels: dict[str, dict[str, Any]] = {}  # topic -> advertised channel
         self.messages: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log time, data)
+        self.statuses: list[dict[str, Any]] = []  # the server's status messages, in order
         self._subs: dict[int, str] = {}
+        self._wanted: set[str] = set()  # subscribed topics, followed across re-advertising
         self._next_sub = 1
         self._loop = asyncio.new_event_loop()
         self._ws: Any = None
@@ -76,8 +82,20 @@ class FoxgloveClient:
         if msg.get("op") == "serverInfo":
             self.server_info = msg
         elif msg.get("op") == "advertise":
+            again = []
             for ch in msg["channels"]:
+                old = self.channels.get(ch["topic"])
                 self.channels[ch["topic"]] = ch
+                if ch["topic"] in self._wanted and (old is None or old["id"] != ch["id"]):
+                    again.append(ch["topic"])
+            if again:  # a topic advertised anew under another id: follow it, as the app does
+                self._send_subscribe(again)
+        elif msg.get("op") == "unadvertise":
+            gone = set(msg.get("channelIds", []))
+            for topic in [t for t, ch in self.channels.items() if ch["id"] in gone]:
+                del self.channels[topic]
+        elif msg.get("op") == "status":
+            self.statuses.append(msg)
 
     def wait(self, predicate: Callable[[FoxgloveClient], bool], timeout_s: float = WAIT_S,
              what: str | Callable[[], str] = "") -> None:
@@ -86,17 +104,30 @@ class FoxgloveClient:
             if self._error is not None:
                 raise AssertionError(f"websocket client failed: {self._error!r}")
             assert ok, (f"timed out waiting for {what() if callable(what) else what}"
-                        + (f" ({self.closed})" if self.closed else ""))
+                        + (f" ({self.closed})" if self.closed else "")
+                        + (f"; the server said {self.statuses}" if self.statuses else ""))
 
     def subscribe(self, *topics: str) -> None:
-        subs = []
+        """Subscribe to `topics` once each is advertised, and stay subscribed to a topic the
+        server advertises again under a new channel id."""
+        self.wait(lambda c: all(t in c.channels for t in topics),
+                  what=lambda: f"{topics} advertised (statuses {self.statuses})")
         with self.cond:
-            for topic in topics:
-                sub_id, self._next_sub = self._next_sub, self._next_sub + 1
-                self._subs[sub_id] = topic
-                subs.append({"id": sub_id, "channelId": self.channels[topic]["id"]})
-        msg = json.dumps({"op": "subscribe", "subscriptions": subs})
+            self._wanted.update(topics)
+            msg = self._subscribe_message(topics)
         asyncio.run_coroutine_threadsafe(self._ws.send(msg), self._loop).result(WAIT_S)
+
+    def _subscribe_message(self, topics) -> str:
+        subs = []
+        for topic in topics:
+            sub_id, self._next_sub = self._next_sub, self._next_sub + 1
+            self._subs[sub_id] = topic
+            subs.append({"id": sub_id, "channelId": self.channels[topic]["id"]})
+        return json.dumps({"op": "subscribe", "subscriptions": subs})
+
+    def _send_subscribe(self, topics) -> None:
+        """From the client's own loop (a frame handler): subscribe without waiting."""
+        self._loop.create_task(self._ws.send(self._subscribe_message(topics)))
 
     def counts(self) -> dict[str, int]:
         with self.cond:

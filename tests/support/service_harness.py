@@ -25,6 +25,7 @@ from shared.bus import keys
 from shared.bus.session import Router
 from shared.method.topomap import TopologicalMap
 from shared.sim.world import World
+from tests.support.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 20.0  #: upper bound on any wait; tests finish far sooner
@@ -115,16 +116,24 @@ class ServiceThread:
 
 def wait_ready(session: zenoh.Session, service: ServiceThread, timeout_s: float = WAIT_S) -> None:
     """Block until ``service`` declared its readiness token (or fail if it died first)."""
-    seen = threading.Event()
+    seen, came = threading.Event(), []
     key = keys.service_alive(service.settings.service, service.settings.instance)
-    sub = session.liveliness().declare_subscriber(key, lambda s: seen.set(), history=True)
+
+    def token(_sample) -> None:
+        came.append(True)
+        seen.set()
+
+    def up() -> bool:
+        if came:
+            return True
+        if service.done.is_set():
+            raise AssertionError(f"{service.settings.service} ended early: {service.error!r}")
+        return False
+
+    sub = session.liveliness().declare_subscriber(key, token, history=True)
     try:
-        for _ in range(int(timeout_s / 0.1)):
-            if seen.wait(0.1):
-                return
-            if service.done.is_set():
-                raise AssertionError(f"{service.settings.service} ended early: {service.error!r}")
-        raise AssertionError(f"{service.settings.service} not ready within {timeout_s} s")
+        wait_until(up, timeout_s, interval_s=0.1, wake=seen,
+                   message=f"{service.settings.service} not ready")
     finally:
         sub.undeclare()
 

@@ -21,6 +21,7 @@ import pytest
 from services.cli.demo import pick_target
 from services.cli.launcher import LocalSystem, SystemConfig, prepare_map
 from shared.bus.session import free_tcp_port
+from tests.support.wait import wait_goal_final, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
@@ -46,23 +47,17 @@ def _get(http: httpx.Client, url: str) -> httpx.Response | None:
 def _wait_back(system: LocalSystem, http: httpx.Client, name: str, old_pid: int) -> float:
     """Seconds from now until `name` runs again under a new pid and /ready says 200."""
     t0 = time.monotonic()
-    while time.monotonic() - t0 < READY_TIMEOUT_S:
-        pid = system.pid(name)
-        if pid not in (None, old_pid) and _get(http, "/ready") is not None:
-            return time.monotonic() - t0
-        time.sleep(0.1)
-    raise AssertionError(f"{name} not back within {READY_TIMEOUT_S} s:\n{system.tail(name)}")
+    wait_until(lambda: system.pid(name) not in (None, old_pid) and _get(http, "/ready"),
+               READY_TIMEOUT_S, interval_s=0.1,
+               message=lambda: f"{name} not back:\n{system.tail(name)}")
+    return time.monotonic() - t0
 
 
 def _goal(http: httpx.Client, goal_id: str, timeout_s: float = 60.0) -> dict:
     """The goal as the gateway says now, waiting out an outage."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        r = _get(http, f"/api/v1/goals/{goal_id}")
-        if r is not None:
-            return r.json()
-        time.sleep(0.2)
-    raise AssertionError(f"goal {goal_id} unreadable for {timeout_s} s")
+    r = wait_until(lambda: _get(http, f"/api/v1/goals/{goal_id}"), timeout_s, interval_s=0.2,
+                   message=f"goal {goal_id} unreadable")
+    return r.json()
 
 
 def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
@@ -96,10 +91,7 @@ def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
             print(f"killed {name}: ready again after {back_s:.1f} s, goal {rows[-1][2]}",
                   flush=True)
 
-        deadline = time.monotonic() + 600.0
-        while goal["state"] not in FINAL_STATES and time.monotonic() < deadline:
-            time.sleep(0.5)
-            goal = _goal(http, goal_id)
+        goal = wait_goal_final(lambda: _goal(http, goal_id), 600.0, interval_s=0.5)
         listed = http.get("/api/v1/goals").raise_for_status().json()
         restarts = {c.name: system.restarts(c.name) for c in system.children if c.name in VICTIMS}
 

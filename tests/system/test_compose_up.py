@@ -24,7 +24,6 @@ import secrets
 import shlex
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import httpx
@@ -33,6 +32,7 @@ import pytest
 from shared.bus.session import free_tcp_port
 from shared.method.topomap import save_map
 from tests.support.service_harness import corridor_stretch
+from tests.support.wait import wait_goal_final, wait_until
 
 pytestmark = [pytest.mark.compose, pytest.mark.timeout(600)]
 
@@ -120,33 +120,30 @@ def http(deployment):
 
 
 def wait_ready(http, timeout_s: float = 60.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while True:
+    last = [""]
+
+    def ready() -> dict | None:
         try:
             r = http.get("/ready")
             if r.status_code == 200:
                 return r.json()
-            last = r.text
+            last[0] = r.text
         except httpx.HTTPError as e:
-            last = str(e)
-        assert time.monotonic() < deadline, f"/ready: {last}"
-        time.sleep(0.5)
+            last[0] = str(e)
+        return None
+
+    return wait_until(ready, timeout_s, interval_s=0.5, message=lambda: f"/ready: {last[0]}")
 
 
 def run_goal(http, target: int, env=None) -> dict:
     r = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": target})
     assert r.status_code == 202, r.text
     goal_id = r.json()["goal_id"]
-    deadline = time.monotonic() + GOAL_TIMEOUT_S
-    while time.monotonic() < deadline:
-        goal = http.get(f"/api/v1/goals/{goal_id}").json()
-        if goal["state"] in ("succeeded", "failed", "canceled"):
-            assert goal["state"] == "succeeded", f"{goal}\n{logs(env) if env else ''}"
-            assert goal["path"][-1] == target
-            return goal
-        time.sleep(0.5)
-    raise AssertionError(f"goal {goal_id} not finished after {GOAL_TIMEOUT_S} s: {goal}\n"
-                         f"{logs(env) if env else ''}")
+    goal = wait_goal_final(lambda: http.get(f"/api/v1/goals/{goal_id}").json(), GOAL_TIMEOUT_S,
+                           interval_s=0.5, context=lambda: logs(env) if env else "")
+    assert goal["state"] == "succeeded", f"{goal}\n{logs(env) if env else ''}"
+    assert goal["path"][-1] == target
+    return goal
 
 
 def workers_on_the_bus(env) -> int:
@@ -161,9 +158,14 @@ def workers_on_the_bus(env) -> int:
 
 
 def wait_workers(env, n: int, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while (seen := workers_on_the_bus(env)) != n:  # each count waits 3 s for the tokens
-        assert time.monotonic() < deadline, f"{seen} workers on the bus, not {n}"
+    seen = [0]
+
+    def counted() -> bool:  # each count waits 3 s for the tokens
+        seen[0] = workers_on_the_bus(env)
+        return seen[0] == n
+
+    wait_until(counted, timeout_s, interval_s=0.0,
+               message=lambda: f"{seen[0]} workers on the bus, not {n}")
 
 
 def ready_count(body: dict, service: str) -> int | None:
@@ -186,10 +188,8 @@ def test_a_crashed_worker_is_restarted_and_the_next_goal_succeeds(deployment, ht
     victim = compose(env, "ps", "-q", "recognition").split()[0]
     restarts = int(inspect(victim, "{{.RestartCount}}"))
     os.kill(int(inspect(victim, "{{.State.Pid}}")), signal.SIGKILL)
-    deadline = time.monotonic() + 60
-    while int(inspect(victim, "{{.RestartCount}}")) == restarts:
-        assert time.monotonic() < deadline, "the restart policy did not restart the worker"
-        time.sleep(0.5)
+    wait_until(lambda: int(inspect(victim, "{{.RestartCount}}")) != restarts, 60,
+               interval_s=0.5, message="the restart policy did not restart the worker")
     wait_healthy(env)
     run_goal(http, 0, env)
     wait_workers(env, 2)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +20,7 @@ from shared.bus.schemas import GoalGetRequest, GoalRequest, GoalStatus
 from shared.method.topomap import save_map
 from tests.support.scripted_system import ROBOT, StatusLog, real_services
 from tests.support.service_harness import PYTHON, REPO, child_env, corridor_stretch
+from tests.support.wait import wait_until
 
 INSTANCE = "controller-durable"
 STATUS_WAIT_S = 240.0  #: a whole mission on a loaded machine; far less when idle
@@ -72,13 +72,15 @@ def ask_until_answered(client, key: str, msg, timeout_s: float = 60.0) -> GoalSt
     """The controller's answer, asking again while no controller serves."""
     from services.common import ServiceError, request
 
-    deadline = time.monotonic() + timeout_s
-    while True:
+    def answer() -> GoalStatus | None:
         try:
             return request(client, key, msg, GoalStatus, timeout_s=2.0)
         except ServiceError as e:
-            if e.code != "timeout" or time.monotonic() > deadline:
+            if e.code != "timeout":
                 raise
+            return None
+
+    return wait_until(answer, timeout_s, interval_s=0.0, message=f"no controller answers {key}")
 
 
 def test_goals_survive_a_sigkilled_controller(short_corridor: Path, world0, tmp_path) -> None:

@@ -15,13 +15,13 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 
 import httpx
 import pytest
 
 from services.cli.launcher import LocalSystem, SystemConfig
 from shared.bus.session import BusSettings, BusUnavailableError, free_tcp_port, open_session
+from tests.support.wait import wait_until
 from tests.system.test_system import N_NODES, assert_succeeded, corridor_map, run_goal
 
 __all__ = ["corridor_map"]  # the fixture, shared with the system tests
@@ -48,14 +48,14 @@ def stop(proc: subprocess.Popen) -> None:
 
 
 def wait_ready_state(http: httpx.Client, ready: bool, timeout_s: float = WAIT_S) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while True:
+    last: list = [None]
+
+    def reached() -> dict | None:
         r = http.get("/ready")
-        body = r.json()
-        if (r.status_code == 200) == ready:
-            return body
-        assert time.monotonic() < deadline, f"/ready still {r.status_code}: {body}"
-        time.sleep(0.25)
+        last[0] = (r.status_code, r.json())
+        return last[0][1] if (r.status_code == 200) == ready else None
+
+    return wait_until(reached, timeout_s, interval_s=0.25, message=lambda: f"/ready still {last[0]}")
 
 
 def test_workers_behind_a_second_router_serve_the_controller(corridor_map, tmp_path):

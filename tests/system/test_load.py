@@ -18,6 +18,7 @@ from services.cli.launcher import LocalSystem, SystemConfig
 from services.common.goals.model import GoalState
 from services.common.goals.store import STATE_FILE, open_store
 from shared.bus.session import free_tcp_port
+from tests.support.wait import FINAL_STATES, wait_until
 from tests.system.test_system import N_NODES, corridor_map  # noqa: F401 - the fixture
 
 ROBOTS, GOALS_EACH = 8, 5
@@ -48,12 +49,18 @@ def test_eight_robots_five_goals_each_on_two_workers(corridor_map, tmp_path) -> 
                     assert r.status_code == 202, r.text
                     goal_id = r.json()["goal_id"]
                     assert ids.setdefault((rid, k), goal_id) == goal_id, attempt
-        deadline = time.monotonic() + 3000
-        while time.monotonic() < deadline:
-            page = http.get("/api/v1/goals", params={"limit": 500}).json()
-            if all(g["state"] in ("succeeded", "failed", "canceled") for g in page["data"]):
-                break
-            time.sleep(2.0)
+        pages: list[dict] = []
+
+        def all_final() -> dict | None:
+            pages[:] = [http.get("/api/v1/goals", params={"limit": 500}).json()]
+            final = all(g["state"] in FINAL_STATES for g in pages[0]["data"])
+            return pages[0] if final else None
+
+        # the goals' revisions are their progress: 10 min without a change fails, never a
+        # total budget that a loaded machine outlasts
+        page = wait_until(all_final, 600, interval_s=2.0,
+                          progress=lambda: sum(g["revision"] for g in pages[0]["data"]),
+                          message="the goals stopped progressing")
         assert page["count"] == ROBOTS * GOALS_EACH
         failed = [(g["robot_id"], g["error"]) for g in page["data"] if g["state"] != "succeeded"]
         assert failed == []

@@ -11,12 +11,12 @@ is `stereonav localize-eval`'s)."""
 from __future__ import annotations
 
 import math
-import time
 
 import httpx
 import pytest
 
 from shared.method.topomap import load_map
+from tests.support.wait import wait_goal_final, wait_until
 from tests.system.test_system import (
     N_NODES,
     ROBOT,
@@ -43,15 +43,16 @@ def system(corridor_map, tmp_path_factory):
 def wait_localised(http, timeout_s: float = 240.0) -> dict:
     """The robot's JSON once its relocalisation ended (localized or lost); every state seen
     on the way is in `seen`."""
-    deadline, seen = time.monotonic() + timeout_s, []
-    while time.monotonic() < deadline:
+    seen: list[str] = []
+
+    def ended() -> dict | None:
         robot = http.get(f"/api/v1/robots/{ROBOT}").json()
         seen.append(robot["state"])
         loc = robot.get("localisation")
-        if loc is not None and loc["state"] in ("localized", "lost"):
-            return robot | {"seen": seen}
-        time.sleep(0.2)
-    raise AssertionError(f"robot still {seen[-1:]} after {timeout_s} s")
+        ok = loc is not None and loc["state"] in ("localized", "lost")
+        return robot | {"seen": seen} if ok else None
+
+    return wait_until(ended, timeout_s, interval_s=0.2, message=lambda: f"robot {seen[-1:]}")
 
 
 def test_unknown_start_is_relocalised_then_a_goal_succeeds(system, http):
@@ -81,14 +82,15 @@ def test_operator_asks_for_a_relocalisation_and_a_goal_waits_for_it(system, http
     # read before the robot, so an active goal beside a robot still localizing is a real one
     goal_id = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": 0}).json()[
         "goal_id"]
-    deadline, pairs = time.monotonic() + 240.0, []
-    while time.monotonic() < deadline:
+    pairs: list[tuple[str, str]] = []
+
+    def relocalised() -> dict | None:
         goal = http.get(f"/api/v1/goals/{goal_id}").json()
         robot = http.get(f"/api/v1/robots/{ROBOT}").json()
         pairs.append((robot["localisation"]["state"], goal["state"]))
-        if robot["localisation"]["state"] != "localizing":
-            break
-        time.sleep(0.2)
+        return robot if robot["localisation"]["state"] != "localizing" else None
+
+    robot = wait_until(relocalised, 240.0, interval_s=0.2, message=lambda: f"{pairs[-1:]}")
     assert pairs and pairs[0][0] == "localizing"
     assert all(g == "queued" for r, g in pairs if r == "localizing"), pairs
     assert robot["localisation"]["state"] == "localized", robot["localisation"]
@@ -99,10 +101,4 @@ def test_operator_asks_for_a_relocalisation_and_a_goal_waits_for_it(system, http
 
 
 def wait_goal(http, goal_id: str, timeout_s: float = 180.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        goal = http.get(f"/api/v1/goals/{goal_id}").json()
-        if goal["state"] in ("succeeded", "failed", "canceled"):
-            return goal
-        time.sleep(0.2)
-    raise AssertionError(f"goal {goal_id} still {goal['state']} after {timeout_s} s")
+    return wait_goal_final(lambda: http.get(f"/api/v1/goals/{goal_id}").json(), timeout_s)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
 import httpx
 import numpy as np
@@ -24,6 +23,7 @@ from shared.bus import keys
 from shared.bus.session import free_tcp_port
 from shared.method.topomap import save_map
 from tests.support.service_harness import corridor_stretch
+from tests.support.wait import wait_goal_final, wait_until
 
 ROBOT = "robot-1"
 N_NODES = 4
@@ -61,23 +61,22 @@ def run_goal(http, target, during=None, timeout_s=120.0):
     assert r.status_code == 202, r.text
     goal = r.json()
     assert goal["state"] in ("queued", "active")
-    deadline, fired = time.monotonic() + timeout_s, False
-    goal_id = goal["goal_id"]
-    while time.monotonic() < deadline:
+    goal_id, fired = goal["goal_id"], False
+
+    def read() -> dict | None:
+        nonlocal goal, fired
         r = http.get(f"/api/v1/goals/{goal_id}")
         if r.status_code == 503:  # the bus is down (router restart): the gateway says so
             assert "detail" in r.json()
-            time.sleep(0.2)
-            continue
+            return None
         assert r.status_code == 200, r.text
         goal = r.json()
         if during and not fired and goal["state"] == "active" and goal.get("residuals"):
             during()  # once the first node is reached: a mission truly in flight
             fired = True
-        if goal["state"] in ("succeeded", "failed", "canceled"):
-            return goal
-        time.sleep(0.2)
-    raise AssertionError(f"goal still {goal['state']} after {timeout_s} s: {goal}")
+        return goal
+
+    return wait_goal_final(read, timeout_s)
 
 
 def assert_succeeded(goal, target):
@@ -95,11 +94,9 @@ def test_ready_and_a_whole_mission_through_rest(system, http):
     assert ready.json()["services"]["recognition"] == 3
     assert httpx.get(f"{system.gateway_url}/api/v1/robots").status_code == 401  # no token
     assert system.token_path is not None and system.token_path.stat().st_mode & 0o077 == 0
-    deadline = time.monotonic() + 10.0
-    robot = http.get(f"/api/v1/robots/{ROBOT}").json()
-    while robot["pose"] is None and time.monotonic() < deadline:  # the base's first heartbeat
-        time.sleep(0.1)
-        robot = http.get(f"/api/v1/robots/{ROBOT}").json()
+    robot = wait_until(  # the base's first heartbeat
+        lambda: (r := http.get(f"/api/v1/robots/{ROBOT}").json())["pose"] is not None and r,
+        10.0, interval_s=0.1, message="no pose from the base")
     assert robot["robot_id"] == ROBOT and set(robot["pose"]) >= {"x_m", "y_m", "theta_rad"}
     assert robot["current_node"] == 0 and robot["state"] == "idle"  # nearest its start pose
     graph = http.get("/api/v1/map").json()
@@ -155,9 +152,9 @@ def test_a_worker_killed_mid_mission_the_goal_still_succeeds_and_it_comes_back(s
     goal = run_goal(http, N_NODES - 1, during=kill_a_worker)
     assert_succeeded(goal, N_NODES - 1)
     assert killed and system.restarts("recognition-1") == 1
-    deadline = time.monotonic() + 60.0  # the supervisor restarted it: all three serve again
-    while time.monotonic() < deadline and http.get("/ready").status_code != 200:
-        time.sleep(0.2)
+    # the supervisor restarted it: all three serve again
+    wait_until(lambda: http.get("/ready").status_code == 200, 60.0, interval_s=0.2,
+               message="/ready after the worker's restart")
     assert system.pid("recognition-1") not in (None, killed[0])
     assert http.get("/ready").json()["services"]["recognition"] == 3
     # the restart was logged, with the worker's last lines
@@ -177,9 +174,9 @@ def test_the_router_killed_mid_mission_is_restarted_and_every_client_reconnects(
     assert killed and system.restarts("router") == 1
     assert system.pid("router") not in (None, killed[0])
     assert "router exited (killed by SIGKILL)" in caplog.text
-    deadline = time.monotonic() + 60.0  # every service's tokens are back on the new router
-    while time.monotonic() < deadline and http.get("/ready").status_code != 200:
-        time.sleep(0.2)
+    # every service's tokens are back on the new router
+    wait_until(lambda: http.get("/ready").status_code == 200, 60.0, interval_s=0.2,
+               message="/ready after the router's restart")
     services = http.get("/ready").json()["services"]
     assert services == {"planner": 1, "controller": 1, "sensor": 1, "base": 1,
                         "recognition": 3}, services
@@ -217,12 +214,8 @@ def test_two_robots_served_by_one_controller_planner_and_pool(corridor_map, tmp_
         goals = [http.post("/api/v1/goals", json={"robot_id": rid, "target_node": t}).json()
                  for rid, t in (("robot-1", 2), ("robot-2", 1))]
         assert all(g["state"] in ("queued", "active") for g in goals)
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline:
-            done = [http.get(f"/api/v1/goals/{g['goal_id']}").json() for g in goals]
-            if all(d["state"] in ("succeeded", "failed", "canceled") for d in done):
-                break
-            time.sleep(0.3)
+        done = [wait_goal_final(lambda g=g: http.get(f"/api/v1/goals/{g['goal_id']}").json(),
+                                180, interval_s=0.3) for g in goals]
         for d, (start, target) in zip(done, ((0, 2), (3, 1)), strict=True):
             assert d["state"] == "succeeded", d.get("error")
             assert d["path"][0] == start and d["path"][-1] == target

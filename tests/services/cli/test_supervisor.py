@@ -8,11 +8,11 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
 from services.cli.supervisor import Backoff, ChildSpec, Supervisor, describe_exit
+from tests.support.wait import wait_until
 
 
 class Clock:
@@ -271,10 +271,8 @@ def test_real_processes_are_restarted_after_sigkill() -> None:
         first = sup.pid("sleeper")
         assert first is not None
         sup.children["sleeper"].proc.kill()  # type: ignore[union-attr]
-        deadline = time.monotonic() + 10.0
-        while sup.pid("sleeper") in (None, first) and time.monotonic() < deadline:
-            threading.Event().wait(0.02)
-        assert sup.pid("sleeper") not in (None, first), "not restarted"
+        wait_until(lambda: sup.pid("sleeper") not in (None, first), 10.0, interval_s=0.02,
+                   message="not restarted")
     finally:
         stop.set()
         loop.join(10.0)  # the loop stops the children itself, from the thread that forked them

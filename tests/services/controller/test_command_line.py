@@ -7,13 +7,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
 from services.cli.launcher import LocalSystem, SystemConfig
 from tests.support.service_harness import PYTHON, REPO
+from tests.support.wait import wait_until
 
 GARBAGE = b"not a goal store " * 64
 
@@ -42,11 +42,12 @@ def test_a_corrupt_store_stops_the_controller_and_reset_state_moves_it_aside(
     proc = subprocess.Popen([PYTHON, "-m", "services.controller", "--reset-state"],
                             env=_env(state), cwd=REPO, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while not list(state.glob("goals.sqlite3.corrupt-*")) and time.monotonic() < deadline:
+        def set_aside() -> list:
             assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-            time.sleep(0.1)
-        (aside,) = state.glob("goals.sqlite3.corrupt-*")
+            return list(state.glob("goals.sqlite3.corrupt-*"))
+
+        (aside,) = wait_until(set_aside, 60, interval_s=0.1,
+                              message="the corrupt store was not set aside")
         assert aside.read_bytes() == GARBAGE
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -57,6 +57,7 @@ from tests.support.scripted_system import (
     real_services,
 )
 from tests.support.service_harness import GARBAGE, WAIT_S, running, settings_for, wait_ready
+from tests.support.wait import wait_until
 
 
 @pytest.fixture
@@ -107,8 +108,22 @@ def test_realtime_base_paces_commands_at_the_control_period(monkeypatch) -> None
     clock = SteppedClock()
     with start_router() as router, open_session(router.client_settings()) as session:
         robot = ScriptedRobot(session, script)
+        def ask_until_answered(session, what, key, msg, expected, timeout_s, window_s=0.0):
+            # The pacing under test is BusBase's own. A command the bus was too slow to
+            # answer (a loaded machine, the robot's queryable not yet routed) is asked again
+            # on the real clock: `ask_retrying`'s 0.5 s back-off slept on the stepped clock
+            # and moved the stamps the test reads (the flaky pacing assertion of issue #22).
+            def answer():
+                try:
+                    return adapters.ask(session, what, key, msg, expected, timeout_s)
+                except adapters.ServiceMissing:
+                    return None
+
+            return wait_until(answer, WAIT_S, message=f"{what} never answered")
+
         try:
             monkeypatch.setattr(adapters, "time", clock)
+            monkeypatch.setattr(adapters, "ask_retrying", ask_until_answered)
             base = adapters.BusBase(session, ROBOT, realtime=True, period_s=0.1)
             for k in range(4):
                 base.command(0.1 * k, 0.0, 0.0)

@@ -14,7 +14,6 @@ the planner's map library (tests/services/planner/test_map_library.py) and the r
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from contextlib import ExitStack
 from pathlib import Path
@@ -37,6 +36,7 @@ from tests.support.service_harness import (
     settings_for,
     wait_ready,
 )
+from tests.support.wait import wait_until
 
 API = "/api/v1"
 WAIT_S = 240.0
@@ -67,15 +67,17 @@ class TaughtSystem:
 
     def wait(self, url: str, states: tuple[str, ...], timeout_s: float = WAIT_S,
              seen: list | None = None) -> dict:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        last: list[dict] = []
+
+        def reached() -> dict | None:
             body = self.http.get(url).json()
+            last[:] = [body]
             if seen is not None:
                 seen.append(body)
-            if body["state"] in states:
-                return body
-            time.sleep(0.2)
-        raise AssertionError(f"{url} still {body['state']} after {timeout_s} s: {body}")
+            return body if body["state"] in states else None
+
+        return wait_until(reached, timeout_s, interval_s=0.2,
+                          message=lambda: f"{url} not {states}: {last}")
 
     def goal(self, target: int) -> dict:
         r = self.http.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": target})

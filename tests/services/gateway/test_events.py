@@ -8,7 +8,6 @@ import itertools
 import json
 import socket
 import threading
-import time
 
 import httpx
 import pytest
@@ -23,6 +22,7 @@ from shared.method.geometry import Pose2D
 from tests.services.gateway.test_gateway import AS_OPERATOR, OPERATOR_TOKEN, TOKENS, VIEWER_TOKEN
 from tests.support.gateway_server import WAIT_S, serving, sse_events
 from tests.support.in_process_backend import InProcessBackend, RobotSnapshot
+from tests.support.wait import wait_until
 
 EVENTS = "/api/v1/events"
 MAP = MapInfo.build(nodes=[(0, 0.0, 0.0), (1, 2.0, 0.0), (2, 2.0, 3.5)], edges=[(0, 1), (1, 2)])
@@ -260,9 +260,8 @@ def test_a_slow_client_does_not_slow_the_gateway() -> None:
             with http.stream("GET", EVENTS, headers=headers) as fast:
                 if start_id is None:
                     start_id = rig.hub.last_id
-                    deadline = time.monotonic() + WAIT_S
-                    while rig.hub.subscribers() < 2 and time.monotonic() < deadline:
-                        time.sleep(0.01)
+                    wait_until(lambda: rig.hub.subscribers() >= 2, WAIT_S, interval_s=0.01,
+                               message=lambda: f"{rig.hub.subscribers()} subscribers")
                     assert rig.hub.subscribers() == 2
                     publisher.start()
                 for ev in sse_events(fast):

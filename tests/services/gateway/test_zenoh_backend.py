@@ -11,7 +11,6 @@ import queue
 import signal
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -36,6 +35,7 @@ from tests.support.service_harness import (
     run_service,
     service_process,
 )
+from tests.support.wait import wait_until
 
 API = "/api/v1"
 
@@ -112,11 +112,9 @@ def test_a_restarted_base_is_no_longer_on_its_last_goals_node(gateway) -> None:
     key = f"{keys.ROOT}/service/base/{ROBOT}"
     system.robot.token.undeclare()
     system.robot.token = declare_service_token(system.robot_session, "base", ROBOT)
-    seen, deadline = threading.Event(), time.monotonic() + WAIT_S
-    while not seen.wait(0.05):  # the gateway's subscriber sees the token go and come back
-        if backend._services.back_since(key) is not None:
-            break
-        assert time.monotonic() < deadline, "the restart was not seen"
+    # the gateway's subscriber sees the token go and come back
+    wait_until(lambda: backend._services.back_since(key) is not None, WAIT_S,
+               message="the restart was not seen")
     assert client.get(f"{API}/robots/{ROBOT}").json()["current_node"] is None  # no pose yet
     system.robot_session.put(keys.robot_odom(ROBOT), encode(
         Odometry(x_m=0.9, y_m=0.1, theta_rad=0.0, stamp_s=0.0)))
@@ -343,13 +341,15 @@ def test_goal_changes_and_service_reports_come_from_the_bus(gateway) -> None:
     assert rejected[keys.CONTROLLER_STATUS_ALL] == 2 * len(GARBAGE)  # the app's watch and ours
     assert rejected[keys.SERVICE_METRICS_ALL] == len(GARBAGE) + 1
     # the real planner and controller report every second: the controller timed its steps
-    deadline = threading.Event()
-    for _ in range(int(WAIT_S / 0.2)):
+    def timed() -> bool:
+        nonlocal reports, ctl
         reports = {(r.service, r.instance): r for r in backend.telemetry().reports}
         ctl = reports.get(("controller", "controller-test"))
-        if ctl and ctl.histograms[0].bucket_counts != (0,) * len(ctl.histograms[0].bucket_counts):
-            break
-        deadline.wait(0.2)
+        return bool(ctl and any(ctl.histograms[0].bucket_counts))
+
+    reports: dict = {}
+    ctl = None
+    wait_until(timed, WAIT_S, interval_s=0.2, message=lambda: f"no timed step in {reports}")
     assert ("planner", "planner-test") in reports and ("planner", "p-1") not in reports
     assert ctl is not None and sum(ctl.histograms[0].bucket_counts) > 0
     assert backend.telemetry().recognition_workers == 2

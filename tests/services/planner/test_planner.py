@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from tests.support.service_harness import (
     settings_for,
     small_map,
 )
+from tests.support.wait import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -167,10 +167,8 @@ def test_metrics_report_counts_the_rejected_messages(session: zenoh.Session) -> 
         for junk in GARBAGE[:2]:
             list(session.get(keys.PLANNER_MAP, payload=junk, timeout=5.0))
         got.clear()
-        deadline = time.monotonic() + WAIT_S
-        while reports[-1].rejected_messages < before + 2 and time.monotonic() < deadline:
-            got.wait(1.0)
-            got.clear()
+        wait_until(lambda: reports[-1].rejected_messages >= before + 2, WAIT_S, interval_s=1.0,
+                   wake=got, message=lambda: f"rejected {reports[-1].rejected_messages}")
     finally:
         sub.undeclare()
     last = reports[-1]

@@ -58,6 +58,7 @@ from tests.support.scripted_system import (
     recognition_result,
 )
 from tests.support.service_harness import GARBAGE, running, settings_for
+from tests.support.wait import wait_until
 
 WAIT_S = 30.0
 
@@ -349,11 +350,9 @@ def test_replay_puts_back_exactly_the_recorded_messages(recorded_mission, tmp_pa
             view: Viz = holder["viz"]
             stats = replay.run()
             # the replayed view found the map where the planner would have served it
-            deadline = threading.Event()
-            for _ in range(200):
-                if view.bridge.has_map and sum(view.recorder.counts.values()) >= len(original):
-                    break
-                deadline.wait(0.05)
+            wait_until(lambda: view.bridge.has_map and
+                       sum(view.recorder.counts.values()) >= len(original), 10.0,
+                       message=lambda: f"map {view.bridge.has_map}, {view.recorder.counts}")
             viz.stop()
         replay.close()
     assert stats.published == len(original)
