@@ -14,6 +14,7 @@ import uvicorn
 
 from services.gateway.main import close_app
 from shared.bus.session import free_tcp_port
+from tests.support.wait import wait_until
 
 WAIT_S = 20.0
 
@@ -27,14 +28,12 @@ def serving(app) -> Iterator[str]:
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
     thread.start()
     try:
-        for _ in range(int(WAIT_S / 0.05)):
-            if server.started:
-                break
+        def started() -> bool:
             if not thread.is_alive():
                 raise AssertionError("uvicorn did not start")
-            threading.Event().wait(0.05)
-        else:
-            raise AssertionError("uvicorn did not start in time")
+            return bool(server.started)
+
+        wait_until(started, WAIT_S, message="uvicorn did not start in time")
         yield f"http://127.0.0.1:{port}"
     finally:
         server.should_exit = True

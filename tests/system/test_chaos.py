@@ -74,11 +74,12 @@ def test_every_child_killed_in_turn_during_one_goal(tmp_path: Path) -> None:
         r = http.post("/api/v1/goals", json={"robot_id": ROBOT, "target_node": target})
         assert r.status_code == 202, r.text
         goal_id = r.json()["goal_id"]
-        goal = _goal(http, goal_id)
-        while not goal.get("residuals"):  # a mission truly in flight: the first node reached
-            assert goal["state"] not in FINAL_STATES, goal
-            time.sleep(0.2)
+        def in_flight() -> dict | None:  # a mission truly in flight: the first node reached
             goal = _goal(http, goal_id)
+            assert goal["state"] not in FINAL_STATES, goal
+            return goal if goal.get("residuals") else None
+
+        goal = wait_until(in_flight, 600.0, interval_s=0.2, message="no node reached")
         assert len(goal["path"]) - 1 >= MIN_HOPS, goal["path"]
 
         assert VICTIMS, "STEREONAV_CHAOS_KILL names no child"

@@ -23,6 +23,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from services.cli.launcher import LocalSystem, SystemConfig, prepare_map
 from shared.bus.session import free_tcp_port
 from tests.support.gateway_server import sse_events
+from tests.support.wait import wait_until
 
 CHROMIUM = Path(shutil.which("chromium") or "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -156,11 +157,9 @@ def test_dashboard_drives_a_mission_and_a_cancel(browser, system, http) -> None:
         robot_events = [e for e in stream.events if e.event == "robot"]
         assert robot_events and all(json.loads(e.data)["robot_id"] == ROBOT
                                     for e in robot_events)
-        for _ in range(100):  # the robot stands: a quiet stream says it lives every second
-            if "heartbeat" in stream.comments:
-                break
-            threading.Event().wait(0.1)
-        assert "heartbeat" in stream.comments  # STEREONAV_SSE_HEARTBEAT_S=1
+        # the robot stands: a quiet stream says it lives every second
+        wait_until(lambda: "heartbeat" in stream.comments, 10.0, interval_s=0.1,
+                   message="no heartbeat comment (STEREONAV_SSE_HEARTBEAT_S=1)")
         ids = [int(e.id) for e in stream.events]
         assert ids == sorted(ids) and len(ids) == len(set(ids))
     finally:
@@ -184,34 +183,44 @@ def test_metrics_agree_with_the_goals_run(system, http) -> None:
     goals = http.get("/api/v1/goals").json()["data"]
     final = {g["goal_id"]: g["state"] for g in goals}
     want = {s: sum(1 for v in final.values() if v == s) for s in ("succeeded", "canceled")}
-    deadline_metrics = None
-    for _ in range(300):  # the status stream reaches the gateway just after the REST answer
+    got: list = [None]
+
+    def counted() -> dict | None:
         m = scrape(http)
-        got = {s: m[("stereonav_goals_total", (("state", s),))] for s in want}
-        if got == want:
-            deadline_metrics = m
-            break
-        threading.Event().wait(0.1)
-    assert deadline_metrics is not None, (got, want)
-    m = deadline_metrics
+        got[0] = {s: m[("stereonav_goals_total", (("state", s),))] for s in want}
+        return m if got[0] == want else None
+
+    # the status stream reaches the gateway just after the REST answer
+    m = wait_until(counted, 30.0, interval_s=0.1, message=lambda: f"{got[0]} != {want}")
     assert m[("stereonav_goals_total", (("state", "queued"),))] == len(goals)
     assert m[("stereonav_goal_duration_seconds_count", (("state", "canceled"),))] == \
         want["canceled"]
     assert m[("stereonav_recognition_workers", ())] == 2
     ran = want["succeeded"] > 0
     if ran:  # a mission ran: control steps and recognition jobs were timed and reported
-        for _ in range(150):  # reports come every second
+        def timed() -> dict | None:  # reports come every second
             m = scrape(http)
-            if m[("stereonav_recognition_job_seconds_count", ())] > 0 and \
-                    m[("stereonav_control_step_seconds_count", ())] > 0:
-                break
-            threading.Event().wait(0.2)
+            return m if m[("stereonav_recognition_job_seconds_count", ())] > 0 and \
+                m[("stereonav_control_step_seconds_count", ())] > 0 else None
+
+        m = wait_until(timed, 30.0, interval_s=0.2, message="no timed steps and jobs")
         # (each step waits on three jobs, but the worker and controller reports are snapshots
         # taken at different moments: no ratio between them holds at every scrape)
         assert m[("stereonav_control_step_seconds_count", ())] > 0
         assert m[("stereonav_recognition_job_seconds_count", ())] > 0
-    services = {dict(k[1])["service"] for k in m if k[0] == "stereonav_bus_rejected_messages_total"}
-    assert services >= {"gateway", "planner", "controller", "base", "sensor", "recognition"}
+    every = {"gateway", "planner", "controller", "base", "sensor", "recognition"}
+    seen: list[set] = [set()]
+
+    def reported() -> dict | None:
+        # each service reports once a second: the goals can agree before every service's
+        # first report is in (the flake when no mission ran before: no Chromium)
+        m = scrape(http)
+        seen[0] = {dict(k[1])["service"] for k in m
+                   if k[0] == "stereonav_bus_rejected_messages_total"}
+        return m if seen[0] >= every else None
+
+    m = wait_until(reported, 30.0, interval_s=0.2,
+                   message=lambda: f"reports from {sorted(seen[0])}, not {sorted(every)}")
     assert m[("stereonav_http_requests_total", (("method", "POST"), ("route", "/api/v1/goals"),
                                                 ("status", "202")))] >= 1
     assert any(re.fullmatch(r"/api/v1/goals/\{goal_id\}/cancel", dict(k[1]).get("route", ""))

@@ -229,10 +229,8 @@ def test_step_reports_are_sent_only_while_something_subscribes() -> None:
 
         sub = viewer.declare_subscriber(keys.CONTROLLER_STEP_ALL, on)
         pub = reports._publisher(ROBOT)
-        for _ in range(100):  # the router tells the publisher of the new subscriber
-            if pub.matching_status.matching:
-                break
-            threading.Event().wait(0.05)
+        # the router tells the publisher of the new subscriber
+        wait_until(lambda: pub.matching_status.matching, 5.0, message="no matching subscriber")
         events.on_step(4, step)
         with cond:
             assert cond.wait_for(lambda: got, WAIT_S)
