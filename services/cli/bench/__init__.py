@@ -1,8 +1,8 @@
 """Benchmark code, beside the command that runs it: `stereonav bench` (:mod:`.run`: PGH
 (:mod:`.pgh`), render (:mod:`.render`) and recognition figures side by side) and the worker
-pool's throughput (``python -m services.cli.bench.bus``). Benchmarks are not library code.
-
-The controller's own benchmark stays with the controller: ``python -m services.cli.bench.controller``.
+pool's throughput (``python -m services.cli.bench.bus``), one control step over the bus
+against in process (``python -m services.cli.bench.controller``; it was the controller's own,
+and pulled the simulator into the controller). Benchmarks are not library code.
 """
 
 
