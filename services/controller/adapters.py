@@ -1,7 +1,8 @@
 """The method's ports (`shared.method.ports`) over the bus, for the controller's missions: the
 bus is one implementation of them, the simulator in process (`shared.sim.robot`) another.
 
-- :class:`BusSensor` — `Sensor`: one ``robot_capture`` query per control step (head forward);
+- :class:`BusSensor` — `StereoHead`: one ``robot_capture`` query per control step (head
+  forward), or per model when a map is taught;
   with the realtime clock the next capture is asked for while this one is recognised.
 - :class:`BusBase` — `Base`: one ``robot_cmd`` query per control period; the reply carries
   the odometry and compass after the command. With the ``realtime`` clock it paces the
@@ -114,7 +115,8 @@ def ask_retrying(session: zenoh.Session, what: str, key: str, msg, expected, tim
 
 
 class BusSensor:
-    """`Sensor` port: the sampled scene from the robot's sensor service.
+    """`StereoHead` port: the sampled scene from the robot's sensor service (and, teaching, a
+stereo edge model at a pan angle).
 
     ``prefetch_max_age_s`` (realtime clock only): as soon as a capture is returned the next
     one is asked for, so that it is taken while the recognition of this one runs; the next
@@ -162,6 +164,16 @@ class BusSensor:
             sent = self._commands_sent() if self._commands_sent is not None else 0
             self._pending = _Prefetch(self._capture_now, sent)
         return lines
+
+    def capture_model(self, pan_rad: float) -> np.ndarray:
+        """`StereoHead`: the stereo edge model (N, 2, 3) m, capture camera frame, with the head
+        panned by `pan_rad` (teaching a map): one ``robot_capture`` query asking for it."""
+        reply = request(self._session, self._key,
+                        CaptureRequest(robot_id=self.robot_id, pan_rad=pan_rad, want_model=True),
+                        CaptureReply, timeout_s=self.timeout_s)
+        if reply.model is None:
+            raise BadReply(f"the sensor of {self.robot_id} sent no model")
+        return np.asarray(reply.model.segments_cam_m, np.float32)
 
     def close(self) -> None:
         """Wait for a capture still in flight and drop it: a session must not close under a

@@ -25,7 +25,14 @@ import numpy as np
 import zenoh
 
 from services.common import ServiceError, request
-from services.controller.adapters import BadReply, BusBase, BusCounters, BusTruth, ServiceMissing
+from services.controller.adapters import (
+    BadReply,
+    BusBase,
+    BusCounters,
+    BusSensor,
+    BusTruth,
+    ServiceMissing,
+)
 from shared.bus import keys
 from shared.bus.map_schemas import (
     MAP_CHUNK_BYTES,
@@ -34,7 +41,7 @@ from shared.bus.map_schemas import (
     TeachRequest,
     TeachStatus,
 )
-from shared.bus.schemas import CaptureReply, CaptureRequest, ErrorCode
+from shared.bus.schemas import ErrorCode
 from shared.method.camera import pan_angles_rad
 from shared.method.geometry import Pose2D
 from shared.method.ports import BaseLimits
@@ -205,6 +212,7 @@ class Teacher:
         stops = resample_polyline(path, params.n_nodes)
         explorer = _BusExplorer(base, BaseLimits(control_period_s=self.period_s), job.cancel)
         truth = BusTruth(self.session, job.robot_id, timeout_s=self.timeout_s)
+        head = BusSensor(self.session, job.robot_id, timeout_s=self.timeout_s)
         pans = pan_angles_rad(params.views_per_node)
         believed, true, models = [], [], []
         t0 = time.monotonic()
@@ -218,7 +226,7 @@ class Teacher:
                          params.arrive_tol_m)
             believed.append(base.stop().odometry)
             true.append(truth.pose())
-            models.append(tuple(self._model(job, float(p)) for p in pans))
+            models.append(tuple(self._model(job, head, float(p)) for p in pans))
             done = k + 1
             with self._lock:
                 job.nodes_done, job.updated_at = done, time.time()
@@ -229,15 +237,10 @@ class Teacher:
         tmap.meta["taught_by"] = job.robot_id
         return tmap
 
-    def _model(self, job: TeachJob, pan_rad: float) -> StereoModel:
+    def _model(self, job: TeachJob, head: BusSensor, pan_rad: float) -> StereoModel:
         if job.cancel.is_set():
             raise TeachCanceled
-        reply = request(self.session, keys.robot_capture(job.robot_id),
-                        CaptureRequest(robot_id=job.robot_id, pan_rad=pan_rad, want_model=True),
-                        CaptureReply, timeout_s=self.timeout_s)
-        if reply.model is None:
-            raise BadReply(f"the sensor of {job.robot_id} sent no model")
-        return StereoModel(np.asarray(reply.model.segments_cam_m, np.float32), pan_rad)
+        return StereoModel(head.capture_model(pan_rad), pan_rad)
 
     def _upload(self, job: TeachJob, tmap: TopologicalMap) -> None:
         raw = np.frombuffer(map_to_bytes(tmap), np.uint8)

@@ -102,6 +102,25 @@ def test_capture_with_model_and_a_wrong_robot(router: Router, session: zenoh.Ses
     assert np.all(m.segments_cam_m[..., 2] > 0.3)  # in front of the camera
 
 
+def test_the_controllers_bus_sensor_is_a_stereo_head_over_the_service(
+        router: Router, session: zenoh.Session, base: None, world0) -> None:
+    """`BusSensor.capture_model` (how the controller teaches a map) is the service's model."""
+    from services.controller.adapters import BusSensor
+
+    settings = settings_for(router, "sensor", profile="paper")
+    truth = request(session, keys.sim_truth("robot-1"), None, TruthPose)
+    pose = Pose2D(truth.x_m, truth.y_m, truth.theta_rad)
+    with running(session, sensor_service.run, settings, world=world0):
+        model = BusSensor(session, "robot-1").capture_model(0.5236)
+    rng = service_rng(settings, "sensor")
+    p = profile("paper")
+    rig = true_rig(StereoRig(), p)
+    capture_scene(world0, rig, pose, p, rng, pan_rad=0.5236)  # the scene it draws first
+    expected = capture_model(world0, rig, StereoRig(), pose, 0.5236, p, rng)
+    assert model.dtype == np.float32 and len(model) > 50
+    np.testing.assert_allclose(model, expected.segments_cam_m, atol=1e-5)
+
+
 def test_without_a_base_the_capture_is_unavailable(world0) -> None:
     with (
         start_router() as r,
