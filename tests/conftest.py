@@ -34,16 +34,16 @@ def _state_dir_of_the_session(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def world0():
-    from shared.world import generate_world
+    from shared.sim.world import generate_world
 
     return generate_world(0)
 
 
 @pytest.fixture(scope="session")
 def synthetic_world0():
-    """The small synthetic scene of `tests.synthetic_scene` (seed 0), read-only: the
+    """The small synthetic scene of `tests.support.synthetic_scene` (seed 0), read-only: the
     recognition and navigation tests share it."""
-    from tests.synthetic_scene import synthetic_world
+    from tests.support.synthetic_scene import synthetic_world
 
     segments = synthetic_world(0)
     segments.setflags(write=False)
@@ -53,7 +53,7 @@ def synthetic_world0():
 @pytest.fixture(scope="session")
 def map0(tmp_path_factory):
     """The default map (world seed 0, `paper` profile), built through the CLI's own path."""
-    from shared.mapbuild import build_map
+    from shared.sim.mapbuild import build_map
 
     return build_map(0, "paper", jobs=2)
 
@@ -61,11 +61,12 @@ def map0(tmp_path_factory):
 @pytest.fixture(scope="module")
 def corridor_map(tmp_path_factory, world0) -> Path:
     """Four nodes 0.8 m apart along the corridor of world 0 (paper profile), for the real
-    services of `tests.scripted_system.real_services` (test_system.py has its own)."""
+    services of `tests.support.scripted_system.real_services` (test_system.py has its own)."""
     import numpy as np
 
-    from shared.exploration import ExplorationParams, exploration_path, explore
-    from shared.topomap import save_map
+    from shared.method.teaching import ExplorationParams
+    from shared.method.topomap import save_map
+    from shared.sim.exploration import exploration_path, explore
 
     start = exploration_path(world0)[0]
     tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),

@@ -6,7 +6,7 @@ planner, one sensor and one base per robot, `workers` recognition workers, the c
 the gateway. A :class:`~services.cli.supervisor.Supervisor` restarts any child that exits, the
 router included: every service's session is a Zenoh client of it, and a client whose router
 went away keeps retrying its endpoint and, once connected again, declares its subscribers,
-queryables and liveliness tokens anew by itself (tests/test_system.py kills the router
+queryables and liveliness tokens anew by itself (tests/system/test_system.py kills the router
 mid-mission). It waits until the gateway's /ready answers 200, and on SIGTERM or Ctrl-C stops
 every child (SIGTERM, then SIGKILL after a grace period; the router last, so the services can
 still leave the bus cleanly). Children also stop by themselves if the launcher dies, SIGKILL
@@ -518,7 +518,7 @@ def default_instance_prefix() -> str:
 
 def prepare_map(config: SystemConfig, progress=None) -> tuple[str, int]:
     """The map the planner will serve: validated if given, else built once and cached."""
-    from shared.mapbuild import cached_map_path, load_or_build
+    from shared.sim.mapbuild import cached_map_path, load_or_build
 
     tmap = load_or_build(config.world_seed, config.profile, map_path=config.map_path,
                          progress=progress)

@@ -24,8 +24,8 @@ import ray
 from tqdm import tqdm
 
 from services.cli.evaluate import EvalConfig, experiment_tasks, run_task
-from shared.topomap import TopologicalMap
-from shared.world import World, generate_world
+from shared.method.topomap import TopologicalMap
+from shared.sim.world import World, generate_world
 
 #: the map a worker deserialised last, per world: (object id, map)
 _WORKER_MAPS: dict[int, tuple[str, TopologicalMap]] = {}

@@ -28,10 +28,10 @@ from typing import Protocol
 import optuna
 
 from services.cli.evaluate import EvalConfig, as_results, evaluate_worlds
-from shared.evaluation import summary
 from shared.experiments.accuracy_goals import MEAN_BOUNDS, compare, recommended
 from shared.experiments.search_space import defaults, method_setting, suggest
-from shared.topomap import TopologicalMap
+from shared.experiments.table1 import summary
+from shared.method.topomap import TopologicalMap
 
 #: (name, direction) of every objective, in the order of a trial's values
 OBJECTIVES: tuple[tuple[str, str], ...] = (

@@ -47,8 +47,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         validate,
         write_figures,
     )
-    from shared.evaluation import parse_world_seeds
     from shared.experiments.search_space import SEARCH_SPACE
+    from shared.experiments.table1 import parse_world_seeds
 
     config = TuneConfig(
         tuple(parse_world_seeds(args.tune_worlds)), tuple(parse_world_seeds(args.validate_worlds)),

@@ -15,8 +15,8 @@ from services.controller.adapters import BadReply, ModelFetcher, ServiceMissing,
 from shared.bus import keys
 from shared.bus.retry import Backoff, Retry
 from shared.bus.schemas import MapNodes
-from shared.geometry import Pose2D
-from shared.topomap import Node, StereoModel, TopologicalMap
+from shared.method.geometry import Pose2D
+from shared.method.topomap import Node, StereoModel, TopologicalMap
 
 log = logging.getLogger(__name__)
 

@@ -1,1 +1,2 @@
-"""Experiments over the method: evaluations, trials and the parameter studies (docs/tuning.md)."""
+"""Experiments on the simulator: Table 1's evaluation (`table1`) and the kidnapped-robot
+trials (`kidnapped`), each judged on the simulator's ground truth."""

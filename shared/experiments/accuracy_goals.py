@@ -1,6 +1,6 @@
 """The accuracy goals a setting is validated against, and the side-by-side comparison.
 
-The bounds are README's figures for `paper`, as `tests/test_accuracy.py` asserts them: every
+The bounds are README's figures for `paper`, as `tests/experiments/test_accuracy.py` asserts them: every
 target reached, mean |ΔX|, |ΔY| ≤ 3 cm and |Δθ| ≤ 0.3° over the approached nodes, and a p95
 within three times its mean. A tuned setting is recommended as the default only if it is no
 worse than the defaults on every one of them, on worlds the study never saw (docs/tuning.md).
@@ -23,7 +23,7 @@ def _finite(v: float) -> bool:
 
 
 def compare(chosen: dict, defaults: dict) -> list[dict]:
-    """One row per goal for two `shared.evaluation.summary` dicts: the goal, both values,
+    """One row per goal for two `shared.experiments.table1.summary` dicts: the goal, both values,
     whether each meets it, and whether the chosen one is no worse than the defaults."""
     rows = [{"goal": f"reached_rate >= {REACHED_RATE}", "chosen": chosen["reached_rate"],
              "defaults": defaults["reached_rate"],

@@ -15,10 +15,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
-from shared.local_navigation import NavigatorParams
-from shared.navigation import NavigationParams
-from shared.recognition.model_database import DatabaseParams
-from shared.recognition.params import RecognitionParams
+from shared.method.local_navigation import NavigatorParams
+from shared.method.navigation import NavigationParams
+from shared.method.recognition.model_database import DatabaseParams
+from shared.method.recognition.params import RecognitionParams
 
 Scale = Literal["linear", "log", "int"]
 

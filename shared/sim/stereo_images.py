@@ -3,13 +3,13 @@
 A rectified 8-bit grey pair as the simulated head would see it, for the stereo front end to
 run on instead of the line-level perturbations of DESIGN §3:
 
-1. the opaque faces rasterised with their exact depth (:func:`shared.render.depth_buffer`,
+1. the opaque faces rasterised with their exact depth (:func:`shared.sim.render.depth_buffer`,
    supersampled), each shaded by an albedo drawn once per world and a Lambert term, so
    neighbouring faces of a solid differ and their common edge is an intensity step;
 2. where no face is hit the ray meets the floor (looking down) or the ceiling (looking up):
    faces bound the space, so nothing lies beyond them;
 3. segments that bound no face (wall items, floor and ceiling panel edges) drawn as thin dark
-   lines where they are visible (:func:`shared.render.render_view`'s occlusion);
+   lines where they are visible (:func:`shared.sim.render.render_view`'s occlusion);
 4. area-averaged to the image size (anti-aliased edges), then lens blur, vignetting and
    sensor noise.
 
@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from shared.camera import CameraPose, StereoRig, camera_pose
-from shared.geometry import Pose2D
-from shared.render import RenderParams, depth_buffer, render_view
-from shared.world import CEILING, FLOOR, WALL_ITEM, World
+from shared.method.camera import CameraPose, StereoRig, camera_pose
+from shared.method.geometry import Pose2D
+from shared.sim.render import RenderParams, depth_buffer, render_view
+from shared.sim.world import CEILING, FLOOR, WALL_ITEM, World
 
 #: the direction light comes from (world frame), for the Lambert term of the faces
 LIGHT_DIRECTION = np.array([0.3, 0.5, 0.81]) / np.linalg.norm([0.3, 0.5, 0.81])

@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--tiny", action="store_true")
     args = ap.parse_args()
-    from shared.evaluation import parse_world_seeds
+    from shared.experiments.table1 import parse_world_seeds
 
     worlds = tuple(parse_world_seeds(args.worlds))
     if args.tiny:

@@ -19,6 +19,7 @@ import pytest
 
 from services.cli.main import main
 from services.cli.study import OBJECTIVES, TuneConfig, objective_values, prune_reason
+from services.common.entry import EXIT_CONFIG
 from shared.experiments.accuracy_goals import compare, recommended
 from shared.experiments.search_space import defaults
 
@@ -63,7 +64,7 @@ def test_a_study_for_other_worlds_is_refused(tiny_maps, tmp_path, capsys):
     from services.cli.study import open_study
 
     open_study(config)
-    assert main(_tune_args(db, 1, "--experiments", "2", "--runner", "pool")) == 1
+    assert main(_tune_args(db, 1, "--experiments", "2", "--runner", "pool")) == EXIT_CONFIG
     assert "was made for" in capsys.readouterr().err
 
 

@@ -14,10 +14,10 @@ TINY_WORLDS = (0, 1)
 
 
 def tiny_map(world_seed: int):
-    from shared.exploration import ExplorationParams, exploration_path, explore
-    from shared.mapbuild import world_digest
-    from shared.perturbation import profile
-    from shared.world import generate_world
+    from shared.sim.exploration import ExplorationParams, exploration_path, explore
+    from shared.sim.mapbuild import world_digest
+    from shared.sim.perturbation import profile
+    from shared.sim.world import generate_world
 
     world = generate_world(world_seed)
     path = exploration_path(world)
@@ -32,8 +32,8 @@ def tiny_map(world_seed: int):
 
 def write_tiny_cache(cache: Path, worlds: tuple[int, ...] = TINY_WORLDS) -> Path:
     """The tiny maps of `worlds` in the map cache `cache`."""
-    from shared.mapbuild import cached_map_path
-    from shared.topomap import save_map
+    from shared.method.topomap import save_map
+    from shared.sim.mapbuild import cached_map_path
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("STEREONAV_CACHE_DIR", str(cache))

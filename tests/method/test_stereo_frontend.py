@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from shared.method.recognition import project_segments
 from shared.method.stereo import (
     FrontEndParams,
     RigCalibration,
@@ -19,8 +20,7 @@ from shared.method.stereo import (
     stereo_model,
 )
 from shared.method.stereo.segments import _as_lines
-from shared.recognition import project_segments
-from shared.topomap import StereoModel
+from shared.method.topomap import StereoModel
 from tests.method.stereo_pairs import endpoint_errors, motorcycle_grey, rectangle, render_pair
 
 RIG = RigCalibration(focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12)
@@ -127,7 +127,7 @@ def test_recognition_runs_on_the_front_ends_scene_and_model():
     """Nothing downstream changes shape: a model built from one pair and scenes seen from
     0.3 m nearer and farther go through the recognition job, which reads the scale the move
     makes (boards 2.5-6 m away: about 1.1 and 0.9; measured 1.102 and 0.915)."""
-    from shared.recognition import build_model_database, run_job
+    from shared.method.recognition import build_model_database, run_job
     from tests.method.stereo_pairs import Quad
 
     rng = np.random.default_rng(11)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.camera import StereoRig, camera_pose
-from shared.exploration import exploration_path
-from shared.geometry import Pose2D
+from shared.method.camera import StereoRig, camera_pose
+from shared.method.geometry import Pose2D
 from shared.method.stereo import DisparityParams, FrontEndParams, RigCalibration, stereo_edges
+from shared.sim.exploration import exploration_path
 from shared.sim.stereo_images import ImageParams, render_stereo_pair
 
 RIG = StereoRig()

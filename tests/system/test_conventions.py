@@ -18,7 +18,7 @@ import pytest
 
 from services.cli.main import main
 from shared.bus.session import Router, free_tcp_port
-from tests.service_harness import REPO, child_env, run_service, service_process
+from tests.support.service_harness import REPO, child_env, run_service, service_process
 
 TOKEN = "operator-token-for-tests-0123456789"
 

@@ -17,7 +17,7 @@ from services.gateway.__main__ import GatewaySettings
 from services.gateway.auth import ApiTokens
 from shared.bus import keys
 from shared.bus.session import ConfigError, Router
-from tests.service_harness import REPO, WAIT_S, child_env, run_service, service_process
+from tests.support.service_harness import REPO, WAIT_S, child_env, run_service, service_process
 
 TOKEN = "operator-token-from-a-secret-0123456789"
 

@@ -16,7 +16,7 @@ from services.cli import launcher
 from services.common.parent import PARENT_PID_ENV
 from shared.bus import keys
 from shared.bus.session import Router
-from tests.service_harness import REPO, WAIT_S, child_env
+from tests.support.service_harness import REPO, WAIT_S, child_env
 
 #: the watcher sees the launcher's end at once (a pidfd); the slack is for a loaded machine
 STOP_BOUND_S = 10.0

@@ -3,7 +3,7 @@
 Each ``bench_*`` function returns a dict of plain floats/ints (JSON-ready); none prints. The
 peers are numpy's own float32 GEMM (the rate the matcher should approach), a per-pair loop
 over ``cv2.compareHist(..., HISTCMP_BHATTACHARYYA)`` (what a user would write) and the
-plain-Python oracle in ``tests/pgh_reference.py``. Slow peers are timed on a subset and
+plain-Python oracle in ``tests/support/pgh_reference.py``. Slow peers are timed on a subset and
 extrapolated by the number of pairs (both are O(pairs) with no set-up worth counting).
 
 The job shape is DESIGN's: a 300-line scene (``16 x 32 = 512`` bins) against 7200 model rows
@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from shared.pgh import label_model_lines, pairwise_histograms, sqrt_histograms
+from shared.method.pgh import label_model_lines, pairwise_histograms, sqrt_histograms
 
 #: the default job shape: scene lines, model rows (all variants stacked), image size.
 SCENE_LINES = 300
@@ -151,7 +151,7 @@ def bench_match(
 
     GFLOP counts ``2 * scene * model * bins`` for both, so the ratio is the share of the GEMM
     rate the matcher keeps after its square roots, max and mean. ``label_ms`` times
-    :func:`shared.pgh.label_model_lines` (labels and scores) on the same job, for reference.
+    :func:`shared.method.pgh.label_model_lines` (labels and scores) on the same job, for reference.
     """
     import cv2
 
@@ -222,13 +222,13 @@ def match_scores_full(h_scene: np.ndarray, sqrt_model: np.ndarray) -> np.ndarray
 def _oracle():
     """The plain-Python oracle lives with the tests; the benchmark runs from a checkout."""
     try:
-        from tests import pgh_reference
+        from tests.support import pgh_reference
     except ModuleNotFoundError:
         import sys
         from pathlib import Path
 
         sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # the checkout
-        from tests import pgh_reference
+        from tests.support import pgh_reference
     return pgh_reference.bhattacharyya_reference, pgh_reference.pairwise_histograms_reference
 
 

@@ -79,11 +79,11 @@ def chessboard_640() -> tuple[np.ndarray, np.ndarray, RigCalibration] | None:
 def simulated_640(figures: dict, repeats: int) -> tuple[np.ndarray, np.ndarray, RigCalibration]:
     """World 0's corridor from the start of its exploration path, rendered by
     :mod:`shared.sim.stereo_images`; the rendering's own cost per pair goes into `figures`."""
-    from shared.camera import StereoRig
-    from shared.exploration import exploration_path
-    from shared.geometry import Pose2D
+    from shared.method.camera import StereoRig
+    from shared.method.geometry import Pose2D
+    from shared.sim.exploration import exploration_path
     from shared.sim.stereo_images import render_stereo_pair
-    from shared.world import generate_world
+    from shared.sim.world import generate_world
 
     world = generate_world(0)
     x, y = exploration_path(world)[0]

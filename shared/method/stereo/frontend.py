@@ -19,9 +19,9 @@ one, has no partner, where the dense disparity still holds along it. The block m
 costly step (measured with ``python -m services.cli.bench.stereo_frontend``).
 
 The outputs are what the recognition already consumes: the scene is the left image's
-segments ``(K, 4)`` px (:func:`scene_lines`, like ``shared.sensing.capture_scene``), the model
-a :class:`~shared.topomap.StereoModel` of ``(N, 2, 3)`` float32 segments in the left camera
-frame, m (:func:`stereo_model`, like ``shared.sensing.capture_model``).
+segments ``(K, 4)`` px (:func:`scene_lines`, like ``shared.sim.stereo_head.capture_scene``), the model
+a :class:`~shared.method.topomap.StereoModel` of ``(N, 2, 3)`` float32 segments in the left camera
+frame, m (:func:`stereo_model`, like ``shared.sim.stereo_head.capture_model``).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from shared.method.stereo.segment_disparity import (
     fit_segment_disparity,
 )
 from shared.method.stereo.segments import SegmentParams, check_grey_image, detect_segments
-from shared.topomap import StereoModel
+from shared.method.topomap import StereoModel
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.camera import StereoRig, triangulate
+from shared.method.camera import StereoRig, triangulate
 
 
 @dataclass(frozen=True)

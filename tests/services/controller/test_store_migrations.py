@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from services.controller.records import RobotAnchor
-from services.controller.statefile import SCHEMA_VERSION
-from services.controller.store import GoalStore, StateCorrupt, StateTooNew, open_store
-from shared.geometry import Pose2D
+from services.common.goals.records import RobotAnchor
+from services.common.goals.statefile import SCHEMA_VERSION
+from services.common.goals.store import GoalStore, StateCorrupt, StateTooNew, open_store
+from shared.method.geometry import Pose2D
 
 #: schema 1, exactly as 0.1.0 wrote it (statefile._V1): the test must not follow later edits
 SCHEMA_1 = (

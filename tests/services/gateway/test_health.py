@@ -18,7 +18,7 @@ from services.gateway.main import close_app, create_app
 from services.gateway.zenoh_backend import ZenohBackend
 from services.recognition.service import run as run_recognition
 from shared.bus.session import Router
-from tests.service_harness import WAIT_S, child_env, running, settings_for
+from tests.support.service_harness import WAIT_S, child_env, running, settings_for
 
 TOKEN = "operator-token-for-tests-0123456789"
 WORKERS = ("w-1", "w-2", "w-3")

@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from services.gateway.backend import BackendUnavailable, Telemetry
 from services.gateway.main import create_app
-from tests.test_gateway import GOALS, TOKENS, VIEWER_TOKEN, World, client_of
+from tests.services.gateway.test_gateway import GOALS, TOKENS, VIEWER_TOKEN, World, client_of
 
 PROBLEM_JSON = "application/problem+json"
 MEMBERS = {"type", "title", "status", "detail", "code"}

@@ -16,7 +16,7 @@ import pytest
 
 from services.gateway.events import EventHub, HubClosed
 from shared.bus.session import free_tcp_port, start_router
-from tests.service_harness import WAIT_S, child_env, service_process
+from tests.support.service_harness import WAIT_S, child_env, service_process
 
 TOKEN = "operator-token-for-tests-0123456789"
 #: the goal is an exit within 2 s of SIGTERM; 3 s of slack keep a loaded test machine from

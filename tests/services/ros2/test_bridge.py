@@ -26,8 +26,8 @@ from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import GoalStatus, Odometry
 from shared.bus.session import open_session, start_router
-from tests.service_harness import GARBAGE, WAIT_S, running, settings_for
 from tests.services.ros2.messages import parse_attachment, parse_token, step_report
+from tests.support.service_harness import GARBAGE, WAIT_S, running, settings_for
 
 DOMAIN = 7
 ROS = get_typestore(Stores.ROS2_JAZZY)  # the tests' own type store

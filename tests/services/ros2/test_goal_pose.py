@@ -3,7 +3,7 @@
 The goal is a geometry_msgs/PoseStamped built and serialised by rosbags (the tests' own type
 store), put on rmw_zenoh's key of ``/robot_1/goal_pose`` with an attachment from zenoh-ext's
 serialiser, as RViz's "2D Goal Pose" through rmw_zenoh would send it. The system is the
-scripted one of ``tests.scripted_system`` (the real planner on nodes 0-1-2 on a line and
+scripted one of ``tests.support.scripted_system`` (the real planner on nodes 0-1-2 on a line and
 node 3 cut off, the real controller, a scripted robot and workers): the goal near node 2 is
 submitted as node 2 and succeeds. Goals that cannot be taken (far from every node, an
 unknown robot, no planner) are refused with a log naming why.
@@ -24,9 +24,9 @@ from rosbags.typesys import Stores, get_typestore
 from services import ros2
 from services.common import declare_service_token
 from shared.bus.session import open_session, start_router
-from tests.scripted_system import ROBOT, System
-from tests.service_harness import WAIT_S, running, settings_for
 from tests.services.ros2.messages import parse_token
+from tests.support.scripted_system import ROBOT, System
+from tests.support.service_harness import WAIT_S, running, settings_for
 
 ROS = get_typestore(Stores.ROS2_JAZZY)
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -121,10 +121,10 @@ def test_a_ros_goal_pose_drives_the_real_services(corridor_map, world0) -> None:
 
     from services import controller
     from services.controller import ControllerParams
-    from shared.topomap import load_map
-    from tests.scripted_system import real_services
+    from shared.method.topomap import load_map
     from tests.services.ros2.test_bridge import ROS as STORE
     from tests.services.ros2.test_bridge import RosSide
+    from tests.support.scripted_system import real_services
 
     node1 = load_map(corridor_map).node(1).pose
     with real_services(corridor_map, world0, "none") as (router, client), \

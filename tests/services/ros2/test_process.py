@@ -9,8 +9,8 @@ import threading
 
 from shared.bus import keys
 from shared.bus.session import open_session, start_router
-from tests.service_harness import WAIT_S, child_env, run_service, service_process
 from tests.services.ros2.messages import parse_token
+from tests.support.service_harness import WAIT_S, child_env, run_service, service_process
 
 
 def test_the_bridge_process_joins_its_domain_and_stops_on_sigterm() -> None:

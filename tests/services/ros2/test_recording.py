@@ -21,8 +21,8 @@ from services.viz.ros2_recording import Ros2Recording, ros2_path
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import GoalStatus, Odometry
-from tests.service_harness import GARBAGE
 from tests.services.ros2.messages import step_report
+from tests.support.service_harness import GARBAGE
 
 
 def read_with_rosbags(path: Path) -> list[tuple[str, str, object]]:
@@ -86,11 +86,11 @@ def test_an_existing_twin_is_never_overwritten(tmp_path: Path) -> None:
 
 def test_an_experiment_recorded_in_process_has_its_ros2_twin(tmp_path: Path, world0) -> None:
     from services.cli.evaluate import recording_path
-    from services.viz.experiment_recording import ExperimentRecording
-    from shared.evaluation import run_experiment
-    from shared.local_navigation import LocalNavigator
-    from shared.perturbation import profile
-    from tests.service_harness import small_map
+    from services.cli.experiment_recording import ExperimentRecording
+    from shared.experiments.table1 import run_experiment
+    from shared.method.local_navigation import LocalNavigator
+    from shared.sim.perturbation import profile
+    from tests.support.service_harness import small_map
 
     tmap = small_map()
     path = recording_path(tmp_path, 0, 0, 1)
