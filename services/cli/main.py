@@ -575,11 +575,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     from services.cli.calibrate import add_calibrate_parser
     from services.cli.camera import add_camera_parser
+    from services.cli.certs import add_certs_parser
     from services.cli.edges import add_edges_parser
 
     add_edges_parser(sub)
     add_calibrate_parser(sub)
     add_camera_parser(sub)
+    add_certs_parser(sub)
     return p
 
 
