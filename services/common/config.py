@@ -62,7 +62,23 @@ class Settings(BaseSettings):
         return (init_settings,)
 
 
-class BusSettingsSpec(Settings):
+class ZenohFileSettingsSpec(Settings):
+    """The bus's Zenoh config file and TLS (shared.bus.session, shared.bus.tls)"""
+
+    zenoh_config: str | None = setting(
+        "a Zenoh config file (JSON5): the base the other zenoh_* settings are applied over",
+        "Zenoh's defaults")
+    zenoh_tls_root_ca: str | None = setting(
+        "CA certificate (PEM file) that the other end of a tls/ link is checked against")
+    zenoh_tls_cert: str | None = setting(
+        "this process's certificate (PEM file) for tls/ links (with zenoh_tls_key)")
+    zenoh_tls_key: SecretStr | None = setting(
+        "its private key: a PEM file's path, or the PEM itself (a secret)")
+    zenoh_tls_mtls: Literal["on", "off"] | None = setting(
+        "on: mutual TLS, a link or session without a certificate from the CA is refused", "off")
+
+
+class BusSettingsSpec(ZenohFileSettingsSpec):
     """The bus session (shared.bus.session)"""
 
     zenoh_mode: Literal["peer", "client"] | None = setting(
@@ -152,7 +168,7 @@ class GatewaySettingsSpec(BusSettingsSpec):
                                     "$XDG_STATE_HOME/stereonav, else ~/.local/state/stereonav")
 
 
-class RouterSettingsSpec(Settings):
+class RouterSettingsSpec(ZenohFileSettingsSpec):
     """The Zenoh router (services.router, `stereonav router`)"""
 
     zenoh_listen: str | None = setting("endpoint to listen on", "tcp/0.0.0.0:7447")
@@ -230,6 +246,7 @@ def resolve(service: str, environ: Mapping[str, str]) -> dict[str, str]:
 
 #: the page's sections: each class with the settings it adds to its base, and who reads them
 _SECTIONS: tuple[tuple[type[Settings], str], ...] = (
+    (ZenohFileSettingsSpec, "every service and the router"),
     (BusSettingsSpec, "every service but the router"),
     (ServiceSettingsSpec, "planner, sensor, base, recognition, controller, viz, ros2"),
     (PlannerSettingsSpec, "planner"),

@@ -3,6 +3,8 @@
   STEREONAV_ZENOH_LISTEN      the endpoint to listen on (default ``tcp/0.0.0.0:7447``)
   STEREONAV_ZENOH_CONNECT     comma-separated routers to link to (retried while away)
   STEREONAV_ZENOH_USERS_FILE  ``user:password`` lines: authentication and access control on
+  STEREONAV_ZENOH_CONFIG      a Zenoh config file (JSON5) these settings go over
+  STEREONAV_ZENOH_TLS_*       certificates of ``tls/`` endpoints, mutual TLS (``shared.bus.tls``)
   STEREONAV_INSTANCE          instance id of its readiness token (default ``<hostname>-<pid>``)
   STEREONAV_LOG_LEVEL         as for every service
 """
@@ -30,7 +32,15 @@ from services.common import (
 from services.common.config import resolve, resolve_process_environ
 from services.common.parent import stop_with_parent
 from shared.bus import acl, keys
-from shared.bus.session import BusUnavailableError, ConfigError, start_router, validate_endpoint
+from shared.bus.session import (
+    BusUnavailableError,
+    ConfigError,
+    load_config_file,
+    start_router,
+    tls_from_env,
+    validate_endpoint,
+)
+from shared.bus.tls import TlsSettings
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +55,13 @@ class RouterSettings:
     instance: str = "router"
     log_level: str = "INFO"
     log_format: str = "text"
+    config_file: Path | None = None
+    tls: TlsSettings | None = None
 
     def __post_init__(self) -> None:
         validate_endpoint(self.listen, listen=True)
+        if self.config_file is not None:
+            load_config_file(self.config_file)
         for e in self.connect:
             validate_endpoint(e)
         try:
@@ -84,6 +98,9 @@ class RouterSettings:
             instance=env("STEREONAV_INSTANCE") or default_instance("router"),
             log_level=(env("STEREONAV_LOG_LEVEL") or "INFO").upper(),
             log_format=env("STEREONAV_LOG_FORMAT") or "text",
+            config_file=Path(env("STEREONAV_ZENOH_CONFIG")) if env("STEREONAV_ZENOH_CONFIG")
+            else None,
+            tls=tls_from_env(environ),
         )
 
 
@@ -101,11 +118,13 @@ def run(settings: RouterSettings, stop_event: threading.Event) -> None:
     secure = settings.users_file is not None
     with start_router(settings.listen, connect=settings.connect,
                       users_file=settings.users_file,
-                      access_control=acl.access_control() if secure else None) as router:
+                      access_control=acl.access_control() if secure else None,
+                      config_file=settings.config_file, tls=settings.tls) as router:
         token = declare_service_token(router.session, "router", settings.instance)
-        log.info("router on %s%s%s", settings.listen,
+        log.info("router on %s%s%s%s", settings.listen,
                  f", linked to {', '.join(settings.connect)}" if settings.connect else "",
-                 ", users and access control on" if secure else "")
+                 ", users and access control on" if secure else "",
+                 ", mutual TLS" if settings.tls is not None and settings.tls.mutual else "")
         try:
             stop_event.wait()
         finally:

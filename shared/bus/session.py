@@ -9,12 +9,19 @@
   STEREONAV_ZENOH_CONNECT_TIMEOUT_S  how long a client waits for its router (default 10)
   STEREONAV_ZENOH_USER               user name for a router that authenticates (both or neither)
   STEREONAV_ZENOH_PASSWORD           its password (``shared.bus.acl``: the roles and their keys)
+  STEREONAV_ZENOH_CONFIG             a Zenoh config file (JSON5): the base these settings go over
+  STEREONAV_ZENOH_TLS_*              certificates for ``tls/`` endpoints (``shared.bus.tls``)
 
 and ``open_session(settings)`` returns a ``zenoh.Session`` to use in a ``with`` block (a process
 that exits with an open session holding callbacks can hang). ``start_router`` runs a Zenoh
 router in this process (the router service's, and the tests'); tests use loopback endpoints
 only and keep multicast scouting off. A router given a users file refuses sessions without a
 matching user and password, and applies the access control ``shared.bus.acl`` derives.
+
+Over a config file the settings apply where they say something: the mode, multicast scouting
+and the connect timeout always (their defaults included: scouting stays off unless asked for),
+endpoints, credentials and TLS only where set. A file that does not parse, or names a key Zenoh
+does not know, is a ConfigError naming the file.
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+
+from shared.bus.tls import TlsConfigError, TlsSettings
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +92,10 @@ class BusSettings:
     user: str = ""
     """User name for a router with user/password authentication ("": none)."""
     password: str = field(default="", repr=False)
+    config_file: Path | None = None
+    """A Zenoh config file (JSON5) these settings are applied over (None: Zenoh's defaults)."""
+    tls: TlsSettings | None = None
+    """Certificates for ``tls/`` endpoints (None: none given)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -93,7 +106,9 @@ class BusSettings:
             validate_endpoint(e)
         for e in self.listen:
             validate_endpoint(e, listen=True)
-        if self.mode == "client" and not self.connect:
+        if self.config_file is not None:
+            load_config_file(self.config_file)
+        if self.mode == "client" and not self.connect and self.config_file is None:
             raise ConfigError(
                 "zenoh client mode needs at least one router endpoint: set "
                 f"{_ENV_PREFIX}CONNECT (e.g. tcp/127.0.0.1:7447)"
@@ -133,6 +148,8 @@ class BusSettings:
                 connect_timeout_s=timeout_s,
                 user=get("USER"),
                 password=environ.get(_ENV_PREFIX + "PASSWORD", ""),
+                config_file=Path(get("CONFIG")) if get("CONFIG") else None,
+                tls=tls_from_env(environ),
             )
         except ConfigError as e:
             raise ConfigError(f"{e} (from {_ENV_PREFIX}* environment variables)") from None
@@ -140,15 +157,19 @@ class BusSettings:
     def to_config(self) -> zenoh.Config:
         entries: dict[str, Any] = {
             "mode": self.mode,
-            "connect/endpoints": list(self.connect),
-            "listen/endpoints": list(self.listen),
             "scouting/multicast/enabled": self.multicast_scouting,
             "connect/timeout_ms": round(self.connect_timeout_s * 1000),
         }
+        if self.connect or self.config_file is None:
+            entries["connect/endpoints"] = list(self.connect)
+        if self.listen or self.config_file is None:
+            entries["listen/endpoints"] = list(self.listen)
         if self.user:
             entries["transport/auth/usrpwd/user"] = self.user
             entries["transport/auth/usrpwd/password"] = self.password
-        return _config(entries)
+        if self.tls is not None:
+            entries.update(self.tls.config_entries())
+        return _config(entries, self.config_file)
 
 
 def _validate_credentials(user: str, password: str) -> None:
@@ -168,10 +189,36 @@ def _validate_credentials(user: str, password: str) -> None:
         )
 
 
-def _config(entries: dict[str, Any]) -> zenoh.Config:
-    conf = zenoh.Config()
+def tls_from_env(environ: Mapping[str, str]) -> TlsSettings | None:
+    """``TlsSettings.from_env`` with its errors as this module's ConfigError."""
+    try:
+        return TlsSettings.from_env(environ)
+    except TlsConfigError as e:
+        raise ConfigError(str(e)) from None
+
+
+def load_config_file(path: Path) -> zenoh.Config:
+    """A Zenoh config file (JSON5, Zenoh's schema); ConfigError naming it if Zenoh refuses it."""
+    if not Path(path).is_file():
+        raise ConfigError(f"{_ENV_PREFIX}CONFIG={str(path)!r}: no such file")
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as e:
+        # Zenoh's message names the unknown field and the line; drop its source location
+        reason = str(e).split(" at /", 1)[0]
+        raise ConfigError(f"{_ENV_PREFIX}CONFIG={str(path)!r}: not a Zenoh config: {reason}"
+                          ) from None
+
+
+def _config(entries: dict[str, Any], base: Path | None = None) -> zenoh.Config:
+    conf = zenoh.Config() if base is None else load_config_file(base)
     for key, value in entries.items():
-        conf.insert_json5(key, json.dumps(value))
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as e:
+            where = f" over {base}" if base is not None else ""
+            raise ConfigError(f"zenoh config {key}{where}: {str(e).split(' at /', 1)[0]}"
+                              ) from None
     return conf
 
 
@@ -222,6 +269,8 @@ def start_router(
     connect: tuple[str, ...] = (),
     users_file: Path | None = None,
     access_control: Mapping[str, Any] | None = None,
+    config_file: Path | None = None,
+    tls: TlsSettings | None = None,
 ) -> Router:
     """Run a Zenoh router in this process, on ``endpoint`` or else a free TCP port of ``host``.
 
@@ -229,7 +278,9 @@ def start_router(
     binding it is retried on another port. ``connect``: other routers to link to (one bus
     across hosts; the link is retried while they are away). ``users_file``: ``user:password``
     lines; every session must then authenticate as one of them. ``access_control``: Zenoh's
-    ``access_control`` section (``shared.bus.acl.access_control()``).
+    ``access_control`` section (``shared.bus.acl.access_control()``). ``config_file``: a Zenoh
+    config these settings go over. ``tls``: the certificates of ``tls/`` endpoints (with
+    ``mutual``, a link or session without a certificate from its CA is refused).
     """
     if endpoint is not None:
         validate_endpoint(endpoint, listen=True)
@@ -242,6 +293,8 @@ def start_router(
         security["transport/auth/usrpwd/dictionary_file"] = str(users_file)
     if access_control is not None:
         security["access_control"] = dict(access_control)
+    if tls is not None:
+        security.update(tls.config_entries())
     last: Exception | None = None
     for _ in range(1 if endpoint is not None else attempts):
         listen = endpoint or f"tcp/{host}:{free_tcp_port(host)}"
@@ -249,11 +302,13 @@ def start_router(
             {
                 "mode": "router",
                 "listen/endpoints": [listen],
-                "connect/endpoints": list(connect),
+                **({"connect/endpoints": list(connect)} if connect or config_file is None
+                   else {}),
                 "scouting/multicast/enabled": False,
                 "scouting/delay": 0,  # nothing to scout: do not wait 0.5 s at open
                 **security,
-            }
+            },
+            config_file,
         )
         try:
             session = zenoh.open(conf)
