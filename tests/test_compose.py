@@ -106,13 +106,23 @@ def test_offline_override_runs_the_router_from_the_project_image() -> None:
 def test_fleet_layout_core_host_and_worker_hosts() -> None:
     core = _config("docker-compose.yml", "deploy/fleet/core.yml")["services"]
     assert core["zenoh"]["command"][:3] == ["python", "-m", "services.router"]
-    assert any(str(p).endswith("7447/tcp") or (isinstance(p, dict) and int(p["target"]) == 7447)
-               for p in core["zenoh"]["ports"])  # reachable by the worker hosts' routers
+    # reachable by the worker hosts' routers on the TLS endpoint only, mutual TLS on
+    assert [str(p).split(":")[-1].split("/")[0] if not isinstance(p, dict) else str(p["target"])
+            for p in core["zenoh"]["ports"]] == ["7448"]
+    cmd = core["zenoh"]["command"]
+    assert cmd[cmd.index("--tls-listen") + 1] == "tls/0.0.0.0:7448"
     workers = _config("deploy/fleet/workers.yml",
-                      env={"STEREONAV_CORE_ROUTER": "tcp/core.example:7447"})["services"]
+                      env={"STEREONAV_CORE_ROUTER": "tls/core.example:7448"})["services"]
     assert set(workers) == {"zenoh", "recognition"}
     cmd = workers["zenoh"]["command"]
-    assert cmd[cmd.index("--connect") + 1] == "tcp/core.example:7447"
+    assert cmd[cmd.index("--connect") + 1] == "tls/core.example:7448"
+    for router in (core["zenoh"], workers["zenoh"]):
+        assert router["environment"]["STEREONAV_ZENOH_TLS_MTLS"] == "on"
+        mounted = {v["target"] if isinstance(v, dict) else v.split(":")[1]
+                   for v in router["volumes"]}
+        assert "/run/secrets/stereonav-tls" in mounted
+        assert router["environment"]["STEREONAV_ZENOH_TLS_KEY"].startswith(
+            "/run/secrets/stereonav-tls/")
     assert workers["recognition"]["environment"]["STEREONAV_ZENOH_CONNECT"] == "tcp/zenoh:7447"
     assert "container_name" not in workers["recognition"]
     # without the core router's address the worker file refuses to render

@@ -10,7 +10,12 @@ from shared.bus.certs import DEFAULT_CLIENTS, DEFAULT_HOSTS, make_certificates
 
 
 def cmd_certs(args: argparse.Namespace) -> int:
-    issued = make_certificates(args.out, tuple(args.hosts), tuple(args.clients), days=args.days)
+    try:
+        issued = make_certificates(args.out, tuple(args.hosts), tuple(args.clients),
+                                   days=args.days, owner_uid=args.owner_uid)
+    except PermissionError as e:  # chown to another user needs root
+        raise ValueError(f"certs: {e.filename}: cannot give it to uid {args.owner_uid} "
+                         "(run as root, e.g. with sudo)") from None
     for item in issued:
         print(f"{item.name}: {item.cert_path} (key {item.key_path})")
     print(f"every process trusts {args.out / 'ca.pem'} (STEREONAV_ZENOH_TLS_ROOT_CA); "
@@ -31,4 +36,6 @@ def add_certs_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"one client certificate per name (default {' '.join(DEFAULT_CLIENTS)})")
     c.add_argument("--days", type=int, default=365, help="validity of the router and client "
                    "certificates (default 365; the CA's is ten years)")
+    c.add_argument("--owner-uid", type=int, default=None, metavar="UID",
+                   help="chown the router and client keys to UID (10001: the image's user)")
     c.set_defaults(func=cmd_certs)

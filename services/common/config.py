@@ -174,6 +174,8 @@ class RouterSettingsSpec(ZenohFileSettingsSpec):
     zenoh_listen: str | None = setting("endpoint to listen on", "tcp/0.0.0.0:7447")
     zenoh_connect: str | None = setting("comma-separated routers to link to")
     zenoh_users_file: str | None = setting("user/password file: authenticate every session")
+    zenoh_tls_listen: str | None = setting(
+        "a second endpoint, tls/, for other hosts' routers (the link between hosts)")
     instance: str | None = setting("this router's instance id", "<hostname>-<pid>")
     log_level: str | None = setting("DEBUG, INFO, WARNING, ERROR or CRITICAL", "INFO")
     log_format: Literal["text", "json"] | None = setting("text or json", "text")

@@ -5,6 +5,9 @@
   STEREONAV_ZENOH_USERS_FILE  ``user:password`` lines: authentication and access control on
   STEREONAV_ZENOH_CONFIG      a Zenoh config file (JSON5) these settings go over
   STEREONAV_ZENOH_TLS_*       certificates of ``tls/`` endpoints, mutual TLS (``shared.bus.tls``)
+  STEREONAV_ZENOH_TLS_LISTEN  a second endpoint, ``tls/``, for the routers of other hosts: the
+                              link between hosts is TLS while this host's services stay on the
+                              plain one
   STEREONAV_INSTANCE          instance id of its readiness token (default ``<hostname>-<pid>``)
   STEREONAV_LOG_LEVEL         as for every service
 """
@@ -57,11 +60,19 @@ class RouterSettings:
     log_format: str = "text"
     config_file: Path | None = None
     tls: TlsSettings | None = None
+    tls_listen: str | None = None
 
     def __post_init__(self) -> None:
         validate_endpoint(self.listen, listen=True)
         if self.config_file is not None:
             load_config_file(self.config_file)
+        if self.tls_listen is not None:
+            validate_endpoint(self.tls_listen, listen=True)
+            if not self.tls_listen.startswith("tls/"):
+                raise ConfigError(f"tls listen endpoint {self.tls_listen!r}: expected tls/...")
+            if self.tls is None or self.tls.cert is None:
+                raise ConfigError(f"tls listen endpoint {self.tls_listen}: give the router its "
+                                  "certificate (STEREONAV_ZENOH_TLS_ROOT_CA, _CERT and _KEY)")
         for e in self.connect:
             validate_endpoint(e)
         try:
@@ -91,6 +102,7 @@ class RouterSettings:
         connect = args.connect or [e.strip() for e in env("STEREONAV_ZENOH_CONNECT").split(",")
                                    if e.strip()]
         users = args.users_file or env("STEREONAV_ZENOH_USERS_FILE") or None
+        tls_listen = args.tls_listen or env("STEREONAV_ZENOH_TLS_LISTEN") or None
         return cls(
             listen=args.listen or env("STEREONAV_ZENOH_LISTEN") or DEFAULT_LISTEN,
             connect=tuple(connect),
@@ -101,6 +113,7 @@ class RouterSettings:
             config_file=Path(env("STEREONAV_ZENOH_CONFIG")) if env("STEREONAV_ZENOH_CONFIG")
             else None,
             tls=tls_from_env(environ),
+            tls_listen=tls_listen,
         )
 
 
@@ -111,6 +124,9 @@ def add_router_args(p: argparse.ArgumentParser) -> None:
                    help="another router to link to (repeatable)")
     p.add_argument("--users-file", default=None, type=Path, metavar="PATH",
                    help="user:password lines: authenticate sessions and apply the per-role ACL")
+    p.add_argument("--tls-listen", default=None, metavar="ENDPOINT",
+                   help="also listen on this tls/ endpoint (other hosts' routers; the "
+                   "certificates from STEREONAV_ZENOH_TLS_*)")
 
 
 def run(settings: RouterSettings, stop_event: threading.Event) -> None:
@@ -119,9 +135,12 @@ def run(settings: RouterSettings, stop_event: threading.Event) -> None:
     with start_router(settings.listen, connect=settings.connect,
                       users_file=settings.users_file,
                       access_control=acl.access_control() if secure else None,
-                      config_file=settings.config_file, tls=settings.tls) as router:
+                      config_file=settings.config_file, tls=settings.tls,
+                      also_listen=(settings.tls_listen,) if settings.tls_listen else ()
+                      ) as router:
         token = declare_service_token(router.session, "router", settings.instance)
-        log.info("router on %s%s%s%s", settings.listen,
+        log.info("router on %s%s%s%s%s", settings.listen,
+                 f" and {settings.tls_listen}" if settings.tls_listen else "",
                  f", linked to {', '.join(settings.connect)}" if settings.connect else "",
                  ", users and access control on" if secure else "",
                  ", mutual TLS" if settings.tls is not None and settings.tls.mutual else "")

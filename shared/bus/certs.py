@@ -42,11 +42,13 @@ class Issued:
 
 def make_certificates(out_dir: Path, hosts: tuple[str, ...] = DEFAULT_HOSTS,
                       clients: tuple[str, ...] = DEFAULT_CLIENTS, *, days: int = 365,
-                      ca_name: str = "stereonav bus CA") -> list[Issued]:
+                      ca_name: str = "stereonav bus CA",
+                      owner_uid: int | None = None) -> list[Issued]:
     """Write a new CA, a router certificate for ``hosts`` and one certificate per client into
     ``out_dir``; the CA first. Raises FileExistsError before writing anything if one exists,
     ValueError for an empty host list, a client name that is not a plain file name or a
-    validity the CA's does not cover."""
+    validity the CA's does not cover. ``owner_uid``: the router and client keys are chowned to
+    it (the image's service user, 10001, reads them from a mount; the CA key stays yours)."""
     if not 1 <= days <= _CA_DAYS:
         raise ValueError(f"certs: {days} days: expected 1..{_CA_DAYS} (the CA's own validity)")
     if not hosts:
@@ -90,6 +92,8 @@ def make_certificates(out_dir: Path, hosts: tuple[str, ...] = DEFAULT_HOSTS,
             .sign(ca_key, hashes.SHA256())
         )
         issued.append(_write(out_dir, name, cert, key))
+        if owner_uid is not None:
+            os.chown(issued[-1].key_path, owner_uid, -1)
     return issued
 
 

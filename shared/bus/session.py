@@ -271,6 +271,7 @@ def start_router(
     access_control: Mapping[str, Any] | None = None,
     config_file: Path | None = None,
     tls: TlsSettings | None = None,
+    also_listen: tuple[str, ...] = (),
 ) -> Router:
     """Run a Zenoh router in this process, on ``endpoint`` or else a free TCP port of ``host``.
 
@@ -281,11 +282,13 @@ def start_router(
     ``access_control`` section (``shared.bus.acl.access_control()``). ``config_file``: a Zenoh
     config these settings go over. ``tls``: the certificates of ``tls/`` endpoints (with
     ``mutual``, a link or session without a certificate from its CA is refused).
+    ``also_listen``: more endpoints to listen on (a ``tls/`` one for other hosts' routers
+    beside a plain one for this host's services); ``Router.endpoint`` is the first.
     """
     if endpoint is not None:
         validate_endpoint(endpoint, listen=True)
-    for e in connect:
-        validate_endpoint(e)
+    for e in (*connect, *also_listen):
+        validate_endpoint(e, listen=e in also_listen)
     security: dict[str, Any] = {}
     if users_file is not None:
         if not Path(users_file).is_file():
@@ -301,7 +304,7 @@ def start_router(
         conf = _config(
             {
                 "mode": "router",
-                "listen/endpoints": [listen],
+                "listen/endpoints": [listen, *also_listen],
                 **({"connect/endpoints": list(connect)} if connect or config_file is None
                    else {}),
                 "scouting/multicast/enabled": False,

@@ -4,6 +4,7 @@ given hosts and one certificate per client, each fit for both ends of a TLS link
 from __future__ import annotations
 
 import ipaddress
+import os
 import stat
 from pathlib import Path
 
@@ -68,3 +69,12 @@ def test_bad_requests_are_refused_before_anything_is_written(tmp_path: Path, kwa
     with pytest.raises(ValueError, match=match):
         make_certificates(tmp_path / "out", **kwargs)
     assert not (tmp_path / "out").exists()
+
+
+def test_the_leaf_keys_go_to_the_owner_given_and_the_ca_key_stays(tmp_path: Path) -> None:
+    uid = os.getuid()
+    other = 10001 if uid == 0 else uid  # only root may give a file away
+    issued = make_certificates(tmp_path, owner_uid=other)
+    owners = {i.name: i.key_path.stat().st_uid for i in issued}
+    assert owners.pop("ca") == uid
+    assert set(owners.values()) == {other}
