@@ -204,10 +204,23 @@ def load_config_file(path: Path) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as e:
-        # Zenoh's message names the unknown field and the line; drop its source location
-        reason = str(e).split(" at /", 1)[0]
-        raise ConfigError(f"{_ENV_PREFIX}CONFIG={str(path)!r}: not a Zenoh config: {reason}"
-                          ) from None
+        raise ConfigError(f"{_ENV_PREFIX}CONFIG={str(path)!r}: not a Zenoh config: "
+                          f"{_zenoh_reason(e)}") from None
+
+
+_SERDE_MESSAGE_RE = re.compile(
+    r'msg: "(?P<msg>(?:[^"\\]|\\.)*)", location: Some\(Location \{ line: (?P<line>\d+), '
+    r"column: (?P<column>\d+)")
+
+
+def _zenoh_reason(e: zenoh.ZError) -> str:
+    """Zenoh's reason without its Rust debug wrapping and source location: what the user can
+    act on (the unknown field and the keys it expected, or the parse error, and where)."""
+    text = str(e).split(" at /", 1)[0]
+    m = _SERDE_MESSAGE_RE.search(text)
+    if m is None:
+        return text
+    return f"{m['msg']} (line {m['line']}, column {m['column']})"
 
 
 def _config(entries: dict[str, Any], base: Path | None = None) -> zenoh.Config:
@@ -217,8 +230,7 @@ def _config(entries: dict[str, Any], base: Path | None = None) -> zenoh.Config:
             conf.insert_json5(key, json.dumps(value))
         except zenoh.ZError as e:
             where = f" over {base}" if base is not None else ""
-            raise ConfigError(f"zenoh config {key}{where}: {str(e).split(' at /', 1)[0]}"
-                              ) from None
+            raise ConfigError(f"zenoh config {key}{where}: {_zenoh_reason(e)}") from None
     return conf
 
 

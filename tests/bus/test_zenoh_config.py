@@ -65,7 +65,7 @@ def test_a_router_opens_over_the_file(base: Path) -> None:
     ("text", "match"),
     [
         ('{ mode: "client", ', "not a Zenoh config"),
-        ('{ mode: "client", bogus: 1 }', "unknown field `bogus`"),
+        ('{ mode: "client", bogus: 1 }', r"unknown field `bogus`.* \(line 1, column \d+\)$"),
         ('{ transport: { link: { tls: { root_ca_certificat: "ca.pem" } } } }',
          "unknown field `root_ca_certificat`"),
     ],
@@ -74,9 +74,11 @@ def test_a_file_zenoh_refuses_is_a_configuration_error(tmp_path: Path, text, mat
     path = tmp_path / "bad.json5"
     path.write_text(text)
     with pytest.raises(ConfigError, match=match) as info:
-        BusSettings.from_env({"STEREONAV_ZENOH_CONFIG": str(path)})
+        load_config_file(path)
     assert "STEREONAV_ZENOH_CONFIG" in str(info.value) and str(path) in str(info.value)
     assert ".cargo" not in str(info.value)  # Zenoh's source location is no use to a user
+    with pytest.raises(ConfigError, match="STEREONAV_ZENOH_CONFIG"):  # found at settings time
+        BusSettings.from_env({"STEREONAV_ZENOH_CONFIG": str(path)})
 
 
 def test_a_missing_file_is_a_configuration_error(tmp_path: Path) -> None:
