@@ -3,6 +3,11 @@
   STEREONAV_ZENOH_LISTEN      the endpoint to listen on (default ``tcp/0.0.0.0:7447``)
   STEREONAV_ZENOH_CONNECT     comma-separated routers to link to (retried while away)
   STEREONAV_ZENOH_USERS_FILE  ``user:password`` lines: authentication and access control on
+  STEREONAV_ZENOH_CONFIG      a Zenoh config file (JSON5) these settings go over
+  STEREONAV_ZENOH_TLS_*       certificates of ``tls/`` endpoints, mutual TLS (``shared.bus.tls``)
+  STEREONAV_ZENOH_TLS_LISTEN  a second endpoint, ``tls/``, for the routers of other hosts: the
+                              link between hosts is TLS while this host's services stay on the
+                              plain one
   STEREONAV_INSTANCE          instance id of its readiness token (default ``<hostname>-<pid>``)
   STEREONAV_LOG_LEVEL         as for every service
 """
@@ -30,7 +35,15 @@ from services.common import (
 from services.common.config import resolve, resolve_process_environ
 from services.common.parent import stop_with_parent
 from shared.bus import acl, keys
-from shared.bus.session import BusUnavailableError, ConfigError, start_router, validate_endpoint
+from shared.bus.session import (
+    BusUnavailableError,
+    ConfigError,
+    load_config_file,
+    start_router,
+    tls_from_env,
+    validate_endpoint,
+)
+from shared.bus.tls import TlsSettings
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +58,21 @@ class RouterSettings:
     instance: str = "router"
     log_level: str = "INFO"
     log_format: str = "text"
+    config_file: Path | None = None
+    tls: TlsSettings | None = None
+    tls_listen: str | None = None
 
     def __post_init__(self) -> None:
         validate_endpoint(self.listen, listen=True)
+        if self.config_file is not None:
+            load_config_file(self.config_file)
+        if self.tls_listen is not None:
+            validate_endpoint(self.tls_listen, listen=True)
+            if not self.tls_listen.startswith("tls/"):
+                raise ConfigError(f"tls listen endpoint {self.tls_listen!r}: expected tls/...")
+            if self.tls is None or self.tls.cert is None:
+                raise ConfigError(f"tls listen endpoint {self.tls_listen}: give the router its "
+                                  "certificate (STEREONAV_ZENOH_TLS_ROOT_CA, _CERT and _KEY)")
         for e in self.connect:
             validate_endpoint(e)
         try:
@@ -77,6 +102,7 @@ class RouterSettings:
         connect = args.connect or [e.strip() for e in env("STEREONAV_ZENOH_CONNECT").split(",")
                                    if e.strip()]
         users = args.users_file or env("STEREONAV_ZENOH_USERS_FILE") or None
+        tls_listen = args.tls_listen or env("STEREONAV_ZENOH_TLS_LISTEN") or None
         return cls(
             listen=args.listen or env("STEREONAV_ZENOH_LISTEN") or DEFAULT_LISTEN,
             connect=tuple(connect),
@@ -84,6 +110,10 @@ class RouterSettings:
             instance=env("STEREONAV_INSTANCE") or default_instance("router"),
             log_level=(env("STEREONAV_LOG_LEVEL") or "INFO").upper(),
             log_format=env("STEREONAV_LOG_FORMAT") or "text",
+            config_file=Path(env("STEREONAV_ZENOH_CONFIG")) if env("STEREONAV_ZENOH_CONFIG")
+            else None,
+            tls=tls_from_env(environ),
+            tls_listen=tls_listen,
         )
 
 
@@ -94,6 +124,9 @@ def add_router_args(p: argparse.ArgumentParser) -> None:
                    help="another router to link to (repeatable)")
     p.add_argument("--users-file", default=None, type=Path, metavar="PATH",
                    help="user:password lines: authenticate sessions and apply the per-role ACL")
+    p.add_argument("--tls-listen", default=None, metavar="ENDPOINT",
+                   help="also listen on this tls/ endpoint (other hosts' routers; the "
+                   "certificates from STEREONAV_ZENOH_TLS_*)")
 
 
 def run(settings: RouterSettings, stop_event: threading.Event) -> None:
@@ -101,11 +134,16 @@ def run(settings: RouterSettings, stop_event: threading.Event) -> None:
     secure = settings.users_file is not None
     with start_router(settings.listen, connect=settings.connect,
                       users_file=settings.users_file,
-                      access_control=acl.access_control() if secure else None) as router:
+                      access_control=acl.access_control() if secure else None,
+                      config_file=settings.config_file, tls=settings.tls,
+                      also_listen=(settings.tls_listen,) if settings.tls_listen else ()
+                      ) as router:
         token = declare_service_token(router.session, "router", settings.instance)
-        log.info("router on %s%s%s", settings.listen,
+        log.info("router on %s%s%s%s%s", settings.listen,
+                 f" and {settings.tls_listen}" if settings.tls_listen else "",
                  f", linked to {', '.join(settings.connect)}" if settings.connect else "",
-                 ", users and access control on" if secure else "")
+                 ", users and access control on" if secure else "",
+                 ", mutual TLS" if settings.tls is not None and settings.tls.mutual else "")
         try:
             stop_event.wait()
         finally:
