@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+import zenoh
 
 from services.base import sim_state
 from services.base.sim_state import BaseState
@@ -43,7 +44,7 @@ from services.common import (
     serving,
 )
 from shared.bus import keys
-from shared.bus.codec import encode
+from shared.bus.codec import WireError, decode, encode
 from shared.bus.schemas import (
     Compass,
     ErrorCode,
@@ -55,6 +56,7 @@ from shared.bus.schemas import (
 from shared.bus.session import open_session
 from shared.method.geometry import Pose2D, compose
 from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.collision import Collision, CollisionLog
 from shared.sim.profiles import sim_profile
 
 log = logging.getLogger(__name__)
@@ -163,6 +165,33 @@ class SimulatedBase:
         return TruthPose(x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=self.base.time_s)
 
 
+class FleetContacts:
+    """This robot's collisions with the others of the fleet (DESIGN §12): the other bases'
+    true poses as they publish them, checked against ours at every change of it."""
+
+    def __init__(self, robot_id: str) -> None:
+        self.robot_id = robot_id
+        self.log = CollisionLog()
+        self._others: dict[str, Pose2D] = {}
+        self._lock = threading.Lock()
+
+    def note(self, robot_id: str, truth: TruthPose) -> None:
+        if robot_id != self.robot_id:
+            with self._lock:
+                self._others[robot_id] = Pose2D(truth.x_m, truth.y_m, truth.theta_rad)
+
+    def check(self, own: Pose2D, time_s: float) -> list[Collision]:
+        """The collisions of this robot that begin now (logged as warnings)."""
+        with self._lock:
+            poses = {**self._others, self.robot_id: own}
+            new = [c for c in self.log.observe(poses, time_s)
+                   if self.robot_id in (c.robot_a, c.robot_b)]
+        for c in new:
+            log.warning("collision: robots %s and %s at %.1f s, (%.2f, %.2f) m", c.robot_a,
+                        c.robot_b, c.time_s, c.x_m, c.y_m)
+        return new
+
+
 def unknown_frame(rng: np.random.Generator) -> Pose2D:
     """A random rigid transform (up to 50 m away, any rotation) to report odometry in."""
     return Pose2D(float(rng.uniform(-50.0, 50.0)), float(rng.uniform(-50.0, 50.0)),
@@ -222,10 +251,21 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
         pub_compass = session.declare_publisher(keys.robot_compass(robot))
         pub_truth = session.declare_publisher(keys.sim_truth(robot))
 
+        fleet = FleetContacts(robot)
+
+        def on_other_truth(sample: zenoh.Sample) -> None:
+            try:
+                other = keys.robot_id_from_truth_key(str(sample.key_expr))
+                fleet.note(other, decode(sample.payload.to_bytes(), expected=TruthPose))
+            except (keys.InvalidIdError, WireError) as e:
+                log.warning("ignoring a true pose on %s: %s", sample.key_expr, e)
+        truth_sub = session.declare_subscriber(keys.SIM_TRUTH_ALL, on_other_truth)
+
         def publish(compass_rad: float) -> None:
             pub_odom.put(encode(sim.odometry()))
             pub_compass.put(encode(Compass(theta_rad=compass_rad, stamp_s=sim.time_s)))
             pub_truth.put(encode(sim.truth()))
+            fleet.check(sim.base.true_pose, sim.time_s)
 
         def on_cmd(cmd: VelocityCommand, key: str) -> Odometry:
             sim.command(cmd)
@@ -258,4 +298,6 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
                 # draws noise and would make lockstep runs depend on wall-clock timing.
                 server.serve(stop_event, tick=lambda: pub_odom.put(encode(sim.odometry())),
                              tick_period_s=HEARTBEAT_PERIOD_S)
-        log.info("base stopped after %d commands", sim.commands)
+        truth_sub.undeclare()
+        log.info("base stopped after %d commands, %d collisions", sim.commands,
+                 sum(robot in (c.robot_a, c.robot_b) for c in fleet.log.collisions))
