@@ -107,7 +107,7 @@ class StepReports:
 
         return MissionEvents(on_plan=events.on_plan, on_node_start=on_node_start,
                              on_step=on_step, on_node_reached=events.on_node_reached,
-                             should_cancel=events.should_cancel)
+                             should_cancel=events.should_cancel, may_hop=events.may_hop)
 
     def close(self) -> None:
         with self._lock:

@@ -66,6 +66,7 @@ from services.controller.localize import (
 from services.controller.maps import ModelCache, nearest_node
 from services.controller.params import ControllerParams
 from services.controller.tracker import RobotTracker
+from services.controller.traffic import FleetTraffic, traffic_graph
 from shared.bus.pool import JobFailedError, JobTimeoutError, NoWorkersError, WorkerPool
 from shared.method.astar import NoPathError
 from shared.method.navigation import (
@@ -152,12 +153,20 @@ class MissionRunner:
                                    cache_dir=relocalisation_cache, counters=counters)
         self._localize_asked: set[str] = set()
         self._unknown_frames: UnknownFrameWatcher | None = None
+        #: the fleet's right of way (issue #26), kept in the store; None: traffic control off
+        self.traffic = FleetTraffic(traffic_graph(tmap, params.traffic), store, params.traffic,
+                                    alive=robots.alive) if params.traffic.enabled else None
 
     def use_map(self, tmap: TopologicalMap, models: ModelCache) -> None:
         """Drive on ``tmap`` from now on (the controller switches only while no goal runs)."""
         self.map, self.models = tmap, models
         self.fingerprint = map_fingerprint(tmap)
         self._adjacency = tmap.adjacency()
+        if self.traffic is not None:  # the kept reservations, on the new map's graph
+            traffic = FleetTraffic(traffic_graph(tmap, self.params.traffic), self.store,
+                                   self.params.traffic, alive=self.robots.alive)
+            traffic.listeners = self.traffic.listeners
+            self.traffic = traffic
 
     def start(self) -> None:
         """A mission thread for every robot the store has goals for (resumed goals first)."""
@@ -462,6 +471,8 @@ class MissionRunner:
                                             lambda: sensor.last_lines)
             if self.step_times is not None:
                 events = timed_steps(events, self.step_times)
+            if self.traffic is not None:
+                events = self.traffic.gate(goal.robot_id, events, feedback.should_cancel)
             return run_mission(self.models.map_along(path), path[0], target, sensor, base,
                                local, params=self.params.navigation, events=events,
                                start_view=view, path=path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from services.common.goals.store import IDEMPOTENCY_TTL_S, KEEP_FINISHED
+from services.controller.traffic import TrafficParams
 from shared.method.local_navigation import NavigatorParams
 from shared.method.navigation import NavigationParams
 from shared.method.recovery import RecoveryParams
@@ -41,6 +42,8 @@ class ControllerParams:
     navigator: NavigatorParams = field(default_factory=NavigatorParams)
     #: a node not reached: back off, relocalise, retry once, then block the edge (DESIGN §8)
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
+    #: the fleet's right of way: reservations ahead of each robot (DESIGN §12, issue #26)
+    traffic: TrafficParams = field(default_factory=TrafficParams)
 
     def for_clock(self, realtime: bool) -> ControllerParams:
         """These settings with the realtime clock's period wherever a period is used (the

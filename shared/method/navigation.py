@@ -168,6 +168,11 @@ class MissionEvents:
     on_step: Callable[[int, ControlStep], None] | None = None  # (node, step)
     on_node_reached: Callable[[NodeApproach], None] | None = None
     should_cancel: Callable[[], bool] | None = None
+    #: the right of way of a fleet (traffic control, DESIGN §12): called before each hop
+    #: (here, there), it returns once the hop is released (True) or its bounded wait is over
+    #: (False: the hop counts as a node not reached, so recovery tries the edge again and then
+    #: re-plans around it)
+    may_hop: Callable[[int, int], bool] | None = None
 
 
 def residual(true_pose: Pose2D, node: Node, view: int) -> tuple[float, float, float]:
@@ -363,6 +368,9 @@ def run_mission(
     if not params.map_frame_turns:
         offset = 0.0
     for here, there in zip(path, path[1:], strict=False):
+        if events.may_hop is not None and not events.may_hop(here, there):
+            raise NodeNotReached(f"node {there}: no right of way from node {here}",
+                                 approaches, node=there, from_node=here)
         a, b = tmap.node(here), tmap.node(there)
         # step 1: the reference is the next node's model best aligned with the travel direction
         view = hop_reference_view(a, b, params)

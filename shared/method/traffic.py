@@ -166,6 +166,12 @@ class ReservationTable:
         self.waiting_for.pop(robot, None)
         return self._holders_of(robot, route_resources([node]))
 
+    def restore(self, robot: str, route: Sequence[int], now_s: float) -> None:
+        """`robot` holds `route` (as a table kept before a restart says), with a fresh lease."""
+        route = [int(n) for n in route]
+        self._check_route(route)
+        self.holds[robot] = Hold(tuple(route), now_s)
+
     def request(self, robot: str, route: Sequence[int], now_s: float) -> Grant:
         """Release `robot` the base of `route` (its first node the one it stands on, which it
         holds), all at once, or nothing. A robot with nothing to drive (a route of one node)
@@ -177,7 +183,9 @@ class ReservationTable:
             raise TrafficError(f"robot {robot} does not stand on node {route[0]} "
                                f"(it holds {list(hold.route) if hold else 'nothing'})")
         base = route[:self._base_end(route) + 1]
-        blockers = self._holders_of(robot, route_resources(base))
+        # the node it stands on is not asked for: it is there (two robots placed on one node
+        # by a careless start must still be able to drive apart)
+        blockers = self._holders_of(robot, route_resources(base)[1:])
         if blockers:
             self.holds[robot] = Hold(hold.route, now_s)
             self.waiting_for[robot] = blockers

@@ -150,6 +150,15 @@ def test_nodes_closer_than_a_footprint_are_one_mutex_group() -> None:
     assert t.request("b", [3, 4], 2.0).base == (3, 4)
 
 
+def test_robots_placed_on_one_node_can_drive_apart() -> None:
+    t = table({0: (0, 0), 1: (2, 0), 2: (-2, 0)}, [(0, 1), (0, 2)])
+    t.place("a", 0, 0.0)
+    assert t.place("b", 0, 0.0) == {"a"}  # reported, not refused: b is there
+    assert t.request("a", [0, 1], 0.0).base == (0, 1)
+    assert not t.request("b", [0, 1], 0.0).granted  # but not onto a's way
+    assert t.request("b", [0, 2], 0.0).base == (0, 2)
+
+
 def test_bad_requests_are_refused_and_leave_the_table_as_it_was() -> None:
     t = table({0: (0, 0), 1: (2, 0), 2: (4, 0)}, [(0, 1), (1, 2)])
     t.place("a", 0, 0.0)

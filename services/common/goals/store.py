@@ -27,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from services.common.goals import idempotency
+from services.common.goals import idempotency, traffic_holds
 from services.common.goals.idempotency import (
     IDEMPOTENCY_TTL_S,
     IdempotencyConflict,
@@ -138,6 +138,12 @@ class GoalStore:
         except StateError:
             self._release()
             raise
+        try:  # issue #26's schema step: the reservations table, added to any file
+            with self._lock, self._tx():
+                traffic_holds.add_table(self._db)
+        except sqlite3.Error as e:
+            self.close()
+            raise classify(Path(self.path), e) from None
         if not created:
             try:
                 self._check_rows()
@@ -168,6 +174,10 @@ class GoalStore:
                 RobotAnchor.from_dict(json.loads(body))
             except (ValueError, KeyError, TypeError, AttributeError) as e:
                 raise StateCorrupt(path, f"a robot anchor does not parse ({e!r})") from None
+        try:
+            traffic_holds.load(self._db)
+        except ValueError as e:
+            raise StateCorrupt(path, f"a reservation does not parse ({e})") from None
 
     def close(self) -> None:
         with self._lock:
@@ -466,6 +476,16 @@ class GoalStore:
             row = self._db.execute("SELECT body FROM robots WHERE robot_id = ?",
                                    (robot_id,)).fetchone()
         return None if row is None else RobotAnchor.from_dict(json.loads(row[0]))
+
+    def set_traffic_hold(self, robot_id: str, route: tuple[int, ...] | None) -> None:
+        """Keep what the robot holds of the map (None: nothing); committed on return."""
+        with self._lock, self._tx():
+            traffic_holds.save(self._db, robot_id, route, self._clock())
+
+    def traffic_holds(self) -> dict[str, tuple[int, ...]]:
+        """What every robot held when last kept (robot id -> route, its node first)."""
+        with self._lock:
+            return traffic_holds.load(self._db)
 
     def robots_with_work(self) -> list[str]:
         """Robots with an active, paused or queued goal, in the order of their oldest such goal."""

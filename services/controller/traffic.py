@@ -1,0 +1,229 @@
+"""Traffic control in the controller (issue #26, DESIGN §12): the mission threads ask the fleet's
+reservation table (`shared.method.traffic`) for the right of way before every hop and report
+every node passed; the table is kept in the goal store and restored by a restarted controller.
+
+A robot refused its base waits on the node it stands on (which it holds), asking again at
+every release, for at most `wait_bound_s`; then the hop counts as a node not reached, and the
+mission's recovery tries the edge once more and then re-plans around it (DESIGN §8). A
+deadlock (a cycle of robots waiting for each other) ends the wait of the robot the table picks
+to re-plan at once. A robot's holdings are renewed while its base is alive; a base gone
+silent for `lease_s` loses them.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+from services.common.goals.store import GoalStore
+from shared.method.navigation import Canceled, MissionEvents, NodeApproach
+from shared.method.topomap import TopologicalMap
+from shared.method.traffic import (
+    BASE_HOPS,
+    LEASE_S,
+    ReservationTable,
+    TrafficError,
+    TrafficGraph,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrafficParams:
+    enabled: bool = True
+    #: the robots' footprint radius: the simulated robots' (`shared.sim.collision`) [m]
+    footprint_radius_m: float = 0.36
+    base_hops: int = BASE_HOPS
+    lease_s: float = LEASE_S
+    #: how long a robot refused its base waits before the hop counts as not reached [s]
+    wait_bound_s: float = 60.0
+    #: how often a waiting robot asks again without hearing of a release [s]
+    poll_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class TrafficEvent:
+    """Something the traffic control did: `kind` is granted, waiting, deadlock, replan, gave_up
+    or expired; `nodes` the base concerned; `others` the robots it waits for."""
+
+    kind: str
+    robot_id: str
+    nodes: tuple[int, ...] = ()
+    others: tuple[str, ...] = ()
+
+
+def traffic_graph(tmap: TopologicalMap, params: TrafficParams) -> TrafficGraph:
+    edges = [(a, b) for a, nbrs in tmap.adjacency().items() for b in nbrs]
+    return TrafficGraph(tmap.positions_m(), edges, params.footprint_radius_m)
+
+
+class FleetTraffic:
+    """The reservation table of every robot the controller drives; thread-safe.
+
+    ``alive(robot)``: whether its base still reports (its lease is renewed while it does).
+    ``clock``: monotonic seconds. Listeners get every TrafficEvent, in the thread that made
+    it, with the table's lock held: they must be quick (a Zenoh put, a counter)."""
+
+    def __init__(self, graph: TrafficGraph, store: GoalStore, params: TrafficParams, *,
+                 alive: Callable[[str], bool], clock: Callable[[], float] = time.monotonic
+                 ) -> None:
+        self.params, self._store, self._alive, self._clock = params, store, alive, clock
+        self.table = ReservationTable(graph, base_hops=params.base_hops, lease_s=params.lease_s)
+        self._changed = threading.Condition()
+        self._routes: dict[str, list[int]] = {}  # each robot's route still to drive
+        self.listeners: list[Callable[[TrafficEvent], None]] = []
+        self.waits_total = 0
+        self.wait_s_total = 0.0
+        self.deadlocks_total = 0
+        now = clock()
+        for robot, route in store.traffic_holds().items():
+            try:
+                self.table.restore(robot, route, now)
+            except TrafficError as e:  # the map changed under the kept table
+                log.warning("dropping robot %s's kept reservation %s: %s", robot, route, e)
+                store.set_traffic_hold(robot, None)
+        if self.table.holds:
+            log.info("traffic: restored the reservations of %s", sorted(self.table.holds))
+
+    # -- the mission's side --
+    def gate(self, robot: str, events: MissionEvents,
+             should_stop: Callable[[], bool]) -> MissionEvents:
+        """`events` with the right of way asked before each hop of the mission's plan, and
+        every node reached reported."""
+        plan: list[int] = []
+        on_plan, on_reached = events.on_plan, events.on_node_reached
+
+        def planned(path: list[int]) -> None:
+            plan[:] = path
+            if on_plan:
+                on_plan(path)
+
+        def reached(approach: NodeApproach) -> None:
+            self.passed(robot, approach.node)
+            if on_reached:
+                on_reached(approach)
+
+        def may_hop(here: int, there: int) -> bool:
+            rest = plan[plan.index(here):] if here in plan else [here, there]
+            return self.may_hop(robot, rest, should_stop)
+
+        return replace(events, on_plan=planned, on_node_reached=reached, may_hop=may_hop)
+
+    def may_hop(self, robot: str, route: Sequence[int], should_stop: Callable[[], bool]
+                ) -> bool:
+        """Wait until the base of `route` (route[0] the node the robot stands on) is released
+        to `robot` (True), or `wait_bound_s` has passed or the table picked it to re-plan out
+        of a deadlock (False). Raises Canceled when `should_stop` says so while it waits."""
+        route = [int(n) for n in route]
+        p = self.params
+        with self._changed:
+            self._routes[robot] = route
+            hold = self.table.holds.get(robot)
+            if hold is None or hold.route[0] != route[0]:
+                self._stand(robot, route[0])  # a first goal, or recovery put it elsewhere
+            elif len(route) > 1 and route[1] in self.table.holds[robot].route[1:2]:
+                return True  # the next node is released already
+            t0 = self._clock()
+            waited = False
+            while True:
+                now = self._clock()
+                self._expire(now)
+                grant = self.table.request(robot, route, now)
+                if grant.granted:
+                    self._keep(robot)
+                    if waited:
+                        self.wait_s_total += now - t0
+                    self._emit(TrafficEvent("granted", robot, grant.base))
+                    return True
+                if not waited:
+                    waited = True
+                    self.waits_total += 1
+                    self._emit(TrafficEvent("waiting", robot, tuple(route),
+                                            tuple(sorted(grant.blocked_by))))
+                if self._deadlocked_and_mine(robot) or now - t0 >= p.wait_bound_s:
+                    self.wait_s_total += now - t0
+                    self.table.waiting_for.pop(robot, None)
+                    if now - t0 >= p.wait_bound_s:
+                        self._emit(TrafficEvent("gave_up", robot, tuple(route),
+                                                tuple(sorted(grant.blocked_by))))
+                    return False
+                if should_stop():
+                    self.table.waiting_for.pop(robot, None)
+                    raise Canceled(f"robot {robot} stopped waiting for the right of way")
+                self._changed.wait(p.poll_s)
+
+    def passed(self, robot: str, node: int) -> None:
+        """`robot` reached `node`: what lies behind it is free."""
+        with self._changed:
+            hold = self.table.holds.get(robot)
+            if hold is not None and node in hold.route:
+                self.table.passed(robot, node, self._clock())
+                self._keep(robot)
+            else:  # not released to it (driven back by recovery): it stands there all the same
+                self._stand(robot, node)
+            self._changed.notify_all()
+
+    # -- what is seen --
+    def snapshot(self) -> dict:
+        """Who holds what and who waits for whom (`GET /api/v1/traffic`)."""
+        with self._changed:
+            now = self._clock()
+            return {
+                "holds": {r: {"nodes": list(h.route),
+                              "resources": [str(x) for x in self.table.held(r)],
+                              "reported_s_ago": round(now - h.reported_s, 3)}
+                          for r, h in sorted(self.table.holds.items())},
+                "waiting_for": {r: sorted(o) for r, o in sorted(self.table.waiting_for.items())},
+                "deadlock": self.table.deadlock(),
+                "waits_total": self.waits_total,
+                "wait_s_total": round(self.wait_s_total, 3),
+                "deadlocks_total": self.deadlocks_total,
+            }
+
+    # -- inside (the lock held) --
+    def _stand(self, robot: str, node: int) -> None:
+        others = self.table.place(robot, node, self._clock())
+        if others:  # nothing to refuse: it is there; say so
+            log.warning("traffic: robot %s stands on node %d, which conflicts with what %s "
+                        "hold", robot, node, sorted(others))
+        self._keep(robot)
+
+    def _deadlocked_and_mine(self, robot: str) -> bool:
+        cycle = self.table.deadlock()
+        if cycle is None or robot not in cycle:
+            return False
+        choice = self.table.break_deadlock(cycle, {r: self._routes.get(r, [
+            self.table.holds[r].route[0]]) for r in cycle})
+        if choice is None:
+            return False  # no way round: wait out the bound (then recovery re-plans)
+        if choice[0] != robot:
+            return False  # that robot's thread sees the same cycle and leaves it
+        self.deadlocks_total += 1
+        log.warning("traffic: deadlock %s: robot %s re-plans (%s)", cycle, robot, choice[1])
+        self._emit(TrafficEvent("deadlock", robot, tuple(choice[1]), tuple(cycle)))
+        return True
+
+    def _expire(self, now: float) -> None:
+        for r in list(self.table.holds):
+            if self._alive(r):
+                self.table.renew(r, now)
+        for r in self.table.expire(now):
+            log.warning("traffic: robot %s's base went silent: its reservations are freed", r)
+            self._store.set_traffic_hold(r, None)
+            self._emit(TrafficEvent("expired", r))
+            self._changed.notify_all()
+
+    def _keep(self, robot: str) -> None:
+        hold = self.table.holds.get(robot)
+        self._store.set_traffic_hold(robot, None if hold is None else hold.route)
+
+    def _emit(self, event: TrafficEvent) -> None:
+        for listener in list(self.listeners):
+            try:
+                listener(event)
+            except Exception:  # a viewer's feed never stops the fleet
+                log.exception("traffic listener failed on %s", event)
