@@ -17,6 +17,7 @@ Keys it serves (``shared.bus.keys``):
                            relocalises before its next goal) | ErrorReply not_found |
                            conflict (it is navigating a goal)
   CONTROLLER_ROBOT_LOCALISATIONS  -> LocalisationList (every robot's relocalisation state)
+  CONTROLLER_TRAFFIC              -> TrafficState (the fleet's reservations, issue #26)
   controller_status(id)    publishes GoalStatus on every change of that goal, once committed
   CONTROLLER_TEACH_START   TeachRequest -> TeachStatus (a teach job: ``teach``) | ErrorReply
                            not_found (robot) | conflict (it has goals, or teaches already)
@@ -103,6 +104,7 @@ from shared.bus.schemas import (
     LocalizeRequest,
     PauseRequest,
     ResumeRequest,
+    TrafficState,
 )
 from shared.bus.session import open_session
 from shared.method.topomap import TopologicalMap
@@ -168,6 +170,7 @@ class Controller:
         self.server.add(keys.CONTROLLER_GOAL_GET, GoalGetRequest, self._on_get)
         self.server.add(keys.CONTROLLER_ROBOT_LOCALIZE, LocalizeRequest, self._on_localize)
         self.server.add(keys.CONTROLLER_ROBOT_LOCALISATIONS, None, self._on_localisations)
+        self.server.add(keys.CONTROLLER_TRAFFIC, None, self._on_traffic)
         self.server.add(keys.CONTROLLER_TEACH_START, TeachRequest, self._on_teach)
         self.server.add(keys.CONTROLLER_TEACH_GET, TeachGetRequest,
                         lambda req, key: self.teacher.get(req.job_id))
@@ -318,6 +321,10 @@ class Controller:
     def _on_localisations(self, _: None, key: str) -> LocalisationList:
         return LocalisationList(robots=tuple(r.to_wire()
                                              for r in self.missions.localizer.states.all()))
+
+    def _on_traffic(self, _: None, key: str) -> TrafficState:
+        traffic = self.missions.traffic
+        return TrafficState(enabled=False) if traffic is None else traffic.to_wire()
 
     def _on_get(self, req: GoalGetRequest, key: str) -> GoalStatus:
         goal = self.store.find(req.goal_id)

@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from services.common.goals.store import GoalStore
+from shared.bus.schemas import TrafficHold, TrafficState, TrafficWait
 from shared.method.navigation import Canceled, MissionEvents, NodeApproach
 from shared.method.topomap import TopologicalMap
 from shared.method.traffic import (
@@ -183,6 +184,19 @@ class FleetTraffic:
                 "wait_s_total": round(self.wait_s_total, 3),
                 "deadlocks_total": self.deadlocks_total,
             }
+
+    def to_wire(self) -> TrafficState:
+        snap = self.snapshot()
+        return TrafficState(
+            enabled=True,
+            holds=tuple(TrafficHold(robot_id=r, nodes=tuple(h["nodes"]),
+                                    resources=tuple(h["resources"]),
+                                    reported_s_ago=max(0.0, h["reported_s_ago"]))
+                        for r, h in snap["holds"].items()),
+            waits=tuple(TrafficWait(robot_id=r, waits_for=tuple(o))
+                        for r, o in snap["waiting_for"].items()),
+            deadlock=tuple(snap["deadlock"] or ()), waits_total=snap["waits_total"],
+            wait_s_total=snap["wait_s_total"], deadlocks_total=snap["deadlocks_total"])
 
     # -- inside (the lock held) --
     def _stand(self, robot: str, node: int) -> None:

@@ -25,7 +25,7 @@ import numpy as np
 from services.common.goals.model import Goal, GoalState
 from services.common.goals.store import GoalPage
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import MetricsReport
+from shared.bus.schemas import MetricsReport, TrafficState
 from shared.method.geometry import Pose2D
 
 #: services `/ready` waits for (one instance each unless told more); "recognition" counts the
@@ -200,6 +200,11 @@ class GatewayBackend(Protocol):
         ...
 
     def telemetry(self) -> Telemetry: ...
+
+    def traffic(self) -> TrafficState:
+        """The fleet's reservations (issue #26); BackendUnavailable when the controller does
+        not answer."""
+        ...
 
     # stored maps (the messages of shared.bus.map_schemas)
     def teach_map(self, request: TeachRequest) -> TeachStatus:

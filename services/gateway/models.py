@@ -312,3 +312,36 @@ class Message(BaseModel):
     """Error body: `{"detail": ...}`."""
 
     detail: str
+
+
+# -- traffic (issue #26) -------------------------------------------------------------------------
+
+
+class TrafficHoldPublic(_Public):
+    """What `robot_id` holds: the base released to it (`nodes`, the node it stands on first)
+    as nodes and edges, and how long ago its controller last reported (its lease)."""
+
+    robot_id: str
+    nodes: list[int]
+    resources: list[str]
+    reported_s_ago: float
+
+
+class TrafficWaitPublic(_Public):
+    """`robot_id` was refused its base: the robots holding what it asked for."""
+
+    robot_id: str
+    waits_for: list[str]
+
+
+class TrafficPublic(_Public):
+    """The fleet's reservation table: who holds what, who waits for whom; `deadlock` names a
+    cycle of waiting robots while there is one. `enabled` false: traffic control is off."""
+
+    enabled: bool
+    holds: list[TrafficHoldPublic]
+    waits: list[TrafficWaitPublic]
+    deadlock: list[str]
+    waits_total: int
+    wait_s_total: float
+    deadlocks_total: int

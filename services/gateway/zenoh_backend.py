@@ -78,6 +78,7 @@ from shared.bus.schemas import (
     Odometry,
     PauseRequest,
     ResumeRequest,
+    TrafficState,
 )
 from shared.method.geometry import Pose2D
 
@@ -435,6 +436,9 @@ class ZenohBackend:
             self._floorplan = FloorPlanInfo(msg.world_seed, msg.bounds_m, msg.walls_m,
                                             msg.furniture_m)
         return self._floorplan
+
+    def traffic(self) -> TrafficState:
+        return self._ask("controller", keys.CONTROLLER_TRAFFIC, None, TrafficState)
 
     def telemetry(self) -> Telemetry:
         with self._lock:

@@ -177,6 +177,10 @@ CONTROLLER_ROBOT_LOCALISATIONS = f"{ROOT}/controller/robots/localisations"
 """Queryable: None -> LocalisationList (every robot relocalised since the controller
 started)."""
 
+CONTROLLER_TRAFFIC = f"{ROOT}/controller/traffic"
+"""Queryable: None -> TrafficState (the fleet's reservations: who holds what, who waits for
+whom; issue #26)."""
+
 CONTROLLER_GOAL_LIST = f"{ROOT}/controller/goals/list"
 """Queryable: GoalListRequest -> GoalStatusList."""
 

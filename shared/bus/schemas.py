@@ -312,6 +312,40 @@ class LocalisationList(Message, tag="localisation_list"):
     robots: Annotated[tuple[LocalisationStatus, ...], MaxLen(1000)] = ()
 
 
+TRAFFIC_ROBOTS_MAX = 1000  #: robots in one TrafficState
+RESOURCES_MAX = 2000  #: nodes and edges one robot holds
+
+
+class TrafficHold(Message, tag="traffic_hold"):
+    """What one robot holds: the base released to it (`nodes`, the one it stands on first),
+    as resources (``node 3``, ``edge 3-4``), and how long ago its controller reported."""
+
+    robot_id: Id
+    nodes: Annotated[tuple[NodeId, ...], MaxLen(RESOURCES_MAX)]
+    resources: Annotated[tuple[Text, ...], MaxLen(RESOURCES_MAX)] = ()
+    reported_s_ago: Annotated[float, Range(0, None)] = 0.0
+
+
+class TrafficWait(Message, tag="traffic_wait"):
+    """A robot refused its base, and the robots holding what it asked for."""
+
+    robot_id: Id
+    waits_for: Annotated[tuple[Id, ...], MaxLen(TRAFFIC_ROBOTS_MAX)]
+
+
+class TrafficState(Message, tag="traffic_state"):
+    """The fleet's reservation table (issue #26); `enabled` False: traffic control is off.
+    `deadlock`: a cycle of robots waiting for each other, if there is one now."""
+
+    enabled: bool = True
+    holds: Annotated[tuple[TrafficHold, ...], MaxLen(TRAFFIC_ROBOTS_MAX)] = ()
+    waits: Annotated[tuple[TrafficWait, ...], MaxLen(TRAFFIC_ROBOTS_MAX)] = ()
+    deadlock: Annotated[tuple[Id, ...], MaxLen(TRAFFIC_ROBOTS_MAX)] = ()
+    waits_total: Count = 0
+    wait_s_total: Annotated[float, Range(0, None)] = 0.0
+    deadlocks_total: Count = 0
+
+
 # --- controller / missions: services.common.goals.model.Goal on the wire --------------------------------
 # The controller's goals follow services.common.goals.model (queued → active ⇄ paused; → succeeded |
 # failed | canceled).

@@ -54,6 +54,9 @@ from shared.bus.schemas import (
     ResumeRequest,
     Scene,
     StereoModel,
+    TrafficHold,
+    TrafficState,
+    TrafficWait,
     TruthPose,
     VelocityCommand,
 )
@@ -224,6 +227,19 @@ EXAMPLES.update(
         "map_chunk_reply": MapChunkReply(upload_id="j1", received=2, stored=STORED_MAP),
         "stored_map_list": StoredMapList(maps=(STORED_MAP,), active="lab"),
         "map_activate_request": MapActivateRequest(name="lab"),
+    }
+)
+
+TRAFFIC_HOLD = TrafficHold(robot_id="robot-1", nodes=(3, 4), resources=("node 3", "edge 3-4",
+                                                                       "node 4"),
+                           reported_s_ago=0.4)
+EXAMPLES.update(
+    {
+        "traffic_hold": TRAFFIC_HOLD,
+        "traffic_wait": TrafficWait(robot_id="robot-2", waits_for=("robot-1",)),
+        "traffic_state": TrafficState(holds=(TRAFFIC_HOLD,), waits=(
+            TrafficWait(robot_id="robot-2", waits_for=("robot-1",)),), deadlock=(),
+            waits_total=3, wait_s_total=12.5, deadlocks_total=1),
     }
 )
 

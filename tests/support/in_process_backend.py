@@ -25,6 +25,7 @@ from services.gateway.backend import (
     robot_state,
 )
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
+from shared.bus.schemas import TrafficState
 from shared.method.geometry import Pose2D
 
 
@@ -67,8 +68,10 @@ class InProcessBackend:
         floorplan: FloorPlanInfo | None = None,
         telemetry: Callable[[], Telemetry] | None = None,
         maps: StoredMaps | None = None,
+        traffic: Callable[[], TrafficState] | None = None,
     ) -> None:
         self._store = store
+        self._traffic = traffic
         #: relocalisations asked for, as the goals: kept for whatever runs the robots here
         self.localisations: dict[str, LocalisationInfo] = {}
         self._maps = maps
@@ -157,6 +160,10 @@ class InProcessBackend:
         if self._floorplan is None:
             raise NotFound("this map has no floor plan")
         return self._floorplan
+
+    def traffic(self) -> TrafficState:
+        """``traffic``'s table; none given: traffic control is off here."""
+        return TrafficState(enabled=False) if self._traffic is None else self._traffic()
 
     def telemetry(self) -> Telemetry:
         return Telemetry() if self._telemetry is None else self._telemetry()

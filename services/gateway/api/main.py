@@ -2,7 +2,7 @@
 
 from fastapi import APIRouter, Depends
 
-from services.gateway.api.routes import events, goals, map, maps, robots
+from services.gateway.api.routes import events, goals, map, maps, robots, traffic
 from services.gateway.deps import authorize, authorize_stream
 from services.gateway.models import Message
 
@@ -17,6 +17,7 @@ api_router.include_router(robots.router)
 api_router.include_router(map.router)
 api_router.include_router(maps.router)
 api_router.include_router(goals.router)
+api_router.include_router(traffic.router)
 
 #: routes that an EventSource calls: the token may also come as `?access_token=`
 stream_router = APIRouter(dependencies=[Depends(authorize_stream)], responses=AUTH_RESPONSES)

@@ -1,0 +1,17 @@
+"""The fleet's right of way (issue #26, DESIGN §12): the controller's reservation table."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from services.gateway.deps import BackendDep
+from services.gateway.models import Message, TrafficPublic
+
+router = APIRouter(prefix="/traffic", tags=["traffic"])
+
+
+@router.get("", responses={503: {"model": Message}})
+def read_traffic(backend: BackendDep) -> TrafficPublic:
+    """Who holds which nodes and edges, who waits for whom, and the waits and deadlocks so
+    far. 503 while the controller does not answer."""
+    return TrafficPublic.model_validate(backend.traffic())
