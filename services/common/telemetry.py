@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 CONTROL_STEP_BOUNDS_S = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 #: one job: one scene against one model's scaled database (a first job builds the database)
 RECOGNITION_JOB_BOUNDS_S = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+#: one robot's wait for the right of way (traffic control, issue #26): a moment to minutes
+TRAFFIC_WAIT_BOUNDS_S = (0.1, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0)
 PERIOD_S = 1.0  #: how often a service publishes its report [s]
 
 #: (received, rejected) messages of some part of a service

@@ -43,7 +43,7 @@ from services.common.goals.model import (
 )
 from services.common.goals.store import GoalStore, RobotAnchor
 from services.common.step_reports import StepReports
-from services.common.telemetry import DurationHistogram, timed_steps
+from services.common.telemetry import TRAFFIC_WAIT_BOUNDS_S, DurationHistogram, timed_steps
 from services.controller.adapters import (
     MISSING_CODES,
     BadReply,
@@ -154,8 +154,10 @@ class MissionRunner:
         self._localize_asked: set[str] = set()
         self._unknown_frames: UnknownFrameWatcher | None = None
         #: the fleet's right of way (issue #26), kept in the store; None: traffic control off
+        self.traffic_waits = DurationHistogram("traffic_wait", TRAFFIC_WAIT_BOUNDS_S)
         self.traffic = FleetTraffic(traffic_graph(tmap, params.traffic), store, params.traffic,
-                                    alive=robots.alive) if params.traffic.enabled else None
+                                    alive=robots.alive, wait_times=self.traffic_waits
+                                    ) if params.traffic.enabled else None
 
     def use_map(self, tmap: TopologicalMap, models: ModelCache) -> None:
         """Drive on ``tmap`` from now on (the controller switches only while no goal runs)."""
@@ -164,7 +166,8 @@ class MissionRunner:
         self._adjacency = tmap.adjacency()
         if self.traffic is not None:  # the kept reservations, on the new map's graph
             traffic = FleetTraffic(traffic_graph(tmap, self.params.traffic), self.store,
-                                   self.params.traffic, alive=self.robots.alive)
+                                   self.params.traffic, alive=self.robots.alive,
+                                   wait_times=self.traffic_waits)
             traffic.listeners = self.traffic.listeners
             self.traffic = traffic
 

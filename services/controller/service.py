@@ -144,7 +144,8 @@ class Controller:
                                       relocalisation_cache=relocalisation_cache(settings))
         self.metrics = MetricsPublisher(session, "controller", settings.instance,
                                         counts=[message_counts(self.counters)],
-                                        histograms=[self.step_times])
+                                        histograms=[self.step_times,
+                                                    self.missions.traffic_waits])
         self.server = QueryServer(session, counters=self.counters)
         self._token = None
         self.published = 0

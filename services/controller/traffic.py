@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from services.common.goals.store import GoalStore
+from services.common.telemetry import DurationHistogram
 from shared.bus.schemas import TrafficHold, TrafficState, TrafficWait
 from shared.method.navigation import Canceled, MissionEvents, NodeApproach
 from shared.method.topomap import TopologicalMap
@@ -70,9 +71,10 @@ class FleetTraffic:
     it, with the table's lock held: they must be quick (a Zenoh put, a counter)."""
 
     def __init__(self, graph: TrafficGraph, store: GoalStore, params: TrafficParams, *,
-                 alive: Callable[[str], bool], clock: Callable[[], float] = time.monotonic
-                 ) -> None:
+                 alive: Callable[[str], bool], clock: Callable[[], float] = time.monotonic,
+                 wait_times: DurationHistogram | None = None) -> None:
         self.params, self._store, self._alive, self._clock = params, store, alive, clock
+        self.wait_times = wait_times  #: every wait's length, for /metrics
         self.table = ReservationTable(graph, base_hops=params.base_hops, lease_s=params.lease_s)
         self._changed = threading.Condition()
         self._routes: dict[str, list[int]] = {}  # each robot's route still to drive
@@ -137,7 +139,7 @@ class FleetTraffic:
                 if grant.granted:
                     self._keep(robot)
                     if waited:
-                        self.wait_s_total += now - t0
+                        self._waited(now - t0)
                     self._emit(TrafficEvent("granted", robot, grant.base))
                     return True
                 if not waited:
@@ -146,13 +148,14 @@ class FleetTraffic:
                     self._emit(TrafficEvent("waiting", robot, tuple(route),
                                             tuple(sorted(grant.blocked_by))))
                 if self._deadlocked_and_mine(robot) or now - t0 >= p.wait_bound_s:
-                    self.wait_s_total += now - t0
+                    self._waited(now - t0)
                     self.table.waiting_for.pop(robot, None)
                     if now - t0 >= p.wait_bound_s:
                         self._emit(TrafficEvent("gave_up", robot, tuple(route),
                                                 tuple(sorted(grant.blocked_by))))
                     return False
                 if should_stop():
+                    self._waited(now - t0)
                     self.table.waiting_for.pop(robot, None)
                     raise Canceled(f"robot {robot} stopped waiting for the right of way")
                 self._changed.wait(p.poll_s)
@@ -230,6 +233,11 @@ class FleetTraffic:
             self._store.set_traffic_hold(r, None)
             self._emit(TrafficEvent("expired", r))
             self._changed.notify_all()
+
+    def _waited(self, wait_s: float) -> None:
+        self.wait_s_total += wait_s
+        if self.wait_times is not None:
+            self.wait_times.observe(wait_s)
 
     def _keep(self, robot: str) -> None:
         hold = self.table.holds.get(robot)

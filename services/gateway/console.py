@@ -38,7 +38,7 @@ class Console:
     @classmethod
     def start(cls, backend: GatewayBackend, settings: ConsoleSettings) -> Console:
         hub = EventHub(settings.buffer_size, settings.client_queue_size)
-        metrics = GatewayMetrics(backend.telemetry)
+        metrics = GatewayMetrics(backend.telemetry, backend.traffic)
         return cls(settings, hub, metrics,
                    LiveFeed(backend, hub, metrics, settings.robot_period_s))
 

@@ -7,6 +7,9 @@
   ``robot_period_s`` and publishes ``event: robot`` (the body of ``GET /api/v1/robots/{id}``)
   for each navigating robot, and for any other robot whose state, node or pose changed. The
   default period of 0.25 s gives a moving robot four events a second.
+- traffic (issue #26): the same poller reads ``backend.traffic()`` and publishes
+  ``event: traffic`` (the body of ``GET /api/v1/traffic``) whenever who holds what or who waits
+  for whom changed (the leases' ages alone are no change). Nothing while traffic control is off.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from services.common.goals.model import Goal
 from services.gateway.backend import BackendError, GatewayBackend
 from services.gateway.events import EventHub
 from services.gateway.metrics import GatewayMetrics
-from services.gateway.models import GoalPublic, RobotPublic
+from services.gateway.models import GoalPublic, RobotPublic, TrafficPublic
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +37,7 @@ class LiveFeed:
         self._period_s = robot_period_s
         self._stop = threading.Event()
         self._last_robot: dict[str, str] = {}
+        self._last_traffic: str | None = None
         try:
             self._unwatch = backend.watch_goals(self.on_goal)
         except BackendError as e:  # the page still works, from REST, without goal events
@@ -66,6 +70,25 @@ class LiveFeed:
                 published += 1
         return published
 
+    def poll_traffic(self) -> bool:
+        """Publish the reservation table if it changed; returns whether it did."""
+        try:
+            state = self._backend.traffic()
+        except BackendError as e:
+            log.debug("traffic events paused: %s", e)
+            return False
+        if not state.enabled:
+            return False
+        public = TrafficPublic.model_validate(state)
+        unaged = public.model_copy(update={"holds": [
+            h.model_copy(update={"reported_s_ago": 0.0}) for h in public.holds]})
+        seen = unaged.model_dump_json()
+        if seen == self._last_traffic:
+            return False
+        self._last_traffic = seen
+        self._hub.publish("traffic", public.model_dump_json())
+        return True
+
     def _poll_robots(self) -> None:
         clients = 0
         while not self._stop.is_set():
@@ -75,9 +98,11 @@ class LiveFeed:
             now = self._hub.subscribers()
             if now > clients:  # a new client: every robot afresh, moving or not
                 self._last_robot.clear()
+                self._last_traffic = None
             clients = now
             try:
                 self.poll_once()
+                self.poll_traffic()
             except (BackendError, TimeoutError) as e:
                 log.debug("robot events paused: %s", e)
             except Exception:  # the poller must outlive any one bad answer

@@ -11,6 +11,11 @@ From the bus (the latest MetricsReport of every instance, summed per service):
   stereonav_recognition_job_seconds         workers, one job
   stereonav_recognition_workers             live worker tokens
   stereonav_bus_rejected_messages_total{service}   undecodable messages and queries
+  stereonav_traffic_wait_seconds            controller, one robot's wait for the right of way
+From the controller's reservation table (asked at scrape time; absent while it does not answer):
+  stereonav_traffic_waits_total             waits for the right of way since it started
+  stereonav_traffic_reservations            nodes and edges held by the fleet now
+  stereonav_traffic_waiting_robots          robots waiting now
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from prometheus_client.registry import Collector
 
 from services.common.goals.model import Goal, GoalState
 from services.gateway.backend import BackendError, Telemetry
-from shared.bus.schemas import HISTOGRAM_NAMES, HistogramSnapshot
+from shared.bus.schemas import HISTOGRAM_NAMES, HistogramSnapshot, TrafficState
 
 GOAL_DURATION_BUCKETS_S = (1, 2, 5, 10, 20, 30, 60, 120, 300, 600, 1800, 3600)
 HTTP_BUCKETS_S = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10)
@@ -41,6 +46,7 @@ _HISTOGRAM_HELP = {
     "control_step": "Duration of one control step of the controller (capture, recognition, "
                     "command)",
     "recognition_job": "Duration of one recognition job on a worker",
+    "traffic_wait": "Time a robot waited for the right of way (traffic control)",
 }
 assert set(_HISTOGRAM_HELP) == set(HISTOGRAM_NAMES)
 
@@ -115,6 +121,38 @@ class _BusCollector(Collector):
         yield rejected
 
 
+class _TrafficCollector(Collector):
+    """Exports the controller's reservation table at scrape time."""
+
+    def __init__(self, traffic: Callable[[], TrafficState]) -> None:
+        self._traffic = traffic
+
+    def describe(self) -> Iterable[Metric]:
+        """The families without asking the controller (the registry describes a collector
+        when it is registered, as the app starts)."""
+        return self._families(TrafficState(enabled=False))
+
+    def collect(self) -> Iterable[Metric]:
+        try:
+            t = self._traffic()
+        except BackendError:  # the controller not answering: no traffic figures
+            return []
+        return self._families(t)
+
+    @staticmethod
+    def _families(t: TrafficState) -> list[Metric]:
+        waits = CounterMetricFamily("stereonav_traffic_waits",
+                                    "Waits for the right of way since the controller started")
+        waits.add_metric([], t.waits_total)
+        held = GaugeMetricFamily("stereonav_traffic_reservations",
+                                 "Nodes and edges the fleet's robots hold now")
+        held.add_metric([], sum(len(h.resources) for h in t.holds))
+        waiting = GaugeMetricFamily("stereonav_traffic_waiting_robots",
+                                    "Robots waiting for the right of way now")
+        waiting.add_metric([], len(t.waits))
+        return [waits, held, waiting]
+
+
 def _histogram_family(name: str, doc: str, snaps: list[HistogramSnapshot]) -> Metric:
     """The sum of histogram snapshots over instances (those with the first one's bounds;
     every instance of a service runs the same code, hence the same bounds)."""
@@ -136,7 +174,8 @@ def _histogram_family(name: str, doc: str, snaps: list[HistogramSnapshot]) -> Me
 class GatewayMetrics:
     """The app's registry and the gateway's own metrics."""
 
-    def __init__(self, telemetry: Callable[[], Telemetry]) -> None:
+    def __init__(self, telemetry: Callable[[], Telemetry],
+                 traffic: Callable[[], TrafficState] | None = None) -> None:
         self.registry = CollectorRegistry(auto_describe=True)
         self.goals = GoalTracker()
         self.goals_total = Counter("stereonav_goals", "Goals seen entering each state",
@@ -154,16 +193,19 @@ class GatewayMetrics:
             "Time to answer an HTTP request (a stream: until it ends)",
             ["route", "method"], buckets=HTTP_BUCKETS_S, registry=self.registry)
         self.registry.register(_BusCollector(telemetry))
+        if traffic is not None:
+            self.registry.register(_TrafficCollector(traffic))
 
     def observe_goal(self, goal: Goal) -> bool:
         """Count the states a goal's revision makes it enter; False when the revision is
         not newer than one seen already (a repeat, or one that came late)."""
         newer, entered = self.goals.accept(goal)
         for state in entered:
-            self.goals_total.labels(state.value).inc()
+            # the duration first: a scrape that sees a final state counted sees its duration
             if state.is_final:
                 self.goal_duration.labels(state.value).observe(
                     max(0.0, goal.updated_at - goal.created_at))
+            self.goals_total.labels(state.value).inc()
         return newer
 
 

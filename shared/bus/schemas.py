@@ -529,7 +529,7 @@ class FloorPlan(Message, tag="floor_plan"):
     furniture_m: Segments2D
 
 
-HISTOGRAM_NAMES = ("control_step", "recognition_job")
+HISTOGRAM_NAMES = ("control_step", "recognition_job", "traffic_wait")
 """Histograms a MetricsReport may carry (exported as ``stereonav_<name>_seconds``)."""
 
 

@@ -23,6 +23,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from services.cli.launcher import LocalSystem, SystemConfig, prepare_map
 from shared.bus.session import free_tcp_port
 from tests.support.gateway_server import sse_events
+from tests.support.wait import wait_until
 
 CHROMIUM = Path(shutil.which("chromium") or "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -210,8 +211,14 @@ def test_metrics_agree_with_the_goals_run(system, http) -> None:
         # taken at different moments: no ratio between them holds at every scrape)
         assert m[("stereonav_control_step_seconds_count", ())] > 0
         assert m[("stereonav_recognition_job_seconds_count", ())] > 0
-    services = {dict(k[1])["service"] for k in m if k[0] == "stereonav_bus_rejected_messages_total"}
-    assert services >= {"gateway", "planner", "controller", "base", "sensor", "recognition"}
+    # every service reports once a second from its start: the last started may not have yet
+    every = {"gateway", "planner", "controller", "base", "sensor", "recognition"}
+
+    def reporting() -> set[str]:
+        return {dict(k[1])["service"] for k in scrape(http)
+                if k[0] == "stereonav_bus_rejected_messages_total"}
+    wait_until(lambda: reporting() >= every, 30.0, interval_s=0.2,
+               message=lambda: f"services reporting: {sorted(reporting())}")
     assert m[("stereonav_http_requests_total", (("method", "POST"), ("route", "/api/v1/goals"),
                                                 ("status", "202")))] >= 1
     assert any(re.fullmatch(r"/api/v1/goals/\{goal_id\}/cancel", dict(k[1]).get("route", ""))
