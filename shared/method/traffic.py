@@ -10,7 +10,9 @@ What a fleet manager runs, free of the bus and of the simulator. The anchors:
   stands, which it holds). `passed` frees what lies behind the reported node.
 - **Open-RMF mutex groups**: one robot at a time on any member of a group. A resource is a node
   or an (undirected) edge, so the two directions of an edge are one resource already; groups
-  join the edges whose segments cross and the nodes closer than two footprint radii.
+  join what shares floor space for robots of two footprint radii: nodes closer than that,
+  a node and an edge passing closer than that (not its own), and edges that cross or pass
+  closer than that (sharing no node).
 - **Leases**: a robot's holdings last `lease_s` after its controller last reported (request,
   passed, renew); `expire` frees those of a robot that went silent.
 - **Deadlock**: avoided by never releasing a base that ends on a node where a robot may not wait
@@ -67,6 +69,26 @@ def route_resources(route: Sequence[int]) -> list[Resource]:
     return out
 
 
+def _point_segment_m(p: tuple[float, float], a: tuple[float, float],
+                     b: tuple[float, float]) -> float:
+    """The distance from point `p` to segment a-b [m]."""
+    ax, ay, bx, by = *a, *b
+    dx, dy = bx - ax, by - ay
+    length2 = dx * dx + dy * dy
+    u = 0.0 if length2 == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy)
+                                              / length2))
+    return math.hypot(p[0] - ax - u * dx, p[1] - ay - u * dy)
+
+
+def _segments_m(p: tuple[float, float], q: tuple[float, float],
+                r: tuple[float, float], s: tuple[float, float]) -> float:
+    """The distance between segments p-q and r-s [m] (0 where they cross)."""
+    if _segments_cross(p, q, r, s):
+        return 0.0
+    return min(_point_segment_m(p, r, s), _point_segment_m(q, r, s),
+               _point_segment_m(r, p, q), _point_segment_m(s, p, q))
+
+
 def _segments_cross(p: tuple[float, float], q: tuple[float, float],
                     r: tuple[float, float], s: tuple[float, float]) -> bool:
     """Whether segments p-q and r-s intersect at a point inside both (proper crossing)."""
@@ -98,12 +120,18 @@ class TrafficGraph:
         # every resource conflicts with itself; a mutex group adds its members to each other's
         self._conflicts: dict[Resource, set[Resource]] = {}
         self.mutex_groups: list[frozenset[Resource]] = []
-        pos = self.positions_m
+        pos, reach_m = self.positions_m, 2 * footprint_radius_m
         for (n, pn), (m, pm) in itertools.combinations(sorted(pos.items()), 2):
-            if math.dist(pn, pm) < 2 * footprint_radius_m:
+            if math.dist(pn, pm) < reach_m:
                 self._group([Resource.node(n), Resource.node(m)])
+        # a robot standing on a node and one driving an edge that passes within reach of it
+        for n, pn in sorted(pos.items()):
+            for a, b in self.edges:
+                if n not in (a, b) and _point_segment_m(pn, pos[a], pos[b]) < reach_m:
+                    self._group([Resource.node(n), Resource.edge(a, b)])
+        # two robots driving edges that cross, or pass within reach of each other
         for (a, b), (c, d) in itertools.combinations(self.edges, 2):
-            if len({a, b, c, d}) == 4 and _segments_cross(pos[a], pos[b], pos[c], pos[d]):
+            if len({a, b, c, d}) == 4 and _segments_m(pos[a], pos[b], pos[c], pos[d]) < reach_m:
                 self._group([Resource.edge(a, b), Resource.edge(c, d)])
 
     def _group(self, members: list[Resource]) -> None:

@@ -139,7 +139,7 @@ def test_nodes_closer_than_a_footprint_are_one_mutex_group() -> None:
     # two branches whose ends 2 and 4 are 0.5 m apart (< 2 x 0.36 m): one robot at a time
     pos = {0: (0, 0), 1: (2, 1), 2: (4, 0.25), 3: (2, -1), 4: (4, -0.25)}
     t = table(pos, [(0, 1), (1, 2), (0, 3), (3, 4)])
-    assert t.graph.mutex_groups == [frozenset({Resource.node(2), Resource.node(4)})]
+    assert frozenset({Resource.node(2), Resource.node(4)}) in t.graph.mutex_groups
     t.place("a", 2, 0.0)
     t.place("b", 3, 0.0)
     assert t.request("b", [3, 4], 0.0).blocked_by == {"a"}
@@ -157,6 +157,27 @@ def test_robots_placed_on_one_node_can_drive_apart() -> None:
     assert t.request("a", [0, 1], 0.0).base == (0, 1)
     assert not t.request("b", [0, 1], 0.0).granted  # but not onto a's way
     assert t.request("b", [0, 2], 0.0).base == (0, 2)
+
+
+def test_an_edge_passing_near_a_node_or_another_edge_shares_its_floor() -> None:
+    # edge 0-1 runs 0.5 m beside node 4, and edge 2-3 runs 0.5 m beside it, longer both ways
+    pos = {0: (0, 0), 1: (4, 0), 2: (-3, 0.5), 3: (7, 0.5), 4: (2, -0.5), 5: (2, -3)}
+    t = table(pos, [(0, 1), (2, 3), (4, 5)])
+    groups = t.graph.mutex_groups
+    assert frozenset({Resource.node(4), Resource.edge(0, 1)}) in groups
+    assert frozenset({Resource.edge(0, 1), Resource.edge(2, 3)}) in groups
+    assert frozenset({Resource.node(0), Resource.edge(2, 3)}) in groups
+    assert frozenset({Resource.node(5), Resource.edge(0, 1)}) not in groups  # 3 m away
+    t.place("a", 4, 0.0)
+    t.place("b", 0, 0.0)
+    t.place("c", 2, 0.0)
+    assert t.request("b", [0, 1], 0.0).blocked_by == {"a"}  # a stands beside the way
+    t.request("a", [4, 5], 0.0)
+    t.passed("a", 5, 1.0)
+    assert t.request("b", [0, 1], 1.0).granted
+    assert t.request("c", [2, 3], 1.0).blocked_by == {"b"}  # side by side: one at a time
+    t.passed("b", 1, 2.0)
+    assert t.request("c", [2, 3], 2.0).blocked_by == {"b"}  # b stands beside it, at node 1
 
 
 def test_bad_requests_are_refused_and_leave_the_table_as_it_was() -> None:
