@@ -143,6 +143,37 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0 if all(r.reached for r in results) else 1
 
 
+def cmd_fleet_eval(args: argparse.Namespace) -> int:
+    """The fleet on one map, kinematically (shared.experiments.fleet): with traffic control,
+    and with it off (``--compare``) for the conflicts it prevents."""
+    import json
+
+    from shared.experiments.fleet import FleetConfig, run_fleet
+    from shared.method.topomap import load_map
+    from shared.sim.mapbuild import load_or_build
+
+    tmap = load_map(args.map) if args.map else load_or_build(args.world_seed, args.profile)
+    runs = [True, False] if args.compare else [not args.no_traffic]
+    results = []
+    for traffic in runs:
+        config = FleetConfig(robots=args.robots, goals=args.goals, traffic=traffic,
+                             speed_mps=args.speed, wait_bound_s=args.wait_bound,
+                             seed=args.seed)
+        result = {"world_seed": args.world_seed, "profile": args.profile,
+                  **run_fleet(tmap, config)}
+        results.append(result)
+        print(f"traffic control {'on ' if traffic else 'off'}: {result['succeeded']}/"
+              f"{result['goals']} goals, {result['collisions']} collisions, "
+              f"{result['node_conflicts']} node conflicts, {result['deadlocks']} deadlocks "
+              f"({result['unresolved_deadlocks']} unresolved), wait mean "
+              f"{result['wait_s']['mean']:.1f} s p95 {result['wait_s']['p95']:.1f} s, "
+              f"{result['throughput_goals_per_min']:.2f} goals/min")
+    if args.json:
+        args.json.write_text(json.dumps(results[0] if len(results) == 1 else
+                                        {"on": results[0], "off": results[1]}, indent=2))
+    return 0
+
+
 def cmd_localize_eval(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -389,6 +420,25 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     e.set_defaults(func=cmd_eval)
+
+    fe = sub.add_parser("fleet-eval", help="a fleet on one map, driven kinematically: traffic "
+                        "control's collisions, node conflicts, deadlocks, waits, throughput")
+    fe.add_argument("--world-seed", type=int, default=0)
+    fe.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES,
+                    help="the profile the map was taught under")
+    fe.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    fe.add_argument("--robots", type=int, default=8)
+    fe.add_argument("--goals", type=int, default=40, help="in all, dealt to the robots in turn")
+    fe.add_argument("--seed", type=int, default=0, help="chooses the starts and the targets")
+    fe.add_argument("--speed", type=float, default=0.5, help="driving speed [m/s]")
+    fe.add_argument("--wait-bound", type=float, default=60.0,
+                    help="a refused robot re-plans after this long [s]")
+    traffic = fe.add_mutually_exclusive_group()
+    traffic.add_argument("--no-traffic", action="store_true", help="traffic control off")
+    traffic.add_argument("--compare", action="store_true",
+                         help="run with traffic control and without; --json holds both")
+    fe.add_argument("--json", type=Path, default=None)
+    fe.set_defaults(func=cmd_fleet_eval)
 
     lo = sub.add_parser("localize-eval",
                         help="kidnapped-robot trials: relocalise from random poses near nodes")
