@@ -94,6 +94,9 @@ def run_fleet(tmap: TopologicalMap, config: FleetConfig) -> dict:
                         r.path = astar(adj, r.node, target, positions)
                     except NoPathError:
                         failed += 1
+                    if len(r.path) == 1:  # a failed goal left it on its next target
+                        succeeded += 1
+                        r.path = []
             if r.moving_to is None and len(r.path) > 1:
                 if table is None or r.path[1] in table.holds[r.rid].route[1:2]:
                     r.moving_to = r.path[1]

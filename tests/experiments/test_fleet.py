@@ -33,9 +33,11 @@ def test_traffic_control_prevents_the_conflicts_it_is_for(grid) -> None:
     assert off["throughput_goals_per_min"] > on["throughput_goals_per_min"] > 0
 
 
-def test_the_run_is_reproducible(grid) -> None:
+def test_the_run_is_reproducible_and_accounts_for_every_goal(grid) -> None:
     config = FleetConfig(robots=3, goals=9, seed=4)
-    assert run_fleet(grid, config) == run_fleet(grid, config)
+    result = run_fleet(grid, config)
+    assert result == run_fleet(grid, config)
+    assert result["succeeded"] + result["failed"] == 9
 
 
 def test_the_command_writes_both_runs(grid, tmp_path, capsys) -> None:
