@@ -55,6 +55,9 @@ from shared.bus.schemas import (
     Scene,
     StereoFrame,
     StereoModel,
+    TrafficHold,
+    TrafficState,
+    TrafficWait,
     TruthPose,
     VelocityCommand,
 )
@@ -232,6 +235,18 @@ EXAMPLES["stereo_frame"] = StereoFrame(  # issue #24: its own failure cases in t
     robot_id="robot-1", seq=7, stamp_s=12.5, right_stamp_s=12.501, calibration_id="calib-1",
     left=_rng.integers(0, 256, (48, 64), dtype=np.uint8),
     right=_rng.integers(0, 256, (48, 64), dtype=np.uint8))
+TRAFFIC_HOLD = TrafficHold(robot_id="robot-1", nodes=(3, 4), resources=("node 3", "edge 3-4",
+                                                                       "node 4"),
+                           reported_s_ago=0.4)
+EXAMPLES.update(
+    {
+        "traffic_hold": TRAFFIC_HOLD,
+        "traffic_wait": TrafficWait(robot_id="robot-2", waits_for=("robot-1",)),
+        "traffic_state": TrafficState(holds=(TRAFFIC_HOLD,), waits=(
+            TrafficWait(robot_id="robot-2", waits_for=("robot-1",)),), deadlock=(),
+            waits_total=3, wait_s_total=12.5, deadlocks_total=1),
+    }
+)
 
 
 def test_table_covers_every_message_type() -> None:
