@@ -65,6 +65,26 @@ def cmd_map_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_map_check(args: argparse.Namespace) -> int:
+    from services.cli.map_check import check_map, report, write_json
+    from shared.mapbuild import load_or_build
+
+    bar, update = _progress_bar("map (built once, then cached)")
+    with bar:
+        tmap = load_or_build(args.world_seed, args.profile, map_path=args.map, progress=update)
+    check = check_map(tmap)
+    h, n = check.hop_error_cm, check.node_error_m
+    print(f"world {args.world_seed}, profile {args.profile}: {check.nodes} nodes, "
+          f"{check.edges_directed} directed edges\n"
+          f"  hop error  (cm): median {h.median:.1f}, p95 {h.p95:.1f}, max {h.max:.1f} "
+          f"(edge {check.worst_edge})\n"
+          f"  node error (m):  median {n.median:.2f}, p95 {n.p95:.2f}, max {n.max:.2f}")
+    if args.json:
+        write_json(args.json, report(check, tmap, args.command_line))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     import os
 
@@ -370,6 +390,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", type=Path)
     s.add_argument("--png", type=Path, required=True)
     s.set_defaults(func=cmd_map_show)
+    c = msub.add_parser("check", help="a map's node poses against the simulator's truth")
+    c.add_argument("--world-seed", type=int, default=0)
+    c.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
+    c.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    c.add_argument("--json", type=Path, default=None)
+    c.set_defaults(func=cmd_map_check)
 
     e = sub.add_parser("eval", help="navigation experiments: the paper's Table 1 (and Figs 8-9)")
     e.add_argument("--world-seed", type=int, default=0)

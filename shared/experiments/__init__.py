@@ -1,0 +1,1 @@
+"""Experiments run against the simulator's truth: evaluations, trials and map checks."""

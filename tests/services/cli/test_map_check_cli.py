@@ -1,0 +1,42 @@
+"""`stereonav map check` as a user runs it, on a small hand-made map."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from services.cli.main import main
+from shared.geometry import Pose2D
+from shared.topomap import Node, StereoModel, TopologicalMap, save_map
+
+
+def small_map(offset_m: float) -> TopologicalMap:
+    """Three nodes on a line 1 m apart; node 2 believed `offset_m` further than it is."""
+    model = (StereoModel(np.zeros((0, 2, 3), np.float32), 0.0),)
+    truth = [Pose2D(float(k), 0.0, 0.0) for k in range(3)]
+    believed = [*truth[:2], Pose2D(2.0 + offset_m, 0.0, 0.0)]
+    nodes = tuple(Node(k, believed[k], truth[k], model) for k in range(3))
+    return TopologicalMap(nodes, ((0, 1), (1, 2)), {"profile": "paper"})
+
+
+def test_map_check_writes_the_two_figures(tmp_path, capsys):
+    path, out = tmp_path / "m.snmap", tmp_path / "check.json"
+    save_map(small_map(0.08), path)
+    assert main(["map", "check", "--map", str(path), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    # four directed edges, two of them (1 -> 2, 2 -> 1) 8 cm off
+    assert doc["hop_error_cm"]["max"] == pytest.approx(8.0)
+    assert doc["hop_error_cm"]["median"] == pytest.approx(4.0)
+    assert doc["node_error_m"]["max"] == pytest.approx(0.08)
+    assert doc["node_error_m"]["median"] == pytest.approx(0.0)
+    assert doc["command"].startswith("stereonav map check")
+    assert "hop error" in capsys.readouterr().out
+
+
+def test_map_check_of_a_corrupt_file_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "bad.snmap"
+    bad.write_bytes(b"not a map")
+    assert main(["map", "check", "--map", str(bad)]) == 2
+    assert "not a stereonav map file" in capsys.readouterr().err
