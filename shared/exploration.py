@@ -1,10 +1,13 @@
 """Exploration (paper §3.1): drive a predefined path, stop at nodes, learn 12 stereo models each.
 
 The robot follows a predefined path that covers most of the free space, stopping at
-`n_nodes` points spaced uniformly along it. It drives on odometry, so the node poses it
-stores are its *beliefs*, drifting from the truth as the base's actuation noise adds up; the
-true capture poses are kept beside them for evaluation. At each node the head pans through
-12 directions and a 3D stereo edge model is triangulated per direction (sources 1–8).
+`n_nodes` points spaced uniformly along it. It teaches under its own base (DESIGN §9: the
+biased drift, speed scale error and distorted compass it navigates with, doubled under
+`double`) and drives by dead reckoning whose heading the compass holds
+(`shared.method.compass_dead_reckoning`), so the node poses it stores are its *beliefs*,
+drifting from the truth as the base's errors add up; the true capture poses are kept beside
+them for evaluation. At each node the head pans through 12 directions and a 3D stereo edge
+model is triangulated per direction (sources 1–8).
 
 Edges join consecutive path nodes and nodes within `edge_radius_m` that see each other.
 """
@@ -13,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
@@ -21,6 +24,7 @@ import numpy as np
 from shared.camera import StereoRig, pan_angles_rad
 from shared.geometry import Pose2D, world_to_robot
 from shared.holonomic_base import BaseParams, HolonomicBase
+from shared.method.compass_dead_reckoning import HEADING_REFERENCES, CompassDeadReckoning
 from shared.perturbation import PerturbationProfile, true_rig
 from shared.perturbation import profile as perturbation_profile
 from shared.sensing import capture_model
@@ -35,6 +39,14 @@ class ExplorationParams:
     edge_radius_m: float = 1.6
     #: distance to the next node under which the explorer counts it reached (odometry)
     arrive_tol_m: float = 0.01
+    #: the heading the teach run's belief keeps: "compass" (DESIGN §9) or "odometry" (the
+    #: first teach, which integrated the drift: kept for comparison only)
+    heading_reference: str = "compass"
+
+    def __post_init__(self) -> None:
+        if self.heading_reference not in HEADING_REFERENCES:
+            raise ValueError(f"heading_reference must be one of {HEADING_REFERENCES}, got "
+                             f"{self.heading_reference!r}")
 
 
 def resample_polyline(points_m: np.ndarray, n: int) -> np.ndarray:
@@ -91,6 +103,7 @@ def explore(
 ) -> TopologicalMap:
     """Build the topological map of `world` by driving `path_m` (P, 2).
 
+    `base_params`: the robot's base (default: the profile's, DESIGN §3's biased model).
     `map_nodes(fn, args_list)` may run the per-node model capture in parallel (it must
     return results in order); by default it runs serially. `progress(done, total)` is
     called after each node's models are captured.
@@ -101,18 +114,25 @@ def explore(
     rig = true_rig(nominal_rig, profile)
     stops = resample_polyline(path_m, params.n_nodes)
 
-    # step 1: drive the path on odometry; note belief and truth at every stop
+    # step 1: drive the path by dead reckoning; note belief and truth at every stop
     start_heading = math.atan2(*(stops[1] - stops[0])[::-1])
-    # the teach run keeps the first (white) base model: maps are cached and shared by world
-    # seed and profile, and a map built before the biased model must equal one built after
     base = HolonomicBase(np.random.default_rng([seed, 1]),
-                         base_params or BaseParams(noise_model="white"),
-                         Pose2D(float(stops[0, 0]), float(stops[0, 1]), start_heading))
-    believed, truth = [base.odometry], [base.true_pose]
+                         base_params or BaseParams.for_profile(profile.name),
+                         Pose2D(float(stops[0, 0]), float(stops[0, 1]), start_heading),
+                         world_seed=int(world.seed))
+    compass = (CompassDeadReckoning(base, base.odometry)
+               if params.heading_reference == "compass" else None)
+    driver: DrivenBase = compass or base
+
+    def settle() -> Pose2D:  # at a stop: the belief the node is stored with
+        return compass.settle() if compass is not None else base.odometry
+
+    believed, truth = [settle()], [base.true_pose]
     for k in range(1, len(stops)):
-        heading = math.atan2(*(stops[k] - np.array([base.odometry.x_m, base.odometry.y_m]))[::-1])
-        drive_to(base, stops[k], heading, params.arrive_tol_m)
-        believed.append(base.odometry)
+        here = driver.odometry
+        heading = math.atan2(*(stops[k] - np.array([here.x_m, here.y_m]))[::-1])
+        drive_to(driver, stops[k], heading, params.arrive_tol_m)
+        believed.append(settle())
         truth.append(base.true_pose)
 
     # step 2: 12 stereo models per node, each node with its own random stream
@@ -126,8 +146,16 @@ def explore(
         if progress:
             progress(done, len(jobs))
 
-    return assemble_map(world, believed, truth, models, profile_name=profile.name,
+    tmap = assemble_map(world, believed, truth, models, profile_name=profile.name,
                         edge_radius_m=params.edge_radius_m, seed=seed)
+    tmap.meta.update(teach_meta(base.params, params))
+    return tmap
+
+
+def teach_meta(base_params: BaseParams, params: ExplorationParams) -> dict:
+    """What a map records of how it was taught: the base model and the exploration's
+    settings (the map cache's key names them too)."""
+    return {"base_noise": base_params.noise_model, "teach": asdict(params)}
 
 
 def assemble_map(world: World, believed: Sequence[Pose2D], truth: Sequence[Pose2D],

@@ -2,21 +2,24 @@
 
 The planner service, the CLI and the evaluation all get their map through here, so the
 cache key (world seed, a fingerprint of the world this code generates for it, perturbation
-profile, map-format version) is defined once.
+profile, the base model it was taught under, the teach settings, map-format version) is
+defined once.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import multiprocessing as mp
 import os
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from shared.exploration import exploration_path, explore
+from shared.exploration import ExplorationParams, exploration_path, explore
 from shared.perturbation import profile as perturbation_profile
 from shared.sim_profiles import sim_profile
 from shared.topomap import FORMAT_VERSION, MapFormatError, TopologicalMap, load_map, save_map
@@ -43,44 +46,62 @@ def world_digest(world_seed: int) -> str:
     return h.hexdigest()[:12]
 
 
-def cached_map_path(world_seed: int, profile: str) -> Path:
-    """Keyed by world seed, world fingerprint, perturbation profile and map-format version.
+def teach_key(profile: str, base_noise: str = "biased",
+              params: ExplorationParams | None = None) -> str:
+    """Names how a map is taught: the base model and the heading reference in words, every
+    other setting (the base's magnitudes for the profile, the exploration's) by a digest."""
+    params = params or ExplorationParams()
+    base = sim_profile(profile).base_params(base_noise)
+    settings = json.dumps({"base": asdict(base), "explore": asdict(params)}, sort_keys=True)
+    digest = hashlib.sha256(settings.encode()).hexdigest()[:8]
+    return f"{base_noise}-{params.heading_reference}-{digest}"
+
+
+def cached_map_path(world_seed: int, profile: str, base_noise: str = "biased",
+                    params: ExplorationParams | None = None) -> Path:
+    """Keyed by world seed, world fingerprint, perturbation profile, how the map was taught
+    (:func:`teach_key`) and map-format version.
 
     A simulation profile names its map's profile (`crowded`: `paper`'s map, taught with
     nobody there)."""
     profile = sim_profile(profile).map_profile
     return cache_dir() / (f"map-world{world_seed}-{world_digest(world_seed)}-{profile}"
-                          f"-v{FORMAT_VERSION}.snmap")
+                          f"-{teach_key(profile, base_noise, params)}-v{FORMAT_VERSION}.snmap")
 
 
 def build_map(
     world_seed: int = 0,
     profile: str = "paper",
     *,
+    base_noise: str = "biased",
+    params: ExplorationParams | None = None,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> TopologicalMap:
-    """Explore the seeded world; the per-node model capture runs on `jobs` processes."""
-    tmap = _explore(world_seed, profile, jobs, progress)
+    """Explore the seeded world under the robot's own base (`base_noise`, the profile's
+    magnitudes); the per-node model capture runs on `jobs` processes."""
+    tmap = _explore(world_seed, profile, base_noise, params, jobs, progress)
     tmap.meta["world_digest"] = world_digest(world_seed)
     return tmap
 
 
-def _explore(world_seed: int, profile: str, jobs: int | None,
-             progress: Callable[[int, int], None] | None) -> TopologicalMap:
+def _explore(world_seed: int, profile: str, base_noise: str, params: ExplorationParams | None,
+             jobs: int | None, progress: Callable[[int, int], None] | None) -> TopologicalMap:
     world = generate_world(world_seed)
     prof = perturbation_profile(profile)
+    base = sim_profile(profile).base_params(base_noise)
     jobs = jobs or min(2, os.cpu_count() or 1)
     path = exploration_path(world)
     if jobs <= 1:
-        return explore(world, path, profile=prof, seed=world_seed, progress=progress)
+        return explore(world, path, profile=prof, params=params, base_params=base,
+                       seed=world_seed, progress=progress)
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     with ctx.Pool(jobs) as pool:
         def run(fn, args_list):
             return pool.imap(_star, [(fn, a) for a in args_list])
 
-        return explore(world, path, profile=prof, seed=world_seed, progress=progress,
-                       map_nodes=run)
+        return explore(world, path, profile=prof, params=params, base_params=base,
+                       seed=world_seed, progress=progress, map_nodes=run)
 
 
 def _star(fn_args):
@@ -107,19 +128,22 @@ def check_world(tmap: TopologicalMap, world_seed: int) -> None:
 
 
 def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str | None = None,
+                  base_noise: str = "biased", params: ExplorationParams | None = None,
                   progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
-    """The map at `map_path`, or the cached default map (built and cached on first use)."""
+    """The map at `map_path`, or the cached default map taught under `base_noise` with
+    `params` (built and cached on first use)."""
     profile = sim_profile(profile).map_profile
     if map_path:
         tmap = load_map(map_path)
         check_world(tmap, world_seed)
         return tmap
-    path = cached_map_path(world_seed, profile)
+    path = cached_map_path(world_seed, profile, base_noise, params)
     if path.exists():
         try:
             return load_map(path)
         except Exception:  # a corrupt cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
-    tmap = build_map(world_seed, profile, progress=progress)
+    tmap = build_map(world_seed, profile, base_noise=base_noise, params=params,
+                     progress=progress)
     save_map(tmap, path)
     return tmap

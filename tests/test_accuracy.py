@@ -1,8 +1,9 @@
 """Accuracy of the method against README's bounds: a regression in it fails CI here.
 
 The default suite drives one short path of world 0 under `paper` (biased base noise, the
-compass's magnetic field) and asserts the residual bounds; the slow suite runs a multi-world
-evaluation under `paper` and `crowded` and asserts them over every approached node."""
+compass's magnetic field) on the default map, taught under the same biased base (DESIGN §9),
+and asserts the residual bounds; the slow suite runs a multi-world evaluation under `paper`
+and `crowded` and asserts them over every approached node."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ PAPER_DX_CM, PAPER_DY_CM, PAPER_DTHETA_DEG = 3.0, 3.0, 0.3
 # not enough when the machine is shared and loaded
 @pytest.mark.timeout(1200)
 def test_a_short_path_under_paper_meets_the_bounds(map0, world0):
+    # the map a robot could build: taught under its own biased base, heading by compass
+    assert map0.meta["base_noise"] == "biased"
+    assert map0.meta["teach"]["heading_reference"] == "compass"
     target = next(t for t in range(1, len(map0.nodes)) if len(map0.plan(0, t)) == 6)
     paper = perturbation_profile("paper")
     nav = LocalNavigator(rng=np.random.default_rng([0, 6, 0]), profile=paper)
@@ -40,13 +44,20 @@ def test_a_view_whose_scale_reading_sticks_is_not_declared_reached_short():
     """World 104, node 18, view 8 (a never-tuned world): from the hop's end 0.3 m short the
     scale labelled at the entry 1.00 reads 1.00 (the entry below reads 0.93), and the visual
     loops used to declare the node reached 24-27 cm short. The runner doubts a declaration
-    made well inside the standoff and approaches again from nearer."""
+    made well inside the standoff and approaches again from nearer.
+
+    The failure was found on the map of the first teach (white base model, odometry
+    heading), and this reproduces it there: on the map taught under the biased base the
+    poses differ, and the approach is another one."""
+    from shared.exploration import ExplorationParams
     from shared.mapbuild import load_or_build
     from shared.navigation import NavigationParams
     from shared.sim_profiles import sim_profile
     from shared.world import generate_world
 
-    tmap, world = load_or_build(104, "paper"), generate_world(104)
+    tmap = load_or_build(104, "paper", base_noise="white",
+                         params=ExplorationParams(heading_reference="odometry"))
+    world = generate_world(104)
     sim = sim_profile("paper")
 
     def approach(seed: int, params: NavigationParams | None = None):

@@ -42,6 +42,27 @@ def test_exploration_is_deterministic_per_seed(world0):
     assert any(na.true_pose != nc.true_pose for na, nc in zip(a.nodes, c.nodes, strict=True))
 
 
+def test_the_teach_run_drives_under_the_robots_own_base_and_its_compass(world0):
+    """DESIGN §9: the biased base; with the compass holding the heading the hops between
+    neighbouring nodes keep to centimetres, where odometry alone drifts decimetres."""
+    from shared.experiments.map_check import check_poses
+
+    def check(heading_reference: str):
+        tmap = explore(world0, exploration_path(world0), profile=profile("paper"),
+                       params=ExplorationParams(n_nodes=24, views_per_node=1,
+                                                heading_reference=heading_reference))
+        assert tmap.meta["base_noise"] == "biased"
+        assert tmap.meta["teach"]["heading_reference"] == heading_reference
+        return check_poses([n.pose for n in tmap.nodes], [n.true_pose for n in tmap.nodes],
+                           tmap.edges)
+
+    # 24 nodes, hops of ~3 m: world 0 measured p95 6.9 cm / node max 0.13 m with the
+    # compass, 27.7 cm / 3.2 m on odometry alone
+    compass, odometry = check("compass"), check("odometry")
+    assert compass.hop_error_cm.p95 < 10.0 < odometry.hop_error_cm.p95, (compass, odometry)
+    assert compass.node_error_m.max < 0.3 < odometry.node_error_m.max, (compass, odometry)
+
+
 def test_default_map_shape_and_beliefs(map0, world0):
     s = map0.summary()
     assert s["nodes"] == 72 and s["models_per_node"] == 12

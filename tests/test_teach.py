@@ -212,19 +212,15 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         world0, map0, tmp_path) -> None:
     """The paper's exploration (72 nodes × 12 models, profile `paper`) through the services,
     against `stereonav map build`'s map of the same world and profile (`map0`, built by
-    `shared.mapbuild.build_map`); then navigate on it. The odometry reaches the same stops in
-    both, so the believed poses agree closely; the true ones differ by the two runs' own base
-    noise (the system's base drifts as DESIGN §3's biased model, the offline build's as the
-    white one), and the models with them."""
+    `shared.mapbuild.build_map`); then navigate on it. Both teach under DESIGN §3's biased
+    base with the compass holding the heading (DESIGN §9) and reach the same stops by their
+    belief, so the believed poses agree closely; the true ones differ by the two runs' own
+    base noise (bounded by the compass: decimetres), and the models with them."""
     start = tmp_path / "default.snmap"
     save_map(map0, start)
     params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
     with ExitStack() as stack:
-        # the base's white noise model, as `stereonav map build` teaches (shared.exploration:
-        # maps are shared by world and profile); under the biased one the truth drifted
-        # 11.8 m from the belief by the path's end (median 1.8 m over the nodes)
-        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params,
-                         base_noise="white")
+        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params)
         r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught"})
         assert r.status_code == 202, r.text
         done = s.wait(f"{API}/maps/teach/{r.json()['job_id']}",

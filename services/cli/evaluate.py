@@ -65,7 +65,8 @@ def _world_and_map(world_seed: int) -> tuple:
         if len(loaded) >= 4:  # longest tasks first mixes the worlds: keep a few in memory
             loaded.pop(next(iter(loaded)))
         sim = sim_profile(_STATE["config"].profile)
-        tmap = load_or_build(world_seed, sim.map_profile, map_path=_STATE["maps"][world_seed])
+        tmap = load_or_build(world_seed, sim.map_profile, map_path=_STATE["maps"][world_seed],
+                             base_noise=_STATE["config"].base_noise)
         loaded[world_seed] = (generate_world(world_seed), tmap)
     return loaded[world_seed]
 
@@ -123,7 +124,8 @@ def load_maps(config: EvalConfig, map_path: str | None = None,
     if map_path is not None and len(config.world_seeds) != 1:
         raise ValueError("--map names one world's map: give one world seed with it")
     sim = sim_profile(config.profile)
-    return {ws: load_or_build(ws, sim.map_profile, map_path=map_path, progress=progress)
+    return {ws: load_or_build(ws, sim.map_profile, map_path=map_path,
+                              base_noise=config.base_noise, progress=progress)
             for ws in config.world_seeds}
 
 

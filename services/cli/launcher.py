@@ -495,8 +495,9 @@ def prepare_map(config: SystemConfig, progress=None) -> tuple[str, int]:
     from shared.mapbuild import cached_map_path, load_or_build
 
     tmap = load_or_build(config.world_seed, config.profile, map_path=config.map_path,
-                         progress=progress)
-    path = config.map_path or str(cached_map_path(config.world_seed, config.profile))
+                         base_noise=config.base_noise, progress=progress)
+    path = config.map_path or str(cached_map_path(config.world_seed, config.profile,
+                                                  config.base_noise))
     return path, len(tmap.nodes)
 
 

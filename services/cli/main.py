@@ -13,6 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from shared.holonomic_base import NOISE_MODELS
+from shared.method.compass_dead_reckoning import HEADING_REFERENCES
 from shared.sim_profiles import SIM_PROFILE_NAMES
 
 
@@ -28,12 +29,15 @@ def _progress_bar(desc: str, total: int | None = None):
 
 
 def cmd_map_build(args: argparse.Namespace) -> int:
+    from shared.exploration import ExplorationParams
     from shared.mapbuild import build_map
     from shared.topomap import save_map
 
     bar, update = _progress_bar("exploring")
     with bar:
-        tmap = build_map(args.world_seed, args.profile, jobs=args.jobs, progress=update)
+        tmap = build_map(args.world_seed, args.profile, base_noise=args.base_noise,
+                         params=ExplorationParams(heading_reference=args.heading_reference),
+                         jobs=args.jobs, progress=update)
     save_map(tmap, args.out)
     s = tmap.summary()
     print(f"wrote {args.out}: {s['nodes']} nodes × {s['models_per_node']} models, "
@@ -71,7 +75,8 @@ def cmd_map_check(args: argparse.Namespace) -> int:
 
     bar, update = _progress_bar("map (built once, then cached)")
     with bar:
-        tmap = load_or_build(args.world_seed, args.profile, map_path=args.map, progress=update)
+        tmap = load_or_build(args.world_seed, args.profile, map_path=args.map,
+                             base_noise=args.base_noise, progress=update)
     check = check_map(tmap)
     h, n = check.hop_error_cm, check.node_error_m
     print(f"world {args.world_seed}, profile {args.profile}: {check.nodes} nodes, "
@@ -109,7 +114,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     # how much of the wall time is building maps: a cold cache costs ~10 s a world
     built = [] if args.map else [ws for ws in seeds
-                                 if not cached_map_path(ws, args.profile).exists()]
+                                 if not cached_map_path(ws, args.profile,
+                                                        args.base_noise).exists()]
     load_before = os.getloadavg()
     t0 = time.perf_counter()
     bar, update = _progress_bar("maps (built once, then cached)")
@@ -381,6 +387,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, required=True)
     b.add_argument("--profile", default="paper", choices=("none", "paper", "double"))
     b.add_argument("--jobs", type=int, default=None, help="capture processes (default: 2)")
+    b.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
+                   help="the base the map is taught under (white: the first model, for "
+                        "comparison only)")
+    b.add_argument("--heading-reference", default="compass", choices=HEADING_REFERENCES,
+                   help="the teach run's heading: the compass (DESIGN §9) or odometry (the "
+                        "first teach, for comparison only)")
     b.set_defaults(func=cmd_map_build)
     i = msub.add_parser("info", help="summarise a map file")
     i.add_argument("path", type=Path)
@@ -394,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--world-seed", type=int, default=0)
     c.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
     c.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    c.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
+                   help="the default map taught under this base model")
     c.add_argument("--json", type=Path, default=None)
     c.set_defaults(func=cmd_map_check)
 

@@ -5,7 +5,8 @@ nodes spaced along it, and has the sensor triangulate the 12 stereo models at ea
 is assembled as the offline build assembles it (`shared.exploration`: the same stops, the
 same edges, the same provenance) and uploaded to the planner in chunks, which stores it under
 the job's name. The node poses the map keeps are the robot's odometry at each stop (its
-belief), the true capture poses come from the simulation's truth, as in the offline build.
+belief, its heading held by the compass), the true capture poses come from the simulation's
+truth, as in the offline build.
 
 One job per robot, and none while the robot has goals (nor goals while it teaches). Jobs are
 kept in memory: a controller restart forgets them (the map of a finished job is stored by
@@ -19,7 +20,7 @@ import math
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import zenoh
@@ -46,6 +47,7 @@ from shared.exploration import (
 from shared.geometry import Pose2D
 from shared.holonomic_base import BaseParams
 from shared.mapbuild import world_digest
+from shared.method.compass_dead_reckoning import CompassDeadReckoning
 from shared.topomap import StereoModel, TopologicalMap, map_to_bytes
 from shared.world import generate_world
 
@@ -83,8 +85,8 @@ class TeachJob:
 
 
 class _BusExplorer:
-    """The robot's base as `shared.exploration.drive_to` drives it: params, odometry and
-    command, over the bus; a canceled job stops at the next command."""
+    """The robot's base as `shared.exploration.drive_to` drives it: params, odometry,
+    command and compass, over the bus; a canceled job stops at the next command."""
 
     def __init__(self, base: BusBase, params: BaseParams, cancel: threading.Event) -> None:
         self._base, self.params, self._cancel = base, params, cancel
@@ -97,6 +99,9 @@ class _BusExplorer:
         if self._cancel.is_set():
             raise TeachCanceled
         self._base.command(vx_mps, vy_mps, omega_radps)
+
+    def compass_rad(self) -> float:
+        return self._base.compass_rad()
 
 
 class Teacher:
@@ -209,19 +214,21 @@ class Teacher:
         path = np.array(req.path_m, np.float64) if req.path_m else exploration_path(world)
         stops = resample_polyline(path, params.n_nodes)
         explorer = _BusExplorer(base, BaseParams(control_period_s=self.period_s), job.cancel)
+        # the heading held by the compass (DESIGN §9), as the offline build teaches
+        belief = CompassDeadReckoning(explorer, explorer.odometry)
         truth = BusTruth(self.session, job.robot_id, timeout_s=self.timeout_s)
         pans = pan_angles_rad(params.views_per_node)
         believed, true, models = [], [], []
         t0 = time.monotonic()
         for k, stop in enumerate(stops):
-            here = explorer.odometry
+            here = belief.odometry
             # the first stop: reached from wherever the robot stands, then facing the path
             heading = math.atan2(*(stop - np.array([here.x_m, here.y_m]))[::-1])
-            drive_to(explorer, stop, heading, params.arrive_tol_m)
+            drive_to(belief, stop, heading, params.arrive_tol_m)
             if k == 0:
-                drive_to(explorer, stop, math.atan2(*(stops[1] - stops[0])[::-1]),
+                drive_to(belief, stop, math.atan2(*(stops[1] - stops[0])[::-1]),
                          params.arrive_tol_m)
-            believed.append(base.stop().odometry)
+            believed.append(belief.settle())
             true.append(truth.pose())
             models.append(tuple(self._model(job, float(p)) for p in pans))
             done = k + 1
@@ -232,6 +239,7 @@ class Teacher:
                             edge_radius_m=params.edge_radius_m, seed=job.world_seed)
         tmap.meta["world_digest"] = world_digest(job.world_seed)
         tmap.meta["taught_by"] = job.robot_id
+        tmap.meta["teach"] = asdict(params)
         return tmap
 
     def _model(self, job: TeachJob, pan_rad: float) -> StereoModel:

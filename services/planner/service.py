@@ -194,7 +194,7 @@ def _initial_map(settings: ServiceSettings, library: MapLibrary) -> tuple[Topolo
              f"default: world {settings.world_seed}, profile {settings.profile}")
     try:
         return load_or_build(settings.world_seed, settings.profile,
-                             map_path=settings.map_path), None
+                             map_path=settings.map_path, base_noise=settings.base_noise), None
     except MapFormatError as e:
         raise StartupError(str(e)) from None
 
