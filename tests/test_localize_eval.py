@@ -23,4 +23,6 @@ def test_localize_eval_meets_the_bounds(tmp_path):
     assert abs(doc["correct_rate"] + doc["lost_rate"] + doc["wrong_rate"] - 1.0) < 1e-9
     assert doc["correct_rate"] >= 0.95, doc
     assert doc["wrong_rate"] <= 0.01, doc
+    # the first look named the node the robot ends on: part of the correct trials
+    assert 0.0 <= doc["first_look_rate"] <= doc["correct_rate"], doc
     assert doc["median_s"] > 0 and doc["command"].startswith("stereonav localize-eval")

@@ -194,7 +194,8 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
     doc = evaluate(config, progress)
     print(f"\n{doc['trials']} trials, world {args.world_seed}, profile {args.profile}: "
           f"correct {doc['correct_rate']:.3f}, lost {doc['lost_rate']:.3f}, "
-          f"wrong {doc['wrong_rate']:.3f}; compute median {doc['median_s']:.2f} s "
+          f"wrong {doc['wrong_rate']:.3f}, first look {doc['first_look_rate']:.3f}; "
+          f"compute median {doc['median_s']:.2f} s "
           f"(p95 {doc['p95_s']:.2f} s) a trial; {doc['wall_s']:.0f} s wall, load "
           f"{doc['load_avg_before'][0]:.1f} -> {doc['load_avg_after'][0]:.1f}")
     if args.json:

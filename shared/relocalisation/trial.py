@@ -4,16 +4,18 @@ the node it names; the trial is judged on the ground truth.
 
 Outcomes (DESIGN §8: "correct = after relocalising and servoing onto the node it named, the
 robot is on that node"): **correct** when the node it ends on is the true nearest node of the
-map to where it ends (true capture poses) — a robot that servoed onto the node it named is on
-it, one that named a node it could not reach stops elsewhere; a map may hold two nodes at one
-place (a path through a junction twice: world 11's nodes 44 and 48 lie 1 cm apart), so the
-named node counts as the nearest when it is within `SAME_PLACE_M` of the nearest's distance;
-**wrong** when it named a node and is not on it; **lost** when it said it did not know, or
+map to where it ends (true capture poses) and it ends within `ON_NODE_M` of that node's
+capture pose — a robot that servoed onto the node it named is on it, one that named a node it
+could not reach stops elsewhere; a map may hold two nodes at one place (a path through a
+junction twice: world 11's nodes 44 and 48 lie 1 cm apart), so the named node counts as the
+nearest when it is within `SAME_PLACE_M` of the nearest's distance; **wrong** when it named a
+node and is not on it (:func:`judge`); **lost** when it said it did not know, or
 reached no node it named: a missed approach is followed by a look from where it stopped, as
 in the controller (``approach.reach_named_node``), and the controller answers `lost` too.
 `compute_s` counts every look, `approach_s` every approach.
 `start_nearest` says, for comparison, whether the named node was the true nearest to the
-start (ill-posed where nodes lie 0.4 m apart: DESIGN §8).
+start (ill-posed where nodes lie 0.4 m apart: DESIGN §8); `first_look` whether the first look
+already named the node the robot ends on (a look after a missed approach not needed).
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ T = TypeVar("T")
 
 #: nodes this much nearer than the named one to where the robot stopped are the same place
 SAME_PLACE_M = 0.05
+
+#: a robot on a node ends this near its capture pose (DESIGN §8: "within ~10 cm") [m]
+ON_NODE_M = 0.10
 
 
 def draw_starts(world: World, tmap: TopologicalMap, n: int, seed: int,
@@ -87,6 +92,14 @@ def on_node(tmap: TopologicalMap, node_id: int, pose: Pose2D) -> bool:
         true_nearest(tmap, pose)[1] + SAME_PLACE_M)
 
 
+def judge(tmap: TopologicalMap, node_id: int, end: Pose2D) -> str:
+    """A trial that named `node_id` and ended at `end` (truth): "correct" when it is on that
+    node (:func:`on_node`) within `ON_NODE_M` of its capture pose, else "wrong"."""
+    named = tmap.node(node_id).true_pose
+    near = math.hypot(named.x_m - end.x_m, named.y_m - end.y_m) <= ON_NODE_M
+    return "correct" if near and on_node(tmap, node_id, end) else "wrong"
+
+
 @dataclass
 class TrialResult:
     start_node: int
@@ -104,6 +117,11 @@ class TrialResult:
     message: str
     attempts: int = 1  #: looks taken (a lost robot with a hint steps and looks again)
     timings_s: dict = field(default_factory=dict)  #: shortlist_s, confirm_s, jobs, attempts
+    first_look_node: int | None = None  #: the node the first look named (None: lost)
+    #: the first look named the node the robot ends on (correctly)
+    first_look: bool = False
+    #: the robot's end from the named node's capture pose [m]
+    end_named_m: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -150,11 +168,14 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
         finally:
             spent[key] += time.perf_counter() - t0 - (sensor.render_s - rendered)
 
+    looks: list[Localisation] = []
+
     def look() -> Localisation:
         loc = timed("compute_s", lambda: locate(sensor, robot, tmap, index, confirmer, params,
                                                 nav_params=nav_params, probe=probe))
         for k, v in loc.timings_s.items():
             timings[k] = timings.get(k, 0.0) + v
+        looks.append(loc)
         return loc
 
     def approach_to(loc: Localisation) -> None:
@@ -166,17 +187,24 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     short = [c.node for c in loc.candidates]
     attempts = int(timings.get("attempts", 1))
     begun = [start.x_m, start.y_m, start.theta_rad]
+    first = looks[0].node if looks and not looks[0].lost else None
     if loc.lost or loc.node is None:
         return TrialResult(start_node, begun, "lost", None, None, loc.confidence, False, None,
                            None, spent["compute_s"], spent["approach_s"], short, loc.message,
-                           attempts, timings)
+                           attempts, timings, first)
     start_nearest = true_nearest(tmap, start)[0] == loc.node
     end = robot.truth()
     end_node, end_m = true_nearest(tmap, end)
-    ok = on_node(tmap, loc.node, end) if approach_node else start_nearest
-    return TrialResult(start_node, begun, "correct" if ok else "wrong", loc.node, loc.view,
-                       loc.confidence, start_nearest, end_node, end_m, spent["compute_s"],
-                       spent["approach_s"], short, loc.message, attempts, timings)
+    named = tmap.node(loc.node).true_pose
+    if approach_node:
+        outcome = judge(tmap, loc.node, end)
+    else:
+        outcome = "correct" if start_nearest else "wrong"
+    return TrialResult(start_node, begun, outcome, loc.node, loc.view, loc.confidence,
+                       start_nearest, end_node, end_m, spent["compute_s"], spent["approach_s"],
+                       short, loc.message, attempts, timings, first,
+                       outcome == "correct" and first == loc.node,
+                       math.hypot(named.x_m - end.x_m, named.y_m - end.y_m))
 
 
 def summary(results: list[TrialResult]) -> dict:
@@ -192,6 +220,9 @@ def summary(results: list[TrialResult]) -> dict:
         "correct_rate": rate("correct"),
         "lost_rate": rate("lost"),
         "wrong_rate": rate("wrong"),
+        # the first look named the node the robot ends on (no second look needed)
+        "first_look_rate": float(np.mean([r.first_look for r in results])) if n else
+        float("nan"),
         "median_s": float(np.median(compute)) if n else float("nan"),
         "p95_s": float(np.percentile(compute, 95)) if n else float("nan"),
         "start_nearest_rate": float(np.mean([r.start_nearest for r in results])) if n else
