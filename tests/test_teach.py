@@ -173,22 +173,25 @@ def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world
     assert r.status_code == 400 and "not a stereonav map" in r.json()["detail"]
     assert http.post(f"{API}/maps/nope/activate").status_code == 404
 
-    # not while a goal is queued or active (one to the node the teach run left the robot on,
-    # the last: node 2 of the start map; it stays)
-    goal = system.goal(2)
+    # not while a goal is queued or active: one back to node 0 of the start map, two hops
+    # from the node the teach run left the robot on (a goal to that node itself may end
+    # before the activation is asked: the compass-held teach leaves the robot facing the
+    # node's heading, no turn to make)
+    goal = system.goal(0)
     r = http.post(f"{API}/maps/corridor/activate")
     assert r.status_code == 409 and "goals" in r.json()["detail"]
-    system.wait(f"{API}/goals/{goal['goal_id']}", ("canceled", "succeeded", "failed"))
+    back = system.wait(f"{API}/goals/{goal['goal_id']}", ("canceled", "succeeded", "failed"))
+    assert back["state"] == "succeeded", json.dumps(back)
 
     r = http.post(f"{API}/maps/corridor/activate")
     assert r.status_code == 200, r.text
     assert r.json()["active"] is True and r.json()["nodes"] == 4
     assert len(http.get(f"{API}/map").json()["nodes"]) == 4
     assert http.get(f"{API}/maps").json()["active"] == "corridor"
-    goal = system.goal(0)  # back along the taught map: from its node 3, the start map's 2
+    goal = system.goal(3)  # along the taught map: from its node 0, the start map's 0
     final = system.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
     assert final["state"] == "succeeded", json.dumps(final)
-    assert final["path"] == [3, 2, 1, 0]
+    assert final["path"] == [0, 1, 2, 3]
 
 
 @pytest.mark.slow  # see above
