@@ -71,12 +71,15 @@ def cmd_map_show(args: argparse.Namespace) -> int:
 
 def cmd_map_check(args: argparse.Namespace) -> int:
     from services.cli.map_check import check_map, report, write_json
+    from shared.exploration import ExplorationParams
     from shared.mapbuild import load_or_build
 
     bar, update = _progress_bar("map (built once, then cached)")
     with bar:
         tmap = load_or_build(args.world_seed, args.profile, map_path=args.map,
-                             base_noise=args.base_noise, progress=update)
+                             base_noise=args.base_noise,
+                             params=ExplorationParams(heading_reference=args.heading_reference),
+                             progress=update)
     check = check_map(tmap)
     h, n = check.hop_error_cm, check.node_error_m
     print(f"world {args.world_seed}, profile {args.profile}: {check.nodes} nodes, "
@@ -409,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--map", default=None, help="a map file (default: the cached default map)")
     c.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
                    help="the default map taught under this base model")
+    c.add_argument("--heading-reference", default="compass", choices=HEADING_REFERENCES,
+                   help="the default map taught with this heading")
     c.add_argument("--json", type=Path, default=None)
     c.set_defaults(func=cmd_map_check)
 

@@ -40,3 +40,22 @@ def test_map_check_of_a_corrupt_file_is_a_clear_error(tmp_path, capsys):
     bad.write_bytes(b"not a map")
     assert main(["map", "check", "--map", str(bad)]) == 2
     assert "not a stereonav map file" in capsys.readouterr().err
+
+
+def test_map_check_names_the_default_map_by_how_it_was_taught(tmp_path, monkeypatch):
+    """Without --map: the cached default map of the base model and heading asked for."""
+    import shared.mapbuild
+
+    asked = {}
+
+    def load_or_build(world_seed, profile, **kw):
+        asked.update(kw, world_seed=world_seed, profile=profile)
+        return small_map(0.0)
+
+    monkeypatch.setattr(shared.mapbuild, "load_or_build", load_or_build)
+    out = tmp_path / "c.json"
+    assert main(["map", "check", "--world-seed", "2", "--base-noise", "white",
+                 "--heading-reference", "odometry", "--json", str(out)]) == 0
+    assert (asked["world_seed"], asked["profile"], asked["base_noise"]) == (2, "paper", "white")
+    assert asked["params"].heading_reference == "odometry"
+    assert json.loads(out.read_text())["hop_error_cm"]["max"] == pytest.approx(0.0)
