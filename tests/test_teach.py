@@ -211,6 +211,7 @@ def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem) -> Non
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(5400)  # the teach alone: ~5 min on the loaded 2-core machine
 def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         world0, map0, tmp_path) -> None:
     """The paper's exploration (72 nodes × 12 models, profile `paper`) through the services,
@@ -246,6 +247,10 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         nb = np.array([m.n_segments for n in map0.nodes for m in n.models], np.float64)
         assert np.median(np.abs(na - nb) / np.maximum(nb, 1.0)) < 0.2
         assert s.http.post(f"{API}/maps/taught/activate").status_code == 200
-        goal = s.goal(5)
+        # the robot stands on the last node taught and its next mission starts there: the
+        # map's frame is the compass-held belief, the base's odometry drifted metres from it
+        # (the node nearest its odometry was node 25)
+        goal = s.goal(69)
         final = s.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
         assert final["state"] == "succeeded", json.dumps(final)
+        assert final["path"][0] == 71 and final["path"][-1] == 69, final["path"]

@@ -338,8 +338,11 @@ class MissionRunner:
                             anchor.odometry.y_m - reading.odometry.y_m)
         # driven back in a straight line, so only from the anchor's node or a neighbour
         # (an edge is a line of sight), and not far
-        # (an odometry in an unknown frame names no node: only the distance driven counts)
-        near = anchor.node if reading.frame_unknown else nearest_node(self.map, reading.odometry)
+        # (an odometry in an unknown frame names no node: only the distance driven counts; nor
+        # does one that has not moved since the anchor: after a teach run the map's frame is
+        # the compass-held belief, and the odometry drifted metres from it)
+        near = (anchor.node if reading.frame_unknown or away_m < ON_ANCHOR_M
+                else nearest_node(self.map, reading.odometry))
         in_sight = near == anchor.node or anchor.node in self._adjacency.get(near, ())
         if away_m > self.params.max_return_m or not in_sight:
             if resumed:

@@ -151,7 +151,8 @@ class Controller:
                                profile=sim_profile(settings.profile).map_profile,
                                realtime=settings.clock == "realtime", period_s=p.period_s,
                                timeout_s=p.sensor_timeout_s, counters=self.bus,
-                               stop=self.missions.stop_event)
+                               stop=self.missions.stop_event,
+                               on_taught=self.store.set_anchor)
         #: held by a submit and a map activation: no goal comes in while the map changes
         self._map_lock = threading.Lock()
 

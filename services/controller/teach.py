@@ -20,6 +20,7 @@ import math
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -27,6 +28,7 @@ import zenoh
 
 from services.common import ServiceError, request
 from services.controller.adapters import BadReply, BusBase, BusCounters, BusTruth, ServiceMissing
+from services.controller.records import RobotAnchor
 from shared.bus import keys
 from shared.bus.map_schemas import (
     MAP_CHUNK_BYTES,
@@ -48,7 +50,7 @@ from shared.geometry import Pose2D
 from shared.holonomic_base import BaseParams
 from shared.mapbuild import world_digest
 from shared.method.compass_dead_reckoning import CompassDeadReckoning
-from shared.topomap import StereoModel, TopologicalMap, map_to_bytes
+from shared.topomap import StereoModel, TopologicalMap, map_fingerprint, map_to_bytes
 from shared.world import generate_world
 
 log = logging.getLogger(__name__)
@@ -105,14 +107,21 @@ class _BusExplorer:
 
 
 class Teacher:
-    """The controller's teach jobs. ``busy(robot_id)``: whether the robot has goals."""
+    """The controller's teach jobs. ``busy(robot_id)``: whether the robot has goals.
+
+    ``on_taught(robot_id, anchor)``: a job stored its map with the robot standing on the last
+    node taught. The map's frame is the teach run's compass-held belief, not the base's
+    odometry (which integrated the drift): the robot's next mission on that map starts from
+    this anchor rather than from the node nearest its odometry."""
 
     def __init__(self, session: zenoh.Session, *, world_seed: int, profile: str,
                  realtime: bool, period_s: float, timeout_s: float, counters: BusCounters,
-                 stop: threading.Event) -> None:
+                 stop: threading.Event,
+                 on_taught: Callable[[str, RobotAnchor], None] | None = None) -> None:
         self.session, self.world_seed, self.profile = session, world_seed, profile
         self.realtime, self.period_s, self.timeout_s = realtime, period_s, timeout_s
         self.counters, self.stop = counters, stop
+        self.on_taught = on_taught
         self._lock = threading.Lock()
         self._jobs: dict[str, TeachJob] = {}
         self._threads: list[threading.Thread] = []
@@ -188,6 +197,11 @@ class Teacher:
         try:
             tmap = self._explore(job, req, params, base)
             self._upload(job, tmap)
+            if self.on_taught is not None:
+                reading = base.stop()
+                self.on_taught(job.robot_id, RobotAnchor(
+                    len(tmap.nodes) - 1, None, reading.odometry, reading.compass_rad,
+                    map_fingerprint(tmap)))
             self._finish(job, "succeeded")
             log.info("teach job %s: map %s stored (%d nodes, %d edges)", job.job_id, job.name,
                      len(tmap.nodes), len(tmap.edges))
