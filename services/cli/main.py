@@ -20,6 +20,7 @@ from services.cli import extras, tune
 from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
 from services.common.settings import LOG_FORMATS, LOG_LEVELS
 from services.common.version import package_version
+from shared.method.compass_dead_reckoning import HEADING_REFERENCES
 from shared.sim.base import NOISE_MODELS
 from shared.sim.profiles import SIM_PROFILE_NAMES
 
@@ -36,12 +37,15 @@ def _progress_bar(desc: str, total: int | None = None):
 
 
 def cmd_map_build(args: argparse.Namespace) -> int:
+    from shared.method.teaching import ExplorationParams
     from shared.method.topomap import save_map
     from shared.sim.mapbuild import build_map
 
     bar, update = _progress_bar("exploring")
     with bar:
-        tmap = build_map(args.world_seed, args.profile, jobs=args.jobs, progress=update)
+        tmap = build_map(args.world_seed, args.profile, base_noise=args.base_noise,
+                         params=ExplorationParams(heading_reference=args.heading_reference),
+                         jobs=args.jobs, progress=update)
     save_map(tmap, args.out)
     s = tmap.summary()
     print(f"wrote {args.out}: {s['nodes']} nodes × {s['models_per_node']} models, "
@@ -73,6 +77,30 @@ def cmd_map_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_map_check(args: argparse.Namespace) -> int:
+    from services.cli.map_check import check_map, report, write_json
+    from shared.method.teaching import ExplorationParams
+    from shared.sim.mapbuild import load_or_build
+
+    bar, update = _progress_bar("map (built once, then cached)")
+    with bar:
+        tmap = load_or_build(args.world_seed, args.profile, map_path=args.map,
+                             base_noise=args.base_noise,
+                             params=ExplorationParams(heading_reference=args.heading_reference),
+                             progress=update)
+    check = check_map(tmap)
+    h, n = check.hop_error_cm, check.node_error_m
+    print(f"world {args.world_seed}, profile {args.profile}: {check.nodes} nodes, "
+          f"{check.edges_directed} directed edges\n"
+          f"  hop error  (cm): median {h.median:.1f}, p95 {h.p95:.1f}, max {h.max:.1f} "
+          f"(edge {check.worst_edge})\n"
+          f"  node error (m):  median {n.median:.2f}, p95 {n.p95:.2f}, max {n.max:.2f}")
+    if args.json:
+        write_json(args.json, report(check, tmap, args.command_line))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     import os
 
@@ -98,7 +126,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     # how much of the wall time is building maps: a cold cache costs ~10 s a world
     built = [] if args.map else [ws for ws in seeds
-                                 if not cached_map_path(ws, args.profile).exists()]
+                                 if not cached_map_path(ws, args.profile,
+                                                        args.base_noise).exists()]
     load_before = os.getloadavg()
     t0 = time.perf_counter()
     bar, update = _progress_bar("maps (built once, then cached)")
@@ -215,7 +244,8 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
     doc = evaluate(config, progress)
     print(f"\n{doc['trials']} trials, world {args.world_seed}, profile {args.profile}: "
           f"correct {doc['correct_rate']:.3f}, lost {doc['lost_rate']:.3f}, "
-          f"wrong {doc['wrong_rate']:.3f}; compute median {doc['median_s']:.2f} s "
+          f"wrong {doc['wrong_rate']:.3f}, first look {doc['first_look_rate']:.3f}; "
+          f"compute median {doc['median_s']:.2f} s "
           f"(p95 {doc['p95_s']:.2f} s) a trial; {doc['wall_s']:.0f} s wall, load "
           f"{doc['load_avg_before'][0]:.1f} -> {doc['load_avg_after'][0]:.1f}")
     if args.json:
@@ -496,6 +526,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, required=True)
     b.add_argument("--profile", default="paper", choices=("none", "paper", "double"))
     b.add_argument("--jobs", type=int, default=None, help="capture processes (default: 2)")
+    b.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
+                   help="the base the map is taught under (white: the first model, for "
+                        "comparison only)")
+    b.add_argument("--heading-reference", default="compass", choices=HEADING_REFERENCES,
+                   help="the teach run's heading: the compass (DESIGN §9) or odometry (the "
+                        "first teach, for comparison only)")
     b.set_defaults(func=cmd_map_build)
     i = msub.add_parser("info", help="summarise a map file")
     i.add_argument("path", type=Path)
@@ -505,6 +541,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", type=Path)
     s.add_argument("--png", type=Path, required=True)
     s.set_defaults(func=cmd_map_show)
+    c = msub.add_parser("check", help="a map's node poses against the simulator's truth")
+    c.add_argument("--world-seed", type=int, default=0)
+    c.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
+    c.add_argument("--map", default=None, help="a map file (default: the cached default map)")
+    c.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
+                   help="the default map taught under this base model")
+    c.add_argument("--heading-reference", default="compass", choices=HEADING_REFERENCES,
+                   help="the default map taught with this heading")
+    c.add_argument("--json", type=Path, default=None)
+    c.set_defaults(func=cmd_map_check)
 
     e = sub.add_parser("eval", help="navigation experiments: the paper's Table 1 (and Figs 8-9)")
     e.add_argument("--world-seed", type=int, default=0)

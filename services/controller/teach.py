@@ -5,7 +5,8 @@ nodes spaced along it, and has the sensor triangulate the 12 stereo models at ea
 is assembled as the offline build assembles it (`shared.sim.exploration`: the same stops, the
 same edges, the same provenance) and uploaded to the planner in chunks, which stores it under
 the job's name. The node poses the map keeps are the robot's odometry at each stop (its
-belief), the true capture poses come from the simulation's truth, as in the offline build.
+belief, its heading held by the compass), the true capture poses come from the simulation's
+truth, as in the offline build.
 
 One job per robot, and none while the robot has goals (nor goals while it teaches). Jobs are
 kept in memory: a controller restart forgets them (the map of a finished job is stored by
@@ -19,12 +20,14 @@ import math
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import zenoh
 
 from services.common import ServiceError, request
+from services.common.goals.records import RobotAnchor
 from services.controller.adapters import (
     BadReply,
     BusBase,
@@ -43,10 +46,11 @@ from shared.bus.map_schemas import (
 )
 from shared.bus.schemas import ErrorCode
 from shared.method.camera import pan_angles_rad
+from shared.method.compass_dead_reckoning import CompassDeadReckoning
 from shared.method.geometry import Pose2D
 from shared.method.ports import BaseLimits
 from shared.method.teaching import ExplorationParams, drive_to, resample_polyline
-from shared.method.topomap import StereoModel, TopologicalMap, map_to_bytes
+from shared.method.topomap import StereoModel, TopologicalMap, map_fingerprint, map_to_bytes
 from shared.sim.exploration import assemble_map, exploration_path
 from shared.sim.mapbuild import world_digest
 from shared.sim.world import generate_world
@@ -85,8 +89,8 @@ class TeachJob:
 
 
 class _BusExplorer:
-    """The robot's base as `shared.method.teaching.drive_to` drives it: params, odometry and
-    command, over the bus; a canceled job stops at the next command."""
+    """The robot's base as `shared.method.teaching.drive_to` drives it: params, odometry,
+    command and compass, over the bus; a canceled job stops at the next command."""
 
     def __init__(self, base: BusBase, params: BaseLimits, cancel: threading.Event) -> None:
         self._base, self.params, self._cancel = base, params, cancel
@@ -100,16 +104,26 @@ class _BusExplorer:
             raise TeachCanceled
         self._base.command(vx_mps, vy_mps, omega_radps)
 
+    def compass_rad(self) -> float:
+        return self._base.compass_rad()
+
 
 class Teacher:
-    """The controller's teach jobs. ``busy(robot_id)``: whether the robot has goals."""
+    """The controller's teach jobs. ``busy(robot_id)``: whether the robot has goals.
+
+    ``on_taught(robot_id, anchor)``: a job stored its map with the robot standing on the last
+    node taught. The map's frame is the teach run's compass-held belief, not the base's
+    odometry (which integrated the drift): the robot's next mission on that map starts from
+    this anchor rather than from the node nearest its odometry."""
 
     def __init__(self, session: zenoh.Session, *, world_seed: int, profile: str,
                  realtime: bool, period_s: float, timeout_s: float, counters: BusCounters,
-                 stop: threading.Event) -> None:
+                 stop: threading.Event,
+                 on_taught: Callable[[str, RobotAnchor], None] | None = None) -> None:
         self.session, self.world_seed, self.profile = session, world_seed, profile
         self.realtime, self.period_s, self.timeout_s = realtime, period_s, timeout_s
         self.counters, self.stop = counters, stop
+        self.on_taught = on_taught
         self._lock = threading.Lock()
         self._jobs: dict[str, TeachJob] = {}
         self._threads: list[threading.Thread] = []
@@ -185,6 +199,11 @@ class Teacher:
         try:
             tmap = self._explore(job, req, params, base)
             self._upload(job, tmap)
+            if self.on_taught is not None:
+                reading = base.stop()
+                self.on_taught(job.robot_id, RobotAnchor(
+                    len(tmap.nodes) - 1, None, reading.odometry, reading.compass_rad,
+                    map_fingerprint(tmap)))
             self._finish(job, "succeeded")
             log.info("teach job %s: map %s stored (%d nodes, %d edges)", job.job_id, job.name,
                      len(tmap.nodes), len(tmap.edges))
@@ -211,20 +230,22 @@ class Teacher:
         path = np.array(req.path_m, np.float64) if req.path_m else exploration_path(world)
         stops = resample_polyline(path, params.n_nodes)
         explorer = _BusExplorer(base, BaseLimits(control_period_s=self.period_s), job.cancel)
+        # the heading held by the compass (DESIGN §9), as the offline build teaches
+        belief = CompassDeadReckoning(explorer, explorer.odometry)
         truth = BusTruth(self.session, job.robot_id, timeout_s=self.timeout_s)
         head = BusSensor(self.session, job.robot_id, timeout_s=self.timeout_s)
         pans = pan_angles_rad(params.views_per_node)
         believed, true, models = [], [], []
         t0 = time.monotonic()
         for k, stop in enumerate(stops):
-            here = explorer.odometry
+            here = belief.odometry
             # the first stop: reached from wherever the robot stands, then facing the path
             heading = math.atan2(*(stop - np.array([here.x_m, here.y_m]))[::-1])
-            drive_to(explorer, stop, heading, params.arrive_tol_m)
+            drive_to(belief, stop, heading, params.arrive_tol_m)
             if k == 0:
-                drive_to(explorer, stop, math.atan2(*(stops[1] - stops[0])[::-1]),
+                drive_to(belief, stop, math.atan2(*(stops[1] - stops[0])[::-1]),
                          params.arrive_tol_m)
-            believed.append(base.stop().odometry)
+            believed.append(belief.settle())
             true.append(truth.pose())
             models.append(tuple(self._model(job, head, float(p)) for p in pans))
             done = k + 1
@@ -235,6 +256,7 @@ class Teacher:
                             edge_radius_m=params.edge_radius_m, seed=job.world_seed)
         tmap.meta["world_digest"] = world_digest(job.world_seed)
         tmap.meta["taught_by"] = job.robot_id
+        tmap.meta["teach"] = asdict(params)
         return tmap
 
     def _model(self, job: TeachJob, head: BusSensor, pan_rad: float) -> StereoModel:

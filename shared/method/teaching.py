@@ -2,8 +2,9 @@
 node stops and join the taught nodes into a graph.
 
 The robot follows a predefined path that covers most of the free space, stopping at
-`n_nodes` points spaced uniformly along it. It drives on odometry, so the node poses it
-stores are its *beliefs*; at each stop the head pans through `views_per_node` directions and
+`n_nodes` points spaced uniformly along it. It drives by dead reckoning whose heading the
+compass holds (`heading_reference`, DESIGN §9: `shared.method.compass_dead_reckoning`), so
+the node poses it stores are its *beliefs*; at each stop the head pans through `views_per_node` directions and
 a 3D stereo edge model is stored per direction. Edges join consecutive path nodes and nodes
 within `edge_radius_m` that the map builder's :class:`~shared.method.ports.EdgeCheck` clears
 (in a simulated world: a line of sight between their true capture positions).
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.method.compass_dead_reckoning import HEADING_REFERENCES
 from shared.method.geometry import world_to_robot
 from shared.method.ports import DrivenBase, EdgeCheck
 from shared.method.topomap import Node
@@ -31,6 +33,14 @@ class ExplorationParams:
     edge_radius_m: float = 1.6
     #: distance to the next node under which the explorer counts it reached (odometry)
     arrive_tol_m: float = 0.01
+    #: the heading the teach run's belief keeps: "compass" (DESIGN §9) or "odometry" (the
+    #: first teach, which integrated the drift: kept for comparison only)
+    heading_reference: str = "compass"
+
+    def __post_init__(self) -> None:
+        if self.heading_reference not in HEADING_REFERENCES:
+            raise ValueError(f"heading_reference must be one of {HEADING_REFERENCES}, got "
+                             f"{self.heading_reference!r}")
 
 
 def resample_polyline(points_m: np.ndarray, n: int) -> np.ndarray:

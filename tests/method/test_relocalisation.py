@@ -613,6 +613,7 @@ def test_localize_eval_passes_its_options_to_the_relocalisation(monkeypatch, tmp
     def evaluate(config, progress=None):
         seen.append(config.params)
         return {"trials": 0, "correct_rate": 0.0, "lost_rate": 0.0, "wrong_rate": 0.0,
+                "first_look_rate": 0.0,
                 "median_s": 0.0, "p95_s": 0.0, "wall_s": 0.0, "load_avg_before": [0.0] * 3,
                 "load_avg_after": [0.0] * 3}
 

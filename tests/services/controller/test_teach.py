@@ -176,22 +176,25 @@ def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world
     assert r.status_code == 400 and "not a stereonav map" in r.json()["detail"]
     assert http.post(f"{API}/maps/nope/activate").status_code == 404
 
-    # not while a goal is queued or active (one to the node the teach run left the robot on,
-    # the last: node 2 of the start map; it stays)
-    goal = system.goal(2)
+    # not while a goal is queued or active: one back to node 0 of the start map, two hops
+    # from the node the teach run left the robot on (a goal to that node itself may end
+    # before the activation is asked: the compass-held teach leaves the robot facing the
+    # node's heading, no turn to make)
+    goal = system.goal(0)
     r = http.post(f"{API}/maps/corridor/activate")
     assert r.status_code == 409 and "goals" in r.json()["detail"]
-    system.wait(f"{API}/goals/{goal['goal_id']}", ("canceled", "succeeded", "failed"))
+    back = system.wait(f"{API}/goals/{goal['goal_id']}", ("canceled", "succeeded", "failed"))
+    assert back["state"] == "succeeded", json.dumps(back)
 
     r = http.post(f"{API}/maps/corridor/activate")
     assert r.status_code == 200, r.text
     assert r.json()["active"] is True and r.json()["nodes"] == 4
     assert len(http.get(f"{API}/map").json()["nodes"]) == 4
     assert http.get(f"{API}/maps").json()["active"] == "corridor"
-    goal = system.goal(0)  # back along the taught map: from its node 3, the start map's 2
+    goal = system.goal(3)  # along the taught map: from its node 0, the start map's 0
     final = system.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
     assert final["state"] == "succeeded", json.dumps(final)
-    assert final["path"] == [3, 2, 1, 0]
+    assert final["path"] == [0, 1, 2, 3]
 
 
 @pytest.mark.slow  # see above
@@ -211,23 +214,20 @@ def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem) -> Non
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(5400)  # the teach alone: ~5 min on the loaded 2-core machine
 def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         world0, map0, tmp_path) -> None:
     """The paper's exploration (72 nodes × 12 models, profile `paper`) through the services,
     against `stereonav map build`'s map of the same world and profile (`map0`, built by
-    `shared.sim.mapbuild.build_map`); then navigate on it. The odometry reaches the same stops in
-    both, so the believed poses agree closely; the true ones differ by the two runs' own base
-    noise (the system's base drifts as DESIGN §3's biased model, the offline build's as the
-    white one), and the models with them."""
+    `shared.sim.mapbuild.build_map`); then navigate on it. Both teach under DESIGN §3's biased
+    base with the compass holding the heading (DESIGN §9) and reach the same stops by their
+    belief, so the believed poses agree closely; the true ones differ by the two runs' own
+    base noise (bounded by the compass: decimetres), and the models with them."""
     start = tmp_path / "default.snmap"
     save_map(map0, start)
     params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
     with ExitStack() as stack:
-        # the base's white noise model, as `stereonav map build` teaches (shared.sim.exploration:
-        # maps are shared by world and profile); under the biased one the truth drifted
-        # 11.8 m from the belief by the path's end (median 1.8 m over the nodes)
-        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params,
-                         base_noise="white")
+        s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params)
         r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught"})
         assert r.status_code == 202, r.text
         done = s.wait(f"{API}/maps/teach/{r.json()['job_id']}",
@@ -250,6 +250,10 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         nb = np.array([m.n_segments for n in map0.nodes for m in n.models], np.float64)
         assert np.median(np.abs(na - nb) / np.maximum(nb, 1.0)) < 0.2
         assert s.http.post(f"{API}/maps/taught/activate").status_code == 200
-        goal = s.goal(5)
+        # the robot stands on the last node taught and its next mission starts there: the
+        # map's frame is the compass-held belief, the base's odometry drifted metres from it
+        # (the node nearest its odometry was node 25)
+        goal = s.goal(69)
         final = s.wait(f"{API}/goals/{goal['goal_id']}", ("succeeded", "failed", "canceled"))
         assert final["state"] == "succeeded", json.dumps(final)
+        assert final["path"][0] == 71 and final["path"][-1] == 69, final["path"]
