@@ -45,9 +45,8 @@ per-robot bias N(0, 0.002 rad/s) plus a random walk of 0.0005 rad/s per √s, tw
 `double`), and the drift is a bias, not white noise: a proportional heading loop holds the
 robot at the error where its command cancels the drift, (x_m − x_s) = −drift / ν. At
 ν = 0.005 rad/s per px that is 2 px (the reached threshold) for a drift of 0.01 rad/s, which
-the random walk alone reaches within a few minutes of a mission: world 114, experiment 2
-(paper noise) sat on node 18 at −2.3 to −3.4 px for 540 steps and was never reached. So the
-heading loop has integral action, I_k+1 = I_k + ν_i · (x_m − x_s) · T, an estimate of the
+the random walk alone reaches within a few minutes of a mission, and a robot held there a few
+pixels out is never reached. So the heading loop has integral action, I_k+1 = I_k + ν_i · (x_m − x_s) · T, an estimate of the
 drift (rad/s) the command cancels. Its gain is chosen from the loop, not tuned: with the
 heading error's dynamics θ' = ω + drift the PI loop's characteristic polynomial is
 s² + k_θ s + k_i, critically damped at k_i = k_θ² / 4 (1.56 /s² for k_θ = 2.5 /s: a double

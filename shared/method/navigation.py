@@ -30,10 +30,8 @@ neighbouring nodes is millimetres); no distance to the scene is ever used. Set
 
 Another view when one cannot be reached (an addition, on with the dead-reckoned approach). A
 reference view whose readings cannot place the node is not reached however long it is
-tried: world 119 node 62 (trusted on a fifth of the steps, scale 0.93–1.10 from step to
-step), world 113 node 53 (scale stuck near 0.95 until the loops drove 14 cm past, then lost),
-worlds 102 and 110 (the hop ended 7° and 4° turned, never trusted, crept forward turning
-further). After `view_patience_steps` the runner gives the view up for the node's next usable
+tried: its scale swings from step to step, or sticks near one database entry until the loops
+have driven past, or the hop ended a few degrees turned and the view is never trusted. After `view_patience_steps` the runner gives the view up for the node's next usable
 view best aligned with the travel direction (:func:`approach_node`).
 """
 
@@ -276,8 +274,8 @@ def servo_to(node: Node, view: int, sensor: Sensor, base: Base, local: LocalNavi
     That hop ends there to within a few cm (the map's neighbouring poses agree to mm, the
     odometry over a metre to ~1 %), so loops that declare the node reached having driven much
     less than the standoff are doubted: some views' scale reading follows the database entry
-    it was labelled at (world 104, node 18, view 8 reads 1.00 from 25 cm short, where the
-    entry below reads 0.93), and the loops stop there. A doubted node is driven open loop the
+    it was labelled at (reading 1.00 from 25 cm short, where the entry below reads 0.93), and
+    the loops stop there. A doubted node is driven open loop the
     rest of the standoff and approached afresh, once: the next declaration stands, so a
     previous node that ended well off (a hop that truly is short) costs steps, never the
     mission."""

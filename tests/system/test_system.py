@@ -211,11 +211,13 @@ def test_two_robots_served_by_one_controller_planner_and_pool(corridor_map, tmp_
         robots = http.get("/api/v1/robots").json()
         assert robots["count"] == 2
         assert {r["robot_id"] for r in robots["data"]} == {"robot-1", "robot-2"}
+        # apart along the corridor: solid robots cannot swap ends of it (the traffic control
+        # refuses the head-on edge; docs/fleet.md), so each drives one hop towards the other
         goals = [http.post("/api/v1/goals", json={"robot_id": rid, "target_node": t}).json()
-                 for rid, t in (("robot-1", 2), ("robot-2", 1))]
+                 for rid, t in (("robot-1", 1), ("robot-2", 2))]
         assert all(g["state"] in ("queued", "active") for g in goals)
         done = [wait_goal_final(lambda g=g: http.get(f"/api/v1/goals/{g['goal_id']}").json(),
                                 180, interval_s=0.3) for g in goals]
-        for d, (start, target) in zip(done, ((0, 2), (3, 1)), strict=True):
+        for d, (start, target) in zip(done, ((0, 1), (3, 2)), strict=True):
             assert d["state"] == "succeeded", d.get("error")
             assert d["path"][0] == start and d["path"][-1] == target
