@@ -218,3 +218,38 @@ def test_a_restarted_controller_loses_no_goal(deployment, http) -> None:
     run_goal(http, 0, env)  # a restarted controller serves goals
     after = {g["goal_id"]: g["state"] for g in http.get("/api/v1/goals").json()["data"]}
     assert {k: after.get(k) for k in before} == before
+
+
+def test_docker_stop_ends_the_gateway_cleanly_with_an_event_stream_open(deployment, http) -> None:
+    """`docker stop` (SIGTERM, then SIGKILL after its grace) with a console's event stream
+    open: the stream gets its final `shutdown` event and the gateway exits 0 on the SIGTERM
+    (a container the grace ran out on reports 137, SIGKILL's status). Last in the module:
+    the gateway is started again for the teardown."""
+    import threading
+
+    env, _, _ = deployment
+    container = compose(env, "ps", "-q", "gateway").split()[0]
+    lines: list[str] = []
+    opened = threading.Event()
+
+    def listen() -> None:
+        try:
+            with http.stream("GET", "/api/v1/events", timeout=httpx.Timeout(10.0, read=None)) as r:
+                opened.set()
+                for line in r.iter_lines():
+                    lines.append(line)
+        except httpx.HTTPError as e:  # the connection cut instead of closed: recorded
+            lines.append(f"<error {e}>")
+        lines.append("<end>")
+
+    reader = threading.Thread(target=listen, daemon=True)
+    reader.start()
+    assert opened.wait(30.0), "the event stream did not open"
+    compose(env, "stop", "-t", "10", "gateway", timeout=60)
+    reader.join(15.0)
+    try:
+        assert int(inspect(container, "{{.State.ExitCode}}")) == 0, logs(env)
+        assert "event: shutdown" in lines and lines[-1] == "<end>", lines[-5:]
+    finally:
+        compose(env, "start", "gateway", timeout=120)
+        wait_healthy(env)
