@@ -46,7 +46,8 @@ from services.common.parent import PARENT_PID_ENV
 from services.common.settings import SERVICE_PROCESS_ENV
 from services.gateway.auth import ApiTokens, operator_token
 from shared.bus import acl, keys
-from shared.bus.session import BusSettings, BusUnavailableError, open_session
+from shared.bus.session import BusSettings, BusUnavailableError, open_session, tls_from_env
+from shared.bus.tls import ENV_PREFIX as TLS_ENV_PREFIX
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +65,11 @@ def inherited(name: str) -> bool:
     """Whether a variable of the launcher's environment reaches its service children: every
     STEREONAV_* setting (STEREONAV_BUS_TIMEOUT_S, STEREONAV_SSE_HEARTBEAT_S, ...) but those
     that name one process and the bus wiring (STEREONAV_ZENOH_*: the children join the
-    launcher's bus), which the launcher sets itself."""
+    launcher's bus), which the launcher sets itself. The bus's TLS settings do reach them: a
+    system that joins a router on a `tls/` endpoint (`--zenoh-connect`) needs them in every
+    session (a router's own second listener, STEREONAV_ZENOH_TLS_LISTEN, excepted)."""
+    if name.startswith(TLS_ENV_PREFIX):
+        return name != TLS_ENV_PREFIX + "LISTEN"
     return name not in _NOT_INHERITED and not name.startswith("STEREONAV_ZENOH_")
 
 
@@ -188,7 +193,8 @@ class LocalSystem:
         """Settings of a client session of this system's router (on a secure bus, as the
         observer role: it may watch the services' tokens, nothing else); `connect_timeout_s`
         overrides BusSettings' own wait for the router."""
-        settings = BusSettings(mode="client", connect=(self.config.bus_endpoint,))
+        settings = BusSettings(mode="client", connect=(self.config.bus_endpoint,),
+                               tls=tls_from_env(os.environ))
         if "observer" in self.credentials:
             settings = replace(settings, user="observer", password=self.credentials["observer"])
         if connect_timeout_s is not None:

@@ -35,3 +35,30 @@ def test_up_passes_its_settings_to_its_children(monkeypatch: pytest.MonkeyPatch)
         assert ("STEREONAV_API_TOKEN" in env) == (name == "gateway"), name
         assert env.get("STEREONAV_ROBOT_ID") in (None, "robot-1"), name
     assert children["gateway"]["STEREONAV_INSTANCE"] == "gateway"
+
+
+def test_the_bus_tls_settings_reach_the_children_and_the_launchers_own_session(
+        monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """A system that joins a router on a tls/ endpoint needs the TLS settings in every session:
+    the services' and the one `up` watches readiness with. A router's second (TLS) listener
+    names one process and stays the launcher's."""
+    from shared.bus.certs import make_certificates
+
+    ca, _, client = make_certificates(tmp_path / "certs", hosts=("127.0.0.1",),
+                                      clients=("fleet",))
+    for name, value in {"STEREONAV_ZENOH_TLS_ROOT_CA": str(ca.cert_path),
+                        "STEREONAV_ZENOH_TLS_CERT": str(client.cert_path),
+                        "STEREONAV_ZENOH_TLS_KEY": str(client.key_path),
+                        "STEREONAV_ZENOH_TLS_MTLS": "on",
+                        "STEREONAV_ZENOH_TLS_LISTEN": "tls/0.0.0.0:7448"}.items():
+        monkeypatch.setenv(name, value)
+    args = build_parser().parse_args(["up", "--workers", "1"])
+    system = LocalSystem(_system_config(args), n_nodes=8)
+    children = {c.name: c.env for c in system.plan_children()}
+    for name, env in children.items():
+        if name != ROUTER:
+            assert env["STEREONAV_ZENOH_TLS_ROOT_CA"] == str(ca.cert_path), name
+            assert env["STEREONAV_ZENOH_TLS_MTLS"] == "on", name
+        assert "STEREONAV_ZENOH_TLS_LISTEN" not in env, name
+    tls = system.bus_settings().tls
+    assert tls is not None and tls.root_ca == ca.cert_path and tls.mutual
