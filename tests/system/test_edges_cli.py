@@ -90,6 +90,6 @@ def test_front_end_benchmark_reports_every_step_and_combination():
     figures = pair_figures(pair.left, pair.right, rig, repeats=1, num_disparities=64)
     for detector in ("lsd", "lsd_half", "hough"):
         assert figures[f"detect_{detector}_ms"] > 0 and figures[f"segments_{detector}"] >= 4
-        for matcher in ("sgbm", "bm", "sgbm_half"):
+        for matcher in ("sgbm", "bm", "sgbm_half", "sgbm_half_match"):
             assert figures[f"front_end_{detector}_{matcher}_ms"] > 0
             assert 0 < figures[f"lifted_{detector}_{matcher}"] <= figures[f"segments_{detector}"]

@@ -8,14 +8,14 @@ opencv-doc's chessboard pairs rectified with their own calibration (sparser); be
 simulated pair of world 0's corridor, with the cost of rendering it. Each step is
 timed alone (median of the repeats) with OpenCV held to one thread, the detectors (LSD at
 OpenCV's scale 0.8 and at 0.5, Canny + Hough) and dense matchers (SGBM at full and half size,
-BM) side by side, then the whole front end for each combination. Absolute times move
+BM; the half-size SGBM refined by a match at the fit's samples) side by side, then the whole
+front end for each combination. Absolute times move
 with the load of the machine: the load average is printed with the figures.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from collections.abc import Callable
@@ -25,17 +25,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from services.cli.bench import emit
 from services.cli.edges import read_grey
 from shared.method.stereo import (
     DisparityParams,
     FrontEndParams,
     RigCalibration,
+    SegmentDisparityParams,
+    SegmentMatchParams,
     SegmentParams,
     dense_disparity,
     detect_segments,
     fit_segment_disparity,
+    match_at_points,
     stereo_edges,
 )
+from shared.method.stereo.segment_disparity import sample_dense, sample_points
 
 OPENCV_DOC = Path("/usr/share/doc/opencv-doc/examples/data")
 
@@ -116,9 +121,17 @@ def pair_figures(left: np.ndarray, right: np.ndarray, rig: RigCalibration, repea
         disparity[name] = dense_disparity(left, right, dp)
     out["fit_lsd_segments_ms"] = _median_ms(
         lambda: fit_segment_disparity(lines["lsd"], disparity["sgbm"]), repeats)
+    _, points = sample_points(lines["lsd"], SegmentDisparityParams().samples)
+    prior = sample_dense(disparity["sgbm_half"], points)
+    out["match_at_lsd_samples_ms"] = _median_ms(
+        partial(match_at_points, left, right, points, prior), repeats)
+    # the half-size SGBM as a prior, matched again at full size at the fit's samples
+    combinations: dict[str, tuple[DisparityParams, SegmentMatchParams | None]] = {
+        name: (dp, None) for name, dp in matchers.items()}
+    combinations["sgbm_half_match"] = (matchers["sgbm_half"], SegmentMatchParams())
     for detector, sp in detectors.items():
-        for name, dp in matchers.items():
-            params = FrontEndParams(segments=sp, disparity=dp)
+        for name, (dp, match) in combinations.items():
+            params = FrontEndParams(segments=sp, disparity=dp, match=match)
             out[f"front_end_{detector}_{name}_ms"] = _median_ms(
                 partial(stereo_edges, left, right, rig, params), repeats)
             out[f"lifted_{detector}_{name}"] = int(
@@ -152,10 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    text = json.dumps(run(args.repeats), indent=2)
-    print(text)
-    if args.json:
-        args.json.write_text(text)
+    emit(run(args.repeats), args.json)
     return 0
 
 

@@ -19,6 +19,7 @@ from shared.method.stereo.segment_disparity import (
     SegmentDisparityParams,
     fit_segment_disparity,
 )
+from shared.method.stereo.segment_match import SegmentMatchParams, match_at_points
 from shared.method.stereo.segments import SegmentParams, detect_segments
 
 __all__ = [
@@ -27,12 +28,14 @@ __all__ = [
     "RigCalibration",
     "SegmentDisparity",
     "SegmentDisparityParams",
+    "SegmentMatchParams",
     "SegmentParams",
     "StereoEdges",
     "check_pair",
     "dense_disparity",
     "detect_segments",
     "fit_segment_disparity",
+    "match_at_points",
     "scene_lines",
     "stereo_edges",
     "stereo_model",

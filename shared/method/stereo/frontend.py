@@ -34,8 +34,12 @@ from shared.method.stereo.disparity import DisparityParams, dense_disparity
 from shared.method.stereo.rig import RigCalibration
 from shared.method.stereo.segment_disparity import (
     SegmentDisparityParams,
+    fit_sampled_disparity,
     fit_segment_disparity,
+    sample_dense,
+    sample_points,
 )
+from shared.method.stereo.segment_match import SegmentMatchParams, match_at_points
 from shared.method.stereo.segments import SegmentParams, check_grey_image, detect_segments
 from shared.method.topomap import StereoModel
 
@@ -47,6 +51,10 @@ class FrontEndParams:
     segments: SegmentParams = field(default_factory=SegmentParams)
     disparity: DisparityParams = field(default_factory=DisparityParams)
     fit: SegmentDisparityParams = field(default_factory=SegmentDisparityParams)
+    #: None: the fit reads the dense disparity; set: the dense disparity (at half size, say)
+    #: is only a prior, matched again at full size at the fit's samples
+    #: (:mod:`~shared.method.stereo.segment_match`)
+    match: SegmentMatchParams | None = None
     #: lifted endpoints nearer or farther than this are not kept in a model (m)
     near_m: float = 0.3
     far_m: float = 24.0
@@ -87,8 +95,15 @@ def stereo_edges(left: np.ndarray, right: np.ndarray, calib: RigCalibration,
     left, right = check_pair(left, right, calib)
     # step 1: the left image's segments
     lines = detect_segments(left, p.segments)
-    # steps 2-3: the disparity along each, fitted as a line
-    fit = fit_segment_disparity(lines, dense_disparity(left, right, p.disparity), p.fit)
+    # steps 2-3: the disparity along each (a dense match, or a coarse one refined at the
+    # samples), fitted as a line
+    dense = dense_disparity(left, right, p.disparity)
+    if p.match is None:
+        fit = fit_segment_disparity(lines, dense, p.fit)
+    else:
+        _, points = sample_points(lines, p.fit.samples)
+        sampled = match_at_points(left, right, points, sample_dense(dense, points), p.match)
+        fit = fit_sampled_disparity(lines, sampled, p.fit)
     # step 4: triangulate the endpoints; drop what lies outside the working depth range
     segments = calib.triangulate(lines.reshape(-1, 2, 2), fit.disparity_px)
     z = segments[..., 2]

@@ -81,17 +81,32 @@ def _weighted_line_fit(t: np.ndarray, d: np.ndarray, w: np.ndarray
     return a, b, posed
 
 
+def sample_dense(disparity: np.ndarray, points_px: np.ndarray) -> np.ndarray:
+    """The dense disparity (H, W) px at points (..., 2) px, nearest pixel: (...)."""
+    h, w_px = disparity.shape
+    col = np.clip(np.rint(points_px[..., 0]).astype(np.intp), 0, w_px - 1)
+    row = np.clip(np.rint(points_px[..., 1]).astype(np.intp), 0, h - 1)
+    return disparity[row, col].astype(np.float64)
+
+
 def fit_segment_disparity(lines: np.ndarray, disparity: np.ndarray,
                           params: SegmentDisparityParams | None = None) -> SegmentDisparity:
     """Endpoint disparities of lines (N, 4) px from a dense disparity (H, W) px (NaN: none)."""
     p = params or SegmentDisparityParams()
     lines = np.asarray(lines, dtype=np.float64).reshape(-1, 4)
+    _, pts = sample_points(lines, p.samples)
+    return fit_sampled_disparity(lines, sample_dense(disparity, pts), p)
+
+
+def fit_sampled_disparity(lines: np.ndarray, d: np.ndarray,
+                          params: SegmentDisparityParams | None = None) -> SegmentDisparity:
+    """Endpoint disparities of lines (N, 4) px from disparities (N, K) px at their K samples
+    (:func:`sample_points`; NaN: none)."""
+    p = params or SegmentDisparityParams()
+    lines = np.asarray(lines, dtype=np.float64).reshape(-1, 4)
     n = len(lines)
-    h, w_px = disparity.shape
-    t, pts = sample_points(lines, p.samples)
-    col = np.clip(np.rint(pts[..., 0]).astype(np.intp), 0, w_px - 1)
-    row = np.clip(np.rint(pts[..., 1]).astype(np.intp), 0, h - 1)
-    d = disparity[row, col].astype(np.float64)  # (N, K)
+    t = (np.arange(p.samples) + 0.5) / p.samples
+    d = np.asarray(d, dtype=np.float64).reshape(n, p.samples)
     valid = np.isfinite(d)
     d0 = np.where(valid, d, 0.0)
     # step 1: a robust start, the line through the medians of the two halves
