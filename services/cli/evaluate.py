@@ -54,6 +54,9 @@ class EvalConfig:
     setting: MethodSetting | None = None
     #: the shortest A* path (nodes) of a start/target pair
     min_path_nodes: int = 10
+    #: the stereo head's mode: perturbed lines, or rendered images through the front end
+    #: (the maps then taught from images too)
+    sensor: str = "lines"
 
     def __post_init__(self) -> None:
         if self.paper_mode and self.setting is not None:
@@ -79,7 +82,8 @@ def _world_and_map(world_seed: int) -> tuple:
             loaded.pop(next(iter(loaded)))
         sim = sim_profile(_STATE["config"].profile)
         tmap = load_or_build(world_seed, sim.map_profile, map_path=_STATE["maps"][world_seed],
-                             base_noise=_STATE["config"].base_noise)
+                             base_noise=_STATE["config"].base_noise,
+                             sensor=_STATE["config"].sensor)
         loaded[world_seed] = (generate_world(world_seed), tmap)
     return loaded[world_seed]
 
@@ -120,7 +124,8 @@ def run_task(config: EvalConfig, world, tmap: TopologicalMap, k: int, start: int
     result = run_experiment(tmap, world, start, target, sim.perturbation, local, seed=exp_seed,
                             params=setting.navigation, on_node_reached=on_node_reached,
                             base_params=sim.base_params(config.base_noise), crowd=crowd,
-                            observe=recording.observe if recording else None)
+                            observe=recording.observe if recording else None,
+                            sensor_mode=config.sensor)
     if recording is not None:
         recording.close(result.reached, result.error)
     return {"world_seed": world_seed, "wall_s": time.perf_counter() - t0, **result.to_dict()}
@@ -143,7 +148,8 @@ def load_maps(config: EvalConfig, map_path: str | None = None,
         raise ValueError("--map names one world's map: give one world seed with it")
     sim = sim_profile(config.profile)
     return {ws: load_or_build(ws, sim.map_profile, map_path=map_path,
-                              base_noise=config.base_noise, progress=progress)
+                              base_noise=config.base_noise, progress=progress,
+                              sensor=config.sensor)
             for ws in config.world_seeds}
 
 

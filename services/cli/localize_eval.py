@@ -42,6 +42,8 @@ class LocalizeEvalConfig:
     map_path: str | None = None
     #: the relocalisation's settings (default: RelocalisationParams())
     params: RelocalisationParams = RelocalisationParams()
+    #: the stereo head's mode (``images``: the map taught and the trials seen from images)
+    sensor: str = "lines"
 
 
 _STATE: dict = {}
@@ -50,7 +52,8 @@ _STATE: dict = {}
 def _prepare(config: LocalizeEvalConfig):
     """(world, map, index) of the configuration; the index built once and cached."""
     sim = sim_profile(config.profile)
-    tmap = load_or_build(config.world_seed, sim.map_profile, map_path=config.map_path)
+    tmap = load_or_build(config.world_seed, sim.map_profile, map_path=config.map_path,
+                         sensor=config.sensor)
     index = load_or_build_index(tmap, lambda n, v: tmap.node(n).models[v].segments_cam_m,
                                 map_fingerprint(tmap), cache_dir())
     return generate_world(config.world_seed), tmap, index
@@ -69,7 +72,8 @@ def _trial(task: tuple[int, int, tuple[float, float, float]]) -> dict:
     c: LocalizeEvalConfig = _STATE["config"]
     result = run_trial(_STATE["world"], _STATE["map"], _STATE["index"], _STATE["confirmer"],
                        node, Pose2D(*start), sim_profile(c.profile).perturbation,
-                       seed=c.world_seed * 1000 + c.seed * 100_000 + k, params=c.params)
+                       seed=c.world_seed * 1000 + c.seed * 100_000 + k, params=c.params,
+                       sensor_mode=c.sensor)
     return result.to_dict()
 
 
@@ -108,6 +112,7 @@ def evaluate(config: LocalizeEvalConfig, progress=None) -> dict:
                     os.environ[k] = v
     trials = [TrialResult(**r) for r in results]
     return {**summary(trials), "world_seed": config.world_seed, "profile": config.profile,
+            "sensor": config.sensor,
             "seed": config.seed, "jobs": config.jobs, "params": asdict(config.params), "wall_s": time.perf_counter() - t0,
             "load_avg_before": list(load_before), "load_avg_after": list(os.getloadavg()),
             "results": results}

@@ -45,7 +45,7 @@ def cmd_map_build(args: argparse.Namespace) -> int:
     with bar:
         tmap = build_map(args.world_seed, args.profile, base_noise=args.base_noise,
                          params=ExplorationParams(heading_reference=args.heading_reference),
-                         jobs=args.jobs, progress=update)
+                         jobs=args.jobs, progress=update, sensor=args.sensor)
     save_map(tmap, args.out)
     s = tmap.summary()
     print(f"wrote {args.out}: {s['nodes']} nodes × {s['models_per_node']} models, "
@@ -119,15 +119,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
                         mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"),
-                        min_path_nodes=args.min_path_nodes)
+                        min_path_nodes=args.min_path_nodes, sensor=args.sensor)
     if args.mcap:
         args.mcap.mkdir(parents=True, exist_ok=True)
     from shared.sim.mapbuild import cached_map_path
 
     # how much of the wall time is building maps: a cold cache costs ~10 s a world
     built = [] if args.map else [ws for ws in seeds
-                                 if not cached_map_path(ws, args.profile,
-                                                        args.base_noise).exists()]
+                                 if not cached_map_path(ws, args.profile, args.base_noise,
+                                                        sensor=args.sensor).exists()]
     load_before = os.getloadavg()
     t0 = time.perf_counter()
     bar, update = _progress_bar("maps (built once, then cached)")
@@ -137,6 +137,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     def meta(planned: int, finished: int) -> dict:
         doc = {"world_seeds": seeds, "profile": args.profile, "paper_mode": args.paper_mode,
+               "sensor": args.sensor,
                "base_noise": args.base_noise, "seed": args.seed, "jobs": args.jobs,
                "wall_s": time.perf_counter() - t0, "maps_s": maps_s, "maps_built": built,
                "load_avg_before": list(load_before),
@@ -235,7 +236,8 @@ def cmd_localize_eval(args: argparse.Namespace) -> int:
     if args.no_probe_far:
         params = replace(params, probe_far=False)
     config = LocalizeEvalConfig(args.world_seed, args.trials, args.profile, seed=args.seed,
-                                jobs=args.jobs, map_path=args.map, params=params)
+                                jobs=args.jobs, map_path=args.map, params=params,
+                                sensor=args.sensor)
 
     def progress(r: dict) -> None:
         print(f"trial from node {r['start_node']:>2}: {r['outcome']:<7} node {r['node']} "
@@ -506,6 +508,13 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     _add_ros2_schemas_arg(p, "--record")
 
 
+def _add_sensor_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sensor", default="lines", choices=("lines", "images"),
+                   help="the stereo head: perturbed lines (DESIGN §3), or rendered images "
+                        "through the stereo front end (docs/stereo-front-end.md); the map "
+                        "is taught the same way")
+
+
 def _add_ros2_schemas_arg(p: argparse.ArgumentParser, recording: str) -> None:
     p.add_argument("--ros2-schemas", action="store_true",
                    help=f"with {recording}: also write each recording's ROS 2 twin, "
@@ -532,6 +541,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--heading-reference", default="compass", choices=HEADING_REFERENCES,
                    help="the teach run's heading: the compass (DESIGN §9) or odometry (the "
                         "first teach, for comparison only)")
+    _add_sensor_arg(b)
     b.set_defaults(func=cmd_map_build)
     i = msub.add_parser("info", help="summarise a map file")
     i.add_argument("path", type=Path)
@@ -577,6 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     _add_ros2_schemas_arg(e, "--mcap")
+    _add_sensor_arg(e)
     e.set_defaults(func=cmd_eval)
     tune.add_parser(sub, SIM_PROFILE_NAMES, NOISE_MODELS)
 
@@ -628,6 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a trusted view adds its margin over the floor, not over the trust "
                          "threshold (DESIGN §8's wording; more answers, some wrong)")
     lo.add_argument("--json", type=Path, default=None)
+    _add_sensor_arg(lo)
     lo.set_defaults(func=cmd_localize_eval)
 
     bn = sub.add_parser("bench", help="benchmarks, measured side by side in one run")

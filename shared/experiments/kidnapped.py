@@ -147,10 +147,11 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
               profile: PerturbationProfile, *, seed: int,
               params: RelocalisationParams | None = None,
               nav_params: NavigationParams | None = None,
-              approach_node: bool = True) -> TrialResult:
-    """One kidnapped-robot trial (see the module)."""
+              approach_node: bool = True, sensor_mode: str = "lines") -> TrialResult:
+    """One kidnapped-robot trial (see the module); `sensor_mode`: the head's mode."""
     params, nav_params = params or RelocalisationParams(), nav_params or NavigationParams()
-    robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]))
+    robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 11, start_node]),
+                           sensor_mode=sensor_mode)
     sensor = _TimedCaptures(robot)
     # a lost robot servos onto its best candidate to look again (`probe_steps` 0: steps)
     probe = servo_probe(tmap.node, sensor, robot, LocalNavigator(

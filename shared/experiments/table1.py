@@ -103,17 +103,19 @@ def run_experiment(
     crowd: Crowd | None = None,
     observe: Callable[[SimulatedRobot, MissionEvents], tuple[Sensor, Base, MissionEvents]]
     | None = None,
+    sensor_mode: str = "lines",
 ) -> ExperimentResult:
     """One navigation experiment; the robot starts on the start node's true pose.
 
     `base_params`: default DESIGN §3's biased noise (doubled under `double`); `crowd`: the
     people walking through the scenes (profile `crowded`). `observe` (a recorder) may wrap
     the robot's sensor and base ports and the mission's events; it returns the (sensor,
-    base, events) the mission then runs on."""
+    base, events) the mission then runs on. `sensor_mode`: the head's mode (``images``: scenes
+    from rendered images through the front end)."""
     start = tmap.node(start_node).true_pose
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 5, start_node,
                                                                          target_node]),
-                           base_params=base_params, crowd=crowd)
+                           base_params=base_params, crowd=crowd, sensor_mode=sensor_mode)
     path = tmap.plan(start_node, target_node)
     events = MissionEvents(on_node_reached=on_node_reached)
     sensor: Sensor = robot

@@ -29,6 +29,7 @@ from shared.method.ports import DrivenBase
 from shared.method.teaching import ExplorationParams, drive_to, map_edges, resample_polyline
 from shared.method.topomap import Node, StereoModel, TopologicalMap
 from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.image_head import capture_model_images, check_sensor
 from shared.sim.perturbation import PerturbationProfile, true_rig
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.stereo_head import capture_model
@@ -46,13 +47,15 @@ def explore(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     map_nodes: Callable[..., list] | None = None,
+    sensor: str = "lines",
 ) -> TopologicalMap:
     """Build the topological map of `world` by driving `path_m` (P, 2).
 
     `base_params`: the robot's base (default: the profile's, DESIGN §3's biased model).
     `map_nodes(fn, args_list)` may run the per-node model capture in parallel (it must
     return results in order); by default it runs serially. `progress(done, total)` is
-    called after each node's models are captured.
+    called after each node's models are captured. `sensor`: the head's mode (``images``:
+    models from rendered pairs through the front end, :mod:`shared.sim.image_head`).
     """
     params = params or ExplorationParams()
     profile = profile or perturbation_profile("paper")
@@ -83,7 +86,7 @@ def explore(
 
     # step 2: 12 stereo models per node, each node with its own random stream
     pans = pan_angles_rad(params.views_per_node)
-    jobs = [(world, rig, nominal_rig, truth[k], pans, profile, (seed, 2, k))
+    jobs = [(world, rig, nominal_rig, truth[k], pans, profile, (seed, 2, k), check_sensor(sensor))
             for k in range(len(stops))]
     run = map_nodes or (lambda fn, args: [fn(*a) for a in args])
     models: list[tuple[StereoModel, ...]] = []
@@ -95,6 +98,7 @@ def explore(
     tmap = assemble_map(world, believed, truth, models, profile_name=profile.name,
                         edge_radius_m=params.edge_radius_m, seed=seed)
     tmap.meta.update(teach_meta(base.params, params))
+    tmap.meta["sensor"] = sensor
     return tmap
 
 
@@ -122,8 +126,11 @@ def assemble_map(world: World, believed: Sequence[Pose2D], truth: Sequence[Pose2
     return TopologicalMap(nodes, edges, meta)
 
 
-def _capture_node(world, rig, nominal_rig, pose, pans, profile, seed_key):
+def _capture_node(world, rig, nominal_rig, pose, pans, profile, seed_key, sensor="lines"):
     rng = np.random.default_rng(list(seed_key))
+    if sensor == "images":
+        return tuple(capture_model_images(world, rig, nominal_rig, pose, float(p), rng)
+                     for p in pans)
     return tuple(capture_model(world, rig, nominal_rig, pose, float(p), profile, rng)
                  for p in pans)
 

@@ -2,8 +2,8 @@
 
 The planner service, the CLI and the evaluation all get their map through here, so the
 cache key (world seed, a fingerprint of the world this code generates for it, perturbation
-profile, the base model it was taught under, the teach settings, map-format version) is
-defined once.
+profile, the base model it was taught under, the teach settings, the sensor mode, map-format
+version) is defined once.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import numpy as np
 
 from shared.method.topomap import FORMAT_VERSION, MapFormatError, TopologicalMap, load_map, save_map
 from shared.sim.exploration import ExplorationParams, exploration_path, explore
+from shared.sim.image_head import check_sensor
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.profiles import sim_profile
 from shared.sim.world import generate_world
@@ -58,15 +59,19 @@ def teach_key(profile: str, base_noise: str = "biased",
 
 
 def cached_map_path(world_seed: int, profile: str, base_noise: str = "biased",
-                    params: ExplorationParams | None = None) -> Path:
+                    params: ExplorationParams | None = None, sensor: str = "lines") -> Path:
     """Keyed by world seed, world fingerprint, perturbation profile, how the map was taught
     (:func:`teach_key`) and map-format version.
 
     A simulation profile names its map's profile (`crowded`: `paper`'s map, taught with
-    nobody there)."""
+    nobody there). A map taught from images names its sensor mode (``-images``); one taught
+    from lines keeps the name every cached map had before images existed, so those caches
+    stay valid."""
     profile = sim_profile(profile).map_profile
+    mode = "" if check_sensor(sensor) == "lines" else f"-{sensor}"
     return cache_dir() / (f"map-world{world_seed}-{world_digest(world_seed)}-{profile}"
-                          f"-{teach_key(profile, base_noise, params)}-v{FORMAT_VERSION}.snmap")
+                          f"-{teach_key(profile, base_noise, params)}{mode}"
+                          f"-v{FORMAT_VERSION}.snmap")
 
 
 def build_map(
@@ -77,16 +82,19 @@ def build_map(
     params: ExplorationParams | None = None,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    sensor: str = "lines",
 ) -> TopologicalMap:
     """Explore the seeded world under the robot's own base (`base_noise`, the profile's
-    magnitudes); the per-node model capture runs on `jobs` processes."""
-    tmap = _explore(world_seed, profile, base_noise, params, jobs, progress)
+    magnitudes), its models from the head in mode `sensor`; the per-node model capture runs
+    on `jobs` processes."""
+    tmap = _explore(world_seed, profile, base_noise, params, jobs, progress, sensor)
     tmap.meta["world_digest"] = world_digest(world_seed)
     return tmap
 
 
 def _explore(world_seed: int, profile: str, base_noise: str, params: ExplorationParams | None,
-             jobs: int | None, progress: Callable[[int, int], None] | None) -> TopologicalMap:
+             jobs: int | None, progress: Callable[[int, int], None] | None,
+             sensor: str = "lines") -> TopologicalMap:
     world = generate_world(world_seed)
     prof = perturbation_profile(profile)
     base = sim_profile(profile).base_params(base_noise)
@@ -94,14 +102,14 @@ def _explore(world_seed: int, profile: str, base_noise: str, params: Exploration
     path = exploration_path(world)
     if jobs <= 1:
         return explore(world, path, profile=prof, params=params, base_params=base,
-                       seed=world_seed, progress=progress)
+                       seed=world_seed, progress=progress, sensor=sensor)
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     with ctx.Pool(jobs) as pool:
         def run(fn, args_list):
             return pool.imap(_star, [(fn, a) for a in args_list])
 
         return explore(world, path, profile=prof, params=params, base_params=base,
-                       seed=world_seed, progress=progress, map_nodes=run)
+                       seed=world_seed, progress=progress, map_nodes=run, sensor=sensor)
 
 
 def _star(fn_args):
@@ -129,21 +137,22 @@ def check_world(tmap: TopologicalMap, world_seed: int) -> None:
 
 def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str | None = None,
                   base_noise: str = "biased", params: ExplorationParams | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
+                  progress: Callable[[int, int], None] | None = None,
+                  sensor: str = "lines") -> TopologicalMap:
     """The map at `map_path`, or the cached default map taught under `base_noise` with
-    `params` (built and cached on first use)."""
+    `params` from the head in mode `sensor` (built and cached on first use)."""
     profile = sim_profile(profile).map_profile
     if map_path:
         tmap = load_map(map_path)
         check_world(tmap, world_seed)
         return tmap
-    path = cached_map_path(world_seed, profile, base_noise, params)
+    path = cached_map_path(world_seed, profile, base_noise, params, sensor)
     if path.exists():
         try:
             return load_map(path)
         except Exception:  # a corrupt cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
     tmap = build_map(world_seed, profile, base_noise=base_noise, params=params,
-                     progress=progress)
+                     progress=progress, sensor=sensor)
     save_map(tmap, path)
     return tmap

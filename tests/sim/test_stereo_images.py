@@ -11,6 +11,7 @@ from shared.method.geometry import Pose2D
 from shared.method.stereo import DisparityParams, FrontEndParams, RigCalibration, stereo_edges
 from shared.sim.exploration import exploration_path
 from shared.sim.stereo_images import ImageParams, render_stereo_pair
+from tests.support.nearest_segment import distance_to_nearest_segment
 
 RIG = StereoRig()
 NOMINAL = RigCalibration(RIG.fx_px, RIG.cx_px, RIG.cy_px, RIG.baseline_m)
@@ -21,16 +22,6 @@ FRONT_END = FrontEndParams(disparity=DisparityParams(num_disparities=96))
 def _start(world) -> Pose2D:
     x, y = exploration_path(world)[0]
     return Pose2D(float(x), float(y), 0.0)  # looking east along the corridor
-
-
-def _distance_to_nearest_segment(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    a, d = segments[:, 0], segments[:, 1] - segments[:, 0]
-    dd = np.maximum((d * d).sum(axis=1), 1e-12)
-    out = np.empty(len(points))
-    for i, p in enumerate(points):
-        t = np.clip(((p - a) * d).sum(axis=1) / dd, 0.0, 1.0)
-        out[i] = np.min(np.linalg.norm(a + t[:, None] * d - p, axis=1))
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +43,7 @@ def test_front_end_on_the_rendered_pair_lands_on_the_worlds_segments(world0, cor
     assert edges.lifted.sum() >= 150
     cam = camera_pose(_start(world0), RIG, 0.0)
     points = cam.to_world(edges.segments_cam_m[edges.lifted].reshape(-1, 3))
-    d = _distance_to_nearest_segment(points, world0.segments)
+    d = distance_to_nearest_segment(points, world0.segments)
     assert np.median(d) < 0.05 and np.mean(d < 0.10) >= 0.8, (np.median(d), np.mean(d < 0.1))
 
 
