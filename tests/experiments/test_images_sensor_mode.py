@@ -103,3 +103,14 @@ def test_eval_runs_from_images_on_the_cached_images_map(images_map, tmp_path, mo
     doc = json.loads(out.read_text())
     assert doc["sensor"] == "images" and doc["maps_built"] == []
     assert len(doc["experiments"]) == 1 and doc["experiments"][0]["reached"]
+
+
+@pytest.mark.slow  # the navigator's database for the node: ~50 s on a loaded 2-core machine
+def test_pixels_cycle_benchmark_reports_both_modes(images_map):
+    """No timing is asserted (speed is for BENCHMARKS.md): both modes' figures are there."""
+    from services.cli.bench.pixels_cycle import approach
+
+    for sensor in ("lines", "images"):
+        figures = approach(sensor, steps=3, tmap=images_map, node_id=1)
+        assert 0 < figures["cycle_ms"] <= figures["cycle_p90_ms"]
+        assert figures["simulated_capture_ms"] > 0 and figures["median_scene_lines"] > 20

@@ -38,7 +38,8 @@ def test_images_are_grey_frames_with_floor_below_and_ceiling_above(corridor_pair
 
 def test_front_end_on_the_rendered_pair_lands_on_the_worlds_segments(world0, corridor_pair):
     """Lifted 3D endpoints, taken to the world frame, lie on the world's segments: median
-    within 5 cm, 80 % within 10 cm (measured 3.4 cm and 86 %, depths up to 12 m)."""
+    within 5 cm, 80 % within 10 cm (measured 3.4 cm and 81 %, depths up to 12 m; 86 % with
+    the exact-depth renderer that came first)."""
     edges = stereo_edges(*corridor_pair, NOMINAL, FRONT_END)
     assert edges.lifted.sum() >= 150
     cam = camera_pose(_start(world0), RIG, 0.0)
