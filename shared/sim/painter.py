@@ -5,7 +5,9 @@ OpenCV's anti-aliased polygon fill instead of resolving every pixel's depth, so 
 must be drawn after every face it hides. A depth sort of the faces' centres is not enough: a
 long side wall's centre can lie nearer than a cabinet standing in front of its far end.
 The order here is exact for faces that do not cross each other (the world's faces bound
-disjoint closed solids), by Newell's plane tests on every pair whose image boxes overlap:
+disjoint closed solids), by Newell's plane tests on every pair whose outlines overlap in the
+image (image boxes first, then the separating-axis test: constraints on pairs that do not
+overlap are not needed, and they can make cycles):
 
 - face B lies wholly behind face A's plane (on the side away from the camera), or
 - face A lies wholly on the camera's side of face B's plane
@@ -16,6 +18,9 @@ orders (faces that straddle each other's planes) is ordered by the depth of the 
 along the ray through the middle of the overlap of their image boxes. The order is a
 topological sort of these constraints, farthest face first among those free to go; a cycle
 (which plane tests on crossing faces could make) is broken by taking the farthest face left.
+
+Lines that lie on no face (some wall items) take part as items without a plane of their own:
+only the faces' plane tests order them.
 
 Culling is :func:`shared.sim.render.depth_buffer`'s: back faces, faces beyond the near/far
 planes or wholly beside the frustum; faces crossing the near plane are clipped to it.
