@@ -203,7 +203,7 @@ def cmd_fleet_eval(args: argparse.Namespace) -> int:
     for traffic in runs:
         config = FleetConfig(robots=args.robots, goals=args.goals, traffic=traffic,
                              speed_mps=args.speed, wait_bound_s=args.wait_bound,
-                             seed=args.seed)
+                             seed=args.seed, parking=not args.no_parking)
         result = {"world_seed": args.world_seed, "profile": args.profile,
                   **run_fleet(tmap, config)}
         results.append(result)
@@ -212,7 +212,8 @@ def cmd_fleet_eval(args: argparse.Namespace) -> int:
               f"{result['node_conflicts']} node conflicts, {result['deadlocks']} deadlocks "
               f"({result['unresolved_deadlocks']} unresolved), wait mean "
               f"{result['wait_s']['mean']:.1f} s p95 {result['wait_s']['p95']:.1f} s, "
-              f"{result['throughput_goals_per_min']:.2f} goals/min")
+              f"{result['throughput_goals_per_min']:.2f} goals/min, {result['parks']} parks, "
+              f"{result['yields']} yields")
     if args.json:
         args.json.write_text(json.dumps(results[0] if len(results) == 1 else
                                         {"on": results[0], "off": results[1]}, indent=2))
@@ -592,6 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     fe.add_argument("--speed", type=float, default=0.5, help="driving speed [m/s]")
     fe.add_argument("--wait-bound", type=float, default=60.0,
                     help="a refused robot re-plans after this long [s]")
+    fe.add_argument("--no-parking", action="store_true",
+                    help="robots at rest neither park nor move aside (traffic control on)")
     traffic = fe.add_mutually_exclusive_group()
     traffic.add_argument("--no-traffic", action="store_true", help="traffic control off")
     traffic.add_argument("--compare", action="store_true",

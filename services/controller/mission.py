@@ -155,9 +155,7 @@ class MissionRunner:
         self._unknown_frames: UnknownFrameWatcher | None = None
         #: the fleet's right of way (issue #26), kept in the store; None: traffic control off
         self.traffic_waits = DurationHistogram("traffic_wait", TRAFFIC_WAIT_BOUNDS_S)
-        self.traffic = FleetTraffic(traffic_graph(tmap, params.traffic), store, params.traffic,
-                                    alive=robots.alive, wait_times=self.traffic_waits
-                                    ) if params.traffic.enabled else None
+        self.traffic = self._fleet_traffic(tmap) if params.traffic.enabled else None
 
     def use_map(self, tmap: TopologicalMap, models: ModelCache) -> None:
         """Drive on ``tmap`` from now on (the controller switches only while no goal runs)."""
@@ -165,11 +163,27 @@ class MissionRunner:
         self.fingerprint = map_fingerprint(tmap)
         self._adjacency = tmap.adjacency()
         if self.traffic is not None:  # the kept reservations, on the new map's graph
-            traffic = FleetTraffic(traffic_graph(tmap, self.params.traffic), self.store,
-                                   self.params.traffic, alive=self.robots.alive,
-                                   wait_times=self.traffic_waits)
+            traffic = self._fleet_traffic(tmap)
             traffic.listeners = self.traffic.listeners
             self.traffic = traffic
+
+    def _fleet_traffic(self, tmap: TopologicalMap) -> FleetTraffic:
+        return FleetTraffic(traffic_graph(tmap, self.params.traffic), self.store,
+                            self.params.traffic, alive=self.robots.alive,
+                            wait_times=self.traffic_waits, idle=self._idle,
+                            on_move=self._send_along)
+
+    def _idle(self, robot_id: str) -> bool:
+        """No goal running, paused or queued: traffic may send the robot aside."""
+        return robot_id not in self.store.robots_with_work()
+
+    def _send_along(self, robot_id: str, way: list[int]) -> None:
+        """Traffic sends an idle robot along `way` (parking, or moving aside for another): a
+        goal through each node of it, so it drives that way and no other."""
+        goal = self.store.submit_once(None, robot_id, way[-1], waypoints=way[1:])[0]
+        log.info("robot %s sent along %s by traffic control (goal %s)", robot_id, way,
+                 goal.goal_id)
+        self.ensure(robot_id)
 
     def start(self) -> None:
         """A mission thread for every robot the store has goals for (resumed goals first)."""
@@ -273,6 +287,8 @@ class MissionRunner:
             stopped = False
             try:
                 stopped = self._run(goal)
+                if self.traffic is not None and not stopped and self._idle(robot_id):
+                    self.traffic.park(robot_id)  # off the through-ways, if others drive
             except Exception:  # the loop must outlive any one goal
                 log.exception("goal %s: the mission runner failed", goal.goal_id)
             finally:

@@ -8,6 +8,14 @@ mission's recovery tries the edge once more and then re-plans around it (DESIGN 
 deadlock (a cycle of robots waiting for each other) ends the wait of the robot the table picks
 to re-plan at once. A robot's holdings are renewed while its base is alive; a base gone
 silent for `lease_s` loses them.
+
+Parking and yielding (`shared.method.parking`): a robot refused its base by robots that are
+idle (no goal running or queued) has them move aside — the table asks each to drive to the
+nearest node off the waiting robot's route and the others', by a way free now
+(``on_move(robot, way)``: the mission runner queues it a goal there) — or, when they cannot,
+it leaves the wait to re-plan round them once (as out of a deadlock). A robot whose goal ended
+with no work left parks (`park`): it is sent to the nearest parking node (fewest edges and least
+shared floor) off the others' routes.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from services.common.goals.store import GoalStore
 from services.common.telemetry import DurationHistogram
 from shared.bus.schemas import TrafficHold, TrafficState, TrafficWait
 from shared.method.navigation import Canceled, MissionEvents, NodeApproach
+from shared.method.parking import make_way, park_route, parking_nodes
 from shared.method.topomap import TopologicalMap
 from shared.method.traffic import (
     BASE_HOPS,
@@ -45,6 +54,10 @@ class TrafficParams:
     wait_bound_s: float = 60.0
     #: how often a waiting robot asks again without hearing of a release [s]
     poll_s: float = 0.5
+    #: idle robots park off the through-ways and move aside for a waiting robot
+    parking: bool = True
+    #: the nodes parking chooses from: this share of the map's nodes, least in the way first
+    parking_share: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -52,7 +65,7 @@ class TrafficEvent:
     """Something the traffic control did: `kind` is granted, waiting, deadlock, replan, gave_up
     or expired; `nodes` the base concerned; `others` the robots it waits for."""
 
-    kind: str
+    kind: str  #: granted, waiting, deadlock, replan, gave_up, expired, yield or park
     robot_id: str
     nodes: tuple[int, ...] = ()
     others: tuple[str, ...] = ()
@@ -67,13 +80,18 @@ class FleetTraffic:
     """The reservation table of every robot the controller drives; thread-safe.
 
     ``alive(robot)``: whether its base still reports (its lease is renewed while it does).
+    ``idle(robot)``: whether it has no goal running or queued (it may be asked to move aside).
+    ``on_move(robot, way)``: send an idle robot along `way` (parking, or moving aside).
     ``clock``: monotonic seconds. Listeners get every TrafficEvent, in the thread that made
     it, with the table's lock held: they must be quick (a Zenoh put, a counter)."""
 
     def __init__(self, graph: TrafficGraph, store: GoalStore, params: TrafficParams, *,
                  alive: Callable[[str], bool], clock: Callable[[], float] = time.monotonic,
-                 wait_times: DurationHistogram | None = None) -> None:
+                 wait_times: DurationHistogram | None = None,
+                 idle: Callable[[str], bool] = lambda robot: False,
+                 on_move: Callable[[str, list[int]], None] | None = None) -> None:
         self.params, self._store, self._alive, self._clock = params, store, alive, clock
+        self._idle, self.on_move = idle, on_move
         self.wait_times = wait_times  #: every wait's length, for /metrics
         self.table = ReservationTable(graph, base_hops=params.base_hops, lease_s=params.lease_s)
         self._changed = threading.Condition()
@@ -82,6 +100,11 @@ class FleetTraffic:
         self.waits_total = 0
         self.wait_s_total = 0.0
         self.deadlocks_total = 0
+        self.yields_total = 0
+        self._moving: set[str] = set()  # idle robots sent on a way, until they report a node
+        self._rerouted: set[str] = set()  # waiting robots that left a wait to re-plan round idle
+        count = round(params.parking_share * len(graph.adj))
+        self.parking = set(parking_nodes(graph, count)) if params.parking else set()
         now = clock()
         for robot, route in store.traffic_holds().items():
             try:
@@ -137,6 +160,7 @@ class FleetTraffic:
                 self._expire(now)
                 grant = self.table.request(robot, route, now)
                 if grant.granted:
+                    self._rerouted.discard(robot)
                     self._keep(robot)
                     if waited:
                         self._waited(now - t0)
@@ -147,7 +171,8 @@ class FleetTraffic:
                     self.waits_total += 1
                     self._emit(TrafficEvent("waiting", robot, tuple(route),
                                             tuple(sorted(grant.blocked_by))))
-                if self._deadlocked_and_mine(robot) or now - t0 >= p.wait_bound_s:
+                if (self._deadlocked_and_mine(robot) or self._made_way(robot)
+                        or now - t0 >= p.wait_bound_s):
                     self._waited(now - t0)
                     self.table.waiting_for.pop(robot, None)
                     if now - t0 >= p.wait_bound_s:
@@ -163,6 +188,7 @@ class FleetTraffic:
     def passed(self, robot: str, node: int) -> None:
         """`robot` reached `node`: what lies behind it is free."""
         with self._changed:
+            self._moving.discard(robot)
             hold = self.table.holds.get(robot)
             if hold is not None and node in hold.route:
                 self.table.passed(robot, node, self._clock())
@@ -170,6 +196,25 @@ class FleetTraffic:
             else:  # not released to it (driven back by recovery): it stands there all the same
                 self._stand(robot, node)
             self._changed.notify_all()
+
+    def park(self, robot: str) -> list[int] | None:
+        """`robot` has no work left: the way to the parking node it is sent to (by
+        ``on_move``), or None when it stays (it stands on one, none is free, parking is off,
+        or it is alone)."""
+        with self._changed:
+            hold = self.table.holds.get(robot)
+            if (not self.parking or self.on_move is None or hold is None
+                    or len(self.table.holds) < 2):
+                return None
+            routes = {r: self._routes.get(r, list(h.route)) for r, h in self.table.holds.items()
+                      if r != robot}
+            way = park_route(self.table, robot, self.parking, routes)
+            if way is None or len(way) < 2:
+                return None
+            self._moving.add(robot)
+            self._emit(TrafficEvent("park", robot, tuple(way)))
+            self.on_move(robot, way)
+            return way
 
     # -- what is seen --
     def snapshot(self) -> dict:
@@ -223,6 +268,33 @@ class FleetTraffic:
         log.warning("traffic: deadlock %s: robot %s re-plans (%s)", cycle, robot, choice[1])
         self._emit(TrafficEvent("deadlock", robot, tuple(choice[1]), tuple(cycle)))
         return True
+
+    def _made_way(self, robot: str) -> bool:
+        """Idle robots in `robot`'s way are sent aside (it waits on: True only when it is to
+        re-plan round them instead, once a goal's leg)."""
+        if not self.parking or self.on_move is None:
+            return False
+        holders = self.table.waiting_for.get(robot, frozenset())
+        idle = {r for r in self.table.holds if r != robot and r not in self._moving
+                and r not in self.table.waiting_for and self._idle(r)}
+        if not holders or not holders <= idle:
+            return False  # a robot that drives or waits itself frees the way on its own
+        if robot in self._rerouted:
+            idle = set()
+        routes = {r: self._routes.get(r, list(h.route)) for r, h in self.table.holds.items()}
+        moves = make_way(self.table, robot, routes, idle, idle)
+        for other, way in moves:
+            if other == robot:
+                self._rerouted.add(robot)
+                log.info("traffic: robot %s re-plans round the idle %s", robot, sorted(holders))
+                self._emit(TrafficEvent("replan", robot, tuple(way), tuple(sorted(holders))))
+                return True
+            self.yields_total += 1
+            self._moving.add(other)
+            log.info("traffic: idle robot %s moves aside for %s along %s", other, robot, way)
+            self._emit(TrafficEvent("yield", other, tuple(way), (robot,)))
+            self.on_move(other, way)
+        return False
 
     def _expire(self, now: float) -> None:
         for r in list(self.table.holds):

@@ -25,6 +25,7 @@ import numpy as np
 
 from shared.method.astar import NoPathError, astar, edge_key
 from shared.method.geometry import Pose2D
+from shared.method.parking import make_way, park_route, parking_nodes
 from shared.method.topomap import TopologicalMap
 from shared.method.traffic import ReservationTable, Resource, TrafficGraph
 from shared.sim.collision import FOOTPRINT_RADIUS_M, CollisionLog
@@ -35,11 +36,15 @@ class FleetConfig:
     robots: int
     goals: int  #: in all, dealt to the robots in turn
     traffic: bool = True
+    #: with traffic control: robots at rest park and yield (`shared.method.parking`)
+    parking: bool = True
     speed_mps: float = 0.5
     dt_s: float = 0.1
     wait_bound_s: float = 60.0
     max_time_s: float = 4 * 3600.0  #: simulated time after which the run stops
     seed: int = 0
+    #: each robot's start and targets, instead of drawn ones (`robots`, `goals` must agree)
+    assigned: tuple[tuple[int, tuple[int, ...]], ...] | None = None
 
 
 @dataclass
@@ -48,123 +53,225 @@ class _Robot:
     node: int  # the node it stands on or last left
     xy: np.ndarray
     goals: list[int]
+    target: int | None = None  # the goal it works on; None: idle
     path: list[int] = field(default_factory=list)  # still to drive, path[0] = node
     moving_to: int | None = None
     waiting_since: float | None = None
     blocked: set[tuple[int, int]] = field(default_factory=set)
+    parked: bool = False  # idle and parked (or found nowhere better to be)
+    way_made: bool = False  # others moved aside for it, or it re-planned, in this wait
+    rerouted_for: int | None = None  # the target it re-planned round idle robots for
+
+
+class _Fleet:
+    """The run's state and its counts; `step` advances it by `dt_s`."""
+
+    def __init__(self, tmap: TopologicalMap, config: FleetConfig) -> None:
+        rng = np.random.default_rng(config.seed)
+        self.config = config
+        self.adj = tmap.adjacency()
+        self.positions = tmap.positions_m()
+        self.true_xy = {n.id: np.array([n.true_pose.x_m, n.true_pose.y_m]) for n in tmap.nodes}
+        self.graph = TrafficGraph(self.positions,
+                                  [(a, b) for a, bs in self.adj.items() for b in bs],
+                                  FOOTPRINT_RADIUS_M)
+        self.table = (ReservationTable(self.graph, lease_s=math.inf) if config.traffic
+                      else None)
+        nodes = sorted(n for n in self.adj if self.adj[n])
+        self.parking = (set(parking_nodes(self.graph, max(2 * config.robots, len(nodes) // 4)))
+                        if config.traffic and config.parking else set())
+        if config.assigned is not None:
+            self.robots = [_Robot(f"robot-{k + 1}", s, self.true_xy[s].copy(), list(g))
+                           for k, (s, g) in enumerate(config.assigned)]
+        else:
+            starts = rng.choice(nodes, size=config.robots, replace=False)
+            self.robots = [_Robot(f"robot-{k + 1}", int(s), self.true_xy[int(s)].copy(), [])
+                           for k, s in enumerate(starts)]
+            for g in range(config.goals):  # random targets, dealt in turn
+                r = self.robots[g % config.robots]
+                last = r.goals[-1] if r.goals else r.node
+                r.goals.append(int(rng.choice([n for n in nodes if n != last])))
+        if self.table is not None:
+            for r in self.robots:
+                self.table.place(r.rid, r.node, 0.0)
+        self.collisions = CollisionLog()
+        self.conflicts: set[tuple[str, str]] = set()
+        self.node_conflicts = self.deadlocks = self.unresolved = 0
+        self.succeeded = self.failed = self.yields = self.parks = self.reroutes = 0
+        self.waits: list[float] = []
+        self.seen_cycles: set[tuple[str, ...]] = set()
+        self.t = 0.0
+
+    @property
+    def busy(self) -> bool:
+        return any(r.goals or r.target is not None for r in self.robots)
+
+    def step(self) -> None:
+        for r in self.robots:
+            if r.moving_to is None and len(r.path) <= 1:
+                self._next_work(r)
+            if r.moving_to is None and len(r.path) > 1:
+                self._ask(r)
+            if r.moving_to is not None:
+                self._drive(r)
+        if self.table is not None:
+            if self.parking:
+                self._yield()
+            self._deadlocks()
+        self.t += self.config.dt_s
+        self.collisions.observe({r.rid: _pose(r.xy) for r in self.robots}, self.t)
+        now = _conflicting_pairs(self.robots, self.graph, positions=self.true_xy)
+        self.node_conflicts += len(now - self.conflicts)
+        self.conflicts = now
+
+    def _plan(self, r: _Robot, target: int) -> list[int]:
+        try:
+            return astar(self.adj, r.node, target, self.positions, blocked=r.blocked)
+        except NoPathError:
+            self.failed += 1
+            r.target, r.blocked = None, set()
+            return []
+
+    def _next_work(self, r: _Robot) -> None:
+        """At rest: on to its target (after stepping aside), else the next goal, else park."""
+        r.path = []
+        if r.target is not None and r.node != r.target:
+            r.path = self._plan(r, r.target)
+            return
+        r.target, r.blocked = None, set()
+        while r.goals and not r.path:
+            r.target = r.goals.pop(0)
+            r.path = self._plan(r, r.target)
+            r.parked = False
+            if len(r.path) == 1:  # a failed goal left it on its next target
+                self.succeeded += 1
+                r.target, r.path = None, []
+        if r.target is None and self.parking and not r.parked and self.table is not None:
+            r.parked = True
+            way = park_route(self.table, r.rid, self.parking, self._routes())
+            if way is not None and len(way) > 1:
+                self.parks += 1
+                r.path = way
+
+    def _ask(self, r: _Robot) -> None:
+        table, t = self.table, self.t
+        if table is None or r.path[1] in table.holds[r.rid].route[1:2]:
+            r.moving_to = r.path[1]
+        elif table.request(r.rid, r.path, t).granted:
+            self._end_wait(r)
+            r.moving_to = r.path[1]
+        elif r.waiting_since is None:
+            r.waiting_since = t
+        elif t - r.waiting_since >= self.config.wait_bound_s:
+            self._end_wait(r)
+            table.waiting_for.pop(r.rid, None)
+            if r.target is None:  # a parking drive: it stays where it is
+                r.path = []
+                return
+            r.blocked.add(edge_key(r.path[0], r.path[1]))
+            r.path = self._plan(r, r.target)
+
+    def _end_wait(self, r: _Robot) -> None:
+        r.way_made = False
+        if r.waiting_since is not None:
+            self.waits.append(self.t - r.waiting_since)
+            r.waiting_since = None
+
+    def _drive(self, r: _Robot) -> None:
+        assert r.moving_to is not None
+        goal_xy = self.true_xy[r.moving_to]
+        d = goal_xy - r.xy
+        dist = float(np.hypot(*d))
+        step_m = self.config.speed_mps * self.config.dt_s
+        if dist > step_m:
+            r.xy = r.xy + d * (step_m / dist)
+            return
+        r.xy = goal_xy.copy()
+        r.node, r.moving_to = r.path[1], None
+        r.path = r.path[1:]
+        if self.table is not None:
+            self.table.passed(r.rid, r.node, self.t)
+        if len(r.path) == 1 and r.node == r.target:
+            self.succeeded += 1
+            r.target = None
+
+    def _routes(self) -> dict[str, list[int]]:
+        return {r.rid: r.path if len(r.path) > 1 else [r.node] for r in self.robots}
+
+    def _yield(self) -> None:
+        """A robot refused its base: the robots at rest in its way move aside, or it re-plans
+        round them, once a wait (`shared.method.parking.make_way`)."""
+        assert self.table is not None
+        by_id = {r.rid: r for r in self.robots}
+        for w in sorted(self.table.waiting_for):
+            if by_id[w].way_made:
+                continue
+            # at rest: idle, or refused its base itself (one between two hops drives on)
+            at_rest = {r.rid for r in self.robots if r.moving_to is None and (
+                r.waiting_since is not None or (r.target is None and len(r.path) <= 1))}
+            idle = {r.rid for r in self.robots if r.target is None and len(r.path) <= 1}
+            if by_id[w].rerouted_for == by_id[w].target:
+                idle = set()  # it re-planned round the idle once for this goal: no more
+            moves = make_way(self.table, w, self._routes(), at_rest, idle)
+            by_id[w].way_made = bool(moves)
+            for rid, way in moves:
+                b = by_id[rid]
+                if rid != w:
+                    self._end_wait(b)
+                    b.parked = True
+                    self.yields += 1
+                else:
+                    self.reroutes += 1
+                    b.rerouted_for = b.target
+                self.table.waiting_for.pop(b.rid, None)
+                b.path = way
+
+    def _deadlocks(self) -> None:
+        """Deadlocks: detected, broken by re-planning one robot."""
+        assert self.table is not None
+        cycle = self.table.deadlock()
+        if cycle is None:
+            self.seen_cycles.clear()
+            return
+        if tuple(cycle) in self.seen_cycles:
+            return
+        self.seen_cycles.add(tuple(cycle))
+        self.deadlocks += 1
+        by_id = {r.rid: r for r in self.robots}
+        choice = self.table.break_deadlock(cycle, {c: by_id[c].path or [by_id[c].node]
+                                                   for c in cycle})
+        if choice is None:
+            self.unresolved += 1
+        else:
+            chosen = by_id[choice[0]]
+            chosen.path = choice[1]
+            self.table.waiting_for.pop(chosen.rid, None)
 
 
 def run_fleet(tmap: TopologicalMap, config: FleetConfig) -> dict:
     """Run the fleet; returns the issue's keys (`goals`, `succeeded`, `collisions`,
     `deadlocks`, `unresolved_deadlocks`, `node_conflicts`, `wait_s` {mean, p95},
-    `throughput_goals_per_min`) and the simulated `time_s`."""
-    rng = np.random.default_rng(config.seed)
-    adj = tmap.adjacency()
-    positions = tmap.positions_m()
-    true_xy = {n.id: np.array([n.true_pose.x_m, n.true_pose.y_m]) for n in tmap.nodes}
-    graph = TrafficGraph(positions, [(a, b) for a, bs in adj.items() for b in bs],
-                         FOOTPRINT_RADIUS_M)
-    table = ReservationTable(graph, lease_s=math.inf) if config.traffic else None
-    nodes = sorted(n for n in adj if adj[n])
-    starts = rng.choice(nodes, size=config.robots, replace=False)
-    robots = [_Robot(f"robot-{k + 1}", int(s), true_xy[int(s)].copy(), []) for k, s in
-              enumerate(starts)]
-    for g in range(config.goals):  # random targets, dealt in turn
-        r = robots[g % config.robots]
-        last = r.goals[-1] if r.goals else r.node
-        r.goals.append(int(rng.choice([n for n in nodes if n != last])))
-    if table is not None:
-        for r in robots:
-            table.place(r.rid, r.node, 0.0)
-    collisions = CollisionLog()
-    conflicts: set[tuple[str, str]] = set()
-    node_conflicts = 0
-    waits: list[float] = []
-    deadlocks = unresolved = succeeded = failed = 0
-    seen_cycles: set[tuple[str, ...]] = set()
-    t = 0.0
-    step_m = config.speed_mps * config.dt_s
-    while t < config.max_time_s and any(r.goals or r.path for r in robots):
-        for r in robots:
-            if r.moving_to is None and len(r.path) <= 1:  # at rest: the next goal
-                r.path, r.blocked = [], set()
-                while r.goals and not r.path:
-                    target = r.goals.pop(0)
-                    try:
-                        r.path = astar(adj, r.node, target, positions)
-                    except NoPathError:
-                        failed += 1
-                    if len(r.path) == 1:  # a failed goal left it on its next target
-                        succeeded += 1
-                        r.path = []
-            if r.moving_to is None and len(r.path) > 1:
-                if table is None or r.path[1] in table.holds[r.rid].route[1:2]:
-                    r.moving_to = r.path[1]
-                elif table.request(r.rid, r.path, t).granted:
-                    if r.waiting_since is not None:
-                        waits.append(t - r.waiting_since)
-                        r.waiting_since = None
-                    r.moving_to = r.path[1]
-                else:
-                    if r.waiting_since is None:
-                        r.waiting_since = t
-                    elif t - r.waiting_since >= config.wait_bound_s:
-                        waits.append(t - r.waiting_since)
-                        r.waiting_since = None
-                        table.waiting_for.pop(r.rid, None)
-                        r.blocked.add(edge_key(r.path[0], r.path[1]))
-                        try:
-                            r.path = astar(adj, r.node, r.path[-1], positions,
-                                           blocked=r.blocked)
-                        except NoPathError:
-                            failed += 1
-                            r.path = []
-            if r.moving_to is not None:  # drive
-                goal_xy = true_xy[r.moving_to]
-                d = goal_xy - r.xy
-                dist = float(np.hypot(*d))
-                if dist <= step_m:
-                    r.xy = goal_xy.copy()
-                    r.node, r.moving_to = r.path[1], None
-                    r.path = r.path[1:]
-                    if table is not None:
-                        table.passed(r.rid, r.node, t)
-                    if len(r.path) == 1:
-                        succeeded += 1
-                else:
-                    r.xy = r.xy + d * (step_m / dist)
-        if table is not None:  # deadlocks: detected, broken by re-planning one robot
-            cycle = table.deadlock()
-            if cycle is not None and tuple(cycle) not in seen_cycles:
-                seen_cycles.add(tuple(cycle))
-                deadlocks += 1
-                by_id = {r.rid: r for r in robots}
-                choice = table.break_deadlock(cycle, {c: by_id[c].path for c in cycle})
-                if choice is None:
-                    unresolved += 1
-                else:
-                    chosen = by_id[choice[0]]
-                    chosen.path = choice[1]
-                    table.waiting_for.pop(chosen.rid, None)
-            elif cycle is None:
-                seen_cycles.clear()
-        t += config.dt_s
-        poses = {r.rid: _pose(r.xy) for r in robots}
-        collisions.observe(poses, t)
-        now = _conflicting_pairs(robots, graph, positions=true_xy)
-        node_conflicts += len(now - conflicts)
-        conflicts = now
-    unresolved += sum(1 for r in robots if r.waiting_since is not None)
+    `throughput_goals_per_min`), the simulated `time_s`, and the `parks` and `yields` driven."""
+    fleet = _Fleet(tmap, config)
+    while fleet.t < config.max_time_s and fleet.busy:
+        fleet.step()
+    waits, t = fleet.waits, fleet.t
+    unresolved = fleet.unresolved + sum(1 for r in fleet.robots if r.waiting_since is not None
+                                        and r.target is not None)
     return {
-        "traffic_control": config.traffic, "robots": config.robots, "goals": config.goals,
-        "succeeded": succeeded, "failed": failed + sum(len(r.goals) for r in robots),
-        "collisions": len(collisions.collisions), "node_conflicts": node_conflicts,
-        "deadlocks": deadlocks, "unresolved_deadlocks": unresolved,
+        "traffic_control": config.traffic, "parking": bool(fleet.parking),
+        "robots": config.robots, "goals": config.goals,
+        "succeeded": fleet.succeeded,
+        "failed": fleet.failed + sum(len(r.goals) + (r.target is not None)
+                                     for r in fleet.robots),
+        "collisions": len(fleet.collisions.collisions), "node_conflicts": fleet.node_conflicts,
+        "deadlocks": fleet.deadlocks, "unresolved_deadlocks": unresolved,
+        "parks": fleet.parks, "yields": fleet.yields, "reroutes": fleet.reroutes,
         "wait_s": {"mean": float(np.mean(waits)) if waits else 0.0,
                    "p95": float(np.percentile(waits, 95)) if waits else 0.0,
                    "count": len(waits)},
         "time_s": round(t, 3),
-        "throughput_goals_per_min": round(60.0 * succeeded / t, 3) if t > 0 else 0.0,
+        "throughput_goals_per_min": round(60.0 * fleet.succeeded / t, 3) if t > 0 else 0.0,
         "drive": "kinematic", "speed_mps": config.speed_mps,
     }
 

@@ -302,6 +302,10 @@ class ReservationTable:
                 return robot, new
         return None
 
+    def base_of(self, route: Sequence[int]) -> list[int]:
+        """The base `request` would release of `route`."""
+        return [int(n) for n in route[:self._base_end(route) + 1]]
+
     # -- inside --
     def _base_end(self, route: Sequence[int]) -> int:
         """The index of the base's last node: the first node where a robot may wait at least

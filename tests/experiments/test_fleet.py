@@ -54,3 +54,26 @@ def test_the_command_writes_both_runs(grid, tmp_path, capsys) -> None:
     assert {"goals", "succeeded", "collisions", "deadlocks", "node_conflicts", "wait_s",
             "throughput_goals_per_min"} <= set(body["on"])
     assert "traffic control off" in capsys.readouterr().out
+
+
+# a corridor 0-1-2-3-4 with a dead-end bay 5 off node 2
+CORRIDOR_XY = [(0.0, 0.0), (2.0, 0.0), (4.0, 0.0), (6.0, 0.0), (8.0, 0.0), (4.0, 2.0)]
+CORRIDOR_EDGES = [(0, 1), (1, 2), (2, 3), (3, 4), (2, 5)]
+
+
+def test_a_robot_done_in_the_corridor_parks_in_the_bay_so_the_other_gets_through() -> None:
+    corridor = synthetic_map(CORRIDOR_XY, CORRIDOR_EDGES)
+    # robot-1 ends its work on node 2, in robot-2's way from 0 to 4
+    assigned = ((3, (2,)), (0, (4,)))
+    parked = run_fleet(corridor, FleetConfig(robots=2, goals=2, assigned=assigned))
+    walled = run_fleet(corridor, FleetConfig(robots=2, goals=2, assigned=assigned,
+                                             parking=False))
+    assert walled["succeeded"] == 1 and walled["failed"] == 1
+    assert parked["succeeded"] == 2 and parked["parks"] + parked["yields"] >= 1
+    assert (parked["collisions"], parked["node_conflicts"]) == (0, 0)
+
+
+def test_parking_keeps_the_grid_fleet_safe_and_live(grid) -> None:
+    on = run_fleet(grid, FleetConfig(robots=6, goals=30, seed=1))
+    assert on["succeeded"] == 30 and on["unresolved_deadlocks"] == 0
+    assert (on["collisions"], on["node_conflicts"]) == (0, 0)

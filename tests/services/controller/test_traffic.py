@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -163,7 +164,8 @@ def test_a_corrupt_reservation_row_is_a_corrupt_store(tmp_path: Path) -> None:
 
 def test_a_mission_waits_for_the_right_of_way_and_its_reservations_survive_a_restart(
         tmp_path: Path) -> None:
-    params = replace(FAST, traffic=TrafficParams(poll_s=0.05))
+    # parking off: the robot stays on its target, whose reservation the restart keeps
+    params = replace(FAST, traffic=TrafficParams(poll_s=0.05, parking=False))
     s = System(tmp_path, params=params, state_dir=tmp_path / "state")
     try:
         assert s.controller is not None and s.controller.missions.traffic is not None
@@ -194,3 +196,48 @@ def test_a_mission_waits_for_the_right_of_way_and_its_reservations_survive_a_res
         assert {r: h.route for r, h in kept.items()} == {ROBOT: (2,), "other": (3,)}
     finally:
         s.close()
+
+
+def test_an_idle_robot_in_the_way_is_sent_aside_and_the_waiting_one_goes_on() -> None:
+    moves: list[tuple[str, list[int]]] = []
+    traffic = fleet(GoalStore(), TrafficParams(wait_bound_s=30.0, poll_s=0.02),
+                    idle=lambda r: r == "b", on_move=lambda r, way: moves.append((r, way)))
+    events: list[TrafficEvent] = []
+    traffic.listeners.append(events.append)
+    traffic.passed("b", 1)  # b stands on node 1 with nothing to do
+    granted = threading.Event()
+    t = threading.Thread(target=lambda: traffic.may_hop("a", [0, 1, 2, 3], never)
+                         and granted.set())
+    t.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while not moves and time.monotonic() < deadline:
+            time.sleep(0.02)
+        # off a's route (the corridor) by a way free now: the passing loop's node 4
+        assert moves == [("b", [1, 4])]
+        assert not granted.is_set()
+        traffic.passed("b", 4)  # b's mission drove it there
+        assert granted.wait(10.0)
+    finally:
+        t.join(10.0)
+    assert [e.kind for e in events if e.robot_id == "b"] == ["yield"]
+    assert traffic.yields_total == 1
+
+
+def test_a_robot_with_no_work_left_parks_off_the_others_route_and_not_when_alone() -> None:
+    moves: list[tuple[str, list[int]]] = []
+    everywhere = replace(QUICK, parking_share=1.0)  # every node may be parked on
+    traffic = fleet(GoalStore(), everywhere, idle=lambda r: True,
+                    on_move=lambda r, way: moves.append((r, way)))
+    traffic.passed("b", 2)
+    assert traffic.park("b") is None and moves == []  # alone: nobody to be in the way of
+    assert traffic.may_hop("a", [0, 1, 2], never)  # a's route ends where b stands
+    way = traffic.park("b")
+    assert way == [2, 3] and moves == [("b", way)]  # the nearest node off a's route
+    traffic.passed("b", 3)
+    assert traffic.park("b") is None  # parked
+    off = replace(QUICK, parking=False)
+    quiet = fleet(GoalStore(), off, idle=lambda r: True, on_move=lambda r, w: moves.append(w))
+    quiet.passed("b", 2)
+    quiet.passed("a", 0)
+    assert quiet.park("b") is None and len(moves) == 1
