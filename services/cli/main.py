@@ -417,6 +417,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print("stopped every service", flush=True)
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    """Goals without pause, a random service SIGKILLed every --kill-every s, then the store
+    checked: every accepted goal final, none lost, none duplicated, the file intact."""
+    import json
+
+    from services.cli.soak import run_soak
+
+    if args.minutes <= 0 or args.kill_every <= 0:
+        raise SystemExit("stereonav: --minutes and --kill-every must be positive")
+    system = _start_system(args)
+    result = run_soak(system, minutes=args.minutes, kill_every_s=args.kill_every,
+                      seed=args.seed, drain_s=args.drain)
+    store = result["store"]
+    killed = ", ".join(f"{n} {k}" for n, k in sorted(result["killed"].items())) or "none"
+    ended = ", ".join(f"{n} {state}" for state, n in sorted(result["states"].items()))
+    print(f"soak: {result['time_s']:.0f} s, {result['robots']} robots, {result['kills']} kills "
+          f"({killed}); {store['accepted']} goals accepted ({ended}), "
+          f"{store['traffic_goals']} traffic goals; lost {len(store['lost'])}, not final "
+          f"{len(store['not_final'])}, duplicated {len(store['duplicated'])}; integrity "
+          f"{', '.join(store['integrity'])}: {'ok' if result['ok'] else 'FAILED'}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    return 0 if result["ok"] else 1
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     import threading
 
@@ -659,6 +684,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_system_args(d)
     d.add_argument("--target", type=int, default=None, help="target node (default: 12 hops)")
     d.set_defaults(func=cmd_demo)
+
+    so = sub.add_parser("soak", help="up, goals without pause while a random service is "
+                        "SIGKILLed every few seconds; then nothing lost, duplicated or corrupt")
+    _add_system_args(so)
+    so.add_argument("--minutes", type=float, default=10.0, help="how long goals are sent")
+    so.add_argument("--kill-every", type=float, default=30.0, metavar="S",
+                    help="a random supervised service (the router included) every S seconds")
+    so.add_argument("--seed", type=int, default=0, help="chooses the targets and the victims")
+    so.add_argument("--drain", type=float, default=600.0, metavar="S",
+                    help="how long the end waits for the accepted goals to end [s]")
+    so.add_argument("--json", type=Path, default=None)
+    so.set_defaults(func=cmd_soak)
 
     r = sub.add_parser("replay", help="put a recording back on a bus (viewers, no simulation)")
     r.add_argument("path", type=Path, metavar="FILE.mcap")
