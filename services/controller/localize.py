@@ -14,8 +14,10 @@ When it runs, always in the robot's mission thread (a goal submitted meanwhile w
 The robot's state is ``localizing`` meanwhile, then ``localized`` (node, view, confidence) or
 ``lost`` (the error says why; a goal of a lost robot fails with ``lost``, never planned from a
 guess, until a relocalisation succeeds).
-The states live in memory (:class:`Localisations`): a restarted controller knows the robots by
-their stored anchors again.
+The states are kept in the goal store (:class:`Localisations`, issue #26): a restarted
+controller shows each robot's last settled state (``localized`` or ``lost``; ``localizing`` is
+never kept, so a relocalisation the restart cut short leaves the state it had before, as a
+canceled one does), and knows the robots by their stored anchors again.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -86,15 +88,22 @@ class RobotLocalisation:
 
 
 class Localisations:
-    """Every robot's latest relocalisation (thread-safe; in memory). While one is
-    ``localizing``, the state it had before is kept: a relocalisation stopped half way
-    (:meth:`abandon`) gives it back, so a canceled one leaves the robot as it was, never
-    ``lost``."""
+    """Every robot's latest relocalisation (thread-safe). While one is ``localizing``, the
+    state it had before is kept: a relocalisation stopped half way (:meth:`abandon`) gives it
+    back, so a canceled one leaves the robot as it was, never ``lost``. With a `store`, every
+    settled state is kept there and the kept ones are the states at start."""
 
-    def __init__(self) -> None:
+    def __init__(self, store: GoalStore | None = None) -> None:
         self._lock = threading.Lock()
+        self._store = store
         self._items: dict[str, RobotLocalisation] = {}
         self._before: dict[str, RobotLocalisation | None] = {}
+        for body in store.localisations() if store is not None else ():
+            item = RobotLocalisation(
+                robot_id=body["robot_id"], state=body["state"], node=body.get("node"),
+                view=body.get("view"), confidence=float(body.get("confidence") or 0.0),
+                error=body.get("error"), updated_at_s=float(body.get("updated_at_s") or 0.0))
+            self._items[item.robot_id] = item
 
     def set(self, robot_id: str, state: str, **fields) -> RobotLocalisation:
         item = RobotLocalisation(robot_id, state, updated_at_s=time.time(), **fields)
@@ -104,6 +113,8 @@ class Localisations:
                     self._before[robot_id] = self._items.get(robot_id)
             else:
                 self._before.pop(robot_id, None)
+                if self._store is not None:  # on disk before anyone is told
+                    self._store.set_localisation(asdict(item))
             self._items[robot_id] = item
         return item
 
@@ -171,7 +182,7 @@ class Localizer:
         self.params, self.fingerprint, self.cache_dir = params, fingerprint, cache_dir
         self.counters = counters
         self.reloc = reloc_params or RelocalisationParams()
-        self.states = Localisations()
+        self.states = Localisations(store)
         self._index: ModelIndex | None = None
         self._index_lock = threading.Lock()
 

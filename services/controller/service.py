@@ -155,7 +155,7 @@ class Controller:
                                realtime=settings.clock == "realtime", period_s=p.period_s,
                                timeout_s=p.sensor_timeout_s, counters=self.bus,
                                stop=self.missions.stop_event,
-                               on_taught=self.store.set_anchor)
+                               on_taught=self.store.set_anchor, store=self.store)
         #: held by a submit and a map activation: no goal comes in while the map changes
         self._map_lock = threading.Lock()
 

@@ -9,8 +9,9 @@ belief, its heading held by the compass), the true capture poses come from the s
 truth, as in the offline build.
 
 One job per robot, and none while the robot has goals (nor goals while it teaches). Jobs are
-kept in memory: a controller restart forgets them (the map of a finished job is stored by
-then). Cancel stops the robot at its next command.
+kept in the goal store at every change (issue #26): a restarted controller shows them; one
+that was running when the controller stopped cannot go on (its thread and the robot's stops
+are gone) and shows ``failed``, saying so. Cancel stops the robot at its next command.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import zenoh
 
 from services.common import ServiceError, request
 from services.common.goals.records import RobotAnchor
+from services.common.goals.store import GoalStore
 from services.controller.adapters import (
     BadReply,
     BusBase,
@@ -80,6 +82,22 @@ class TeachJob:
     updated_at: float = field(default_factory=time.time)
     cancel: threading.Event = field(default_factory=threading.Event)
 
+    def to_dict(self) -> dict:
+        """The job as the store keeps it (`services.common.goals.robot_states`)."""
+        return {"job_id": self.job_id, "robot_id": self.robot_id, "name": self.name,
+                "world_seed": self.world_seed, "nodes_total": self.nodes_total,
+                "state": self.state, "nodes_done": self.nodes_done, "eta_s": self.eta_s,
+                "error": self.error, "created_at": self.created_at,
+                "updated_at": self.updated_at}
+
+    @staticmethod
+    def from_dict(d: dict) -> TeachJob:
+        return TeachJob(d["job_id"], d["robot_id"], d["name"], d["world_seed"],
+                        d["nodes_total"], state=d["state"], nodes_done=d["nodes_done"],
+                        eta_s=d.get("eta_s"), error=d.get("error"),
+                        created_at=float(d.get("created_at") or 0.0),
+                        updated_at=float(d.get("updated_at") or 0.0))
+
     def status(self) -> TeachStatus:
         return TeachStatus(job_id=self.job_id, robot_id=self.robot_id, name=self.name,
                            world_seed=self.world_seed, state=self.state,
@@ -119,14 +137,25 @@ class Teacher:
     def __init__(self, session: zenoh.Session, *, world_seed: int, profile: str,
                  realtime: bool, period_s: float, timeout_s: float, counters: BusCounters,
                  stop: threading.Event,
-                 on_taught: Callable[[str, RobotAnchor], None] | None = None) -> None:
+                 on_taught: Callable[[str, RobotAnchor], None] | None = None,
+                 store: GoalStore | None = None) -> None:
         self.session, self.world_seed, self.profile = session, world_seed, profile
         self.realtime, self.period_s, self.timeout_s = realtime, period_s, timeout_s
         self.counters, self.stop = counters, stop
         self.on_taught = on_taught
+        self._store = store
         self._lock = threading.Lock()
         self._jobs: dict[str, TeachJob] = {}
         self._threads: list[threading.Thread] = []
+        for body in store.teach_jobs() if store is not None else ():
+            job = TeachJob.from_dict(body)
+            if job.state == "running":  # its thread died with the controller
+                job.state, job.eta_s, job.updated_at = "failed", None, time.time()
+                job.error = (f"the controller stopped during the job, at node {job.nodes_done} "
+                             f"of {job.nodes_total}: teach the map again")
+                self._keep(job)
+                log.warning("teach job %s: %s", job.job_id, job.error)
+            self._jobs[job.job_id] = job
 
     def running(self, robot_id: str | None = None) -> TeachJob | None:
         with self._lock:
@@ -146,8 +175,11 @@ class Teacher:
             job = TeachJob(uuid.uuid4().hex[:16], req.robot_id, req.name, world_seed,
                            params.n_nodes)
             self._jobs[job.job_id] = job
+            self._keep(job)
             for old in [j for j in self._jobs.values() if j.state != "running"][:-KEEP_JOBS]:
                 del self._jobs[old.job_id]
+                if self._store is not None:
+                    self._store.drop_teach_job(old.job_id)
         t = threading.Thread(target=self._run, args=(job, req, params),
                              name=f"teach-{req.robot_id}", daemon=True)
         self._threads.append(t)
@@ -189,6 +221,12 @@ class Teacher:
             job.state, job.error, job.updated_at = state, error, time.time()
             if state != "succeeded":
                 job.eta_s = None
+            self._keep(job)
+
+    def _keep(self, job: TeachJob) -> None:
+        """On disk as it is now (the lock held)."""
+        if self._store is not None:
+            self._store.set_teach_job(job.to_dict())
 
     # the job ---------------------------------------------------------------------------------
 
@@ -252,6 +290,7 @@ class Teacher:
             with self._lock:
                 job.nodes_done, job.updated_at = done, time.time()
                 job.eta_s = (time.monotonic() - t0) / done * (len(stops) - done)
+                self._keep(job)
         tmap = assemble_map(world, believed, true, models, profile_name=self.profile,
                             edge_radius_m=params.edge_radius_m, seed=job.world_seed)
         tmap.meta["world_digest"] = world_digest(job.world_seed)

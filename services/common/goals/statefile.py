@@ -10,6 +10,8 @@ built by :data:`MIGRATIONS`, each taking a store one version up):
   idempotency  an ``Idempotency-Key``, the request it came with and the goal it created
   schema_history  each version the file was brought to (from 2 on), when and by which release
   traffic_holds   per robot, the nodes the fleet's reservation table released to it (3 on)
+  localisations   per robot, its latest relocalisation state (4 on)
+  teach_jobs      per teach job, its robot, map, state and progress (4 on)
 
 An older store is upgraded in place when it is opened: the migrations it lacks run in one
 transaction, so the file is either upgraded or left as it was. A store of a newer schema than
@@ -32,7 +34,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-from services.common.goals import traffic_holds
+from services.common.goals import robot_states, traffic_holds
 from services.common.version import package_version
 
 log = logging.getLogger(__name__)
@@ -71,9 +73,12 @@ _V2 = (
 #: version 3: the fleet's reservations (issue #26), one row per robot
 _V3 = (traffic_holds.SCHEMA_STEP,)
 
+#: version 4: relocalisation states and teach jobs (issue #26), kept like goals
+_V4 = robot_states.SCHEMA_STEP
+
 #: the layout's upgrades, in order: MIGRATIONS[i] takes a store from version i to i + 1 (a new
 #: file runs them all). To change the layout, append one; never edit one that has shipped.
-MIGRATIONS: tuple[tuple[str, ...], ...] = (_V1, _V2, _V3)
+MIGRATIONS: tuple[tuple[str, ...], ...] = (_V1, _V2, _V3, _V4)
 SCHEMA_VERSION = len(MIGRATIONS)
 _TABLES = {"goals", "robots", "idempotency", "schema_history"}
 _RESET_HINT = "start with --reset-state to move it aside and begin with an empty store"

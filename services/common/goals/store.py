@@ -27,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from services.common.goals import idempotency, traffic_holds
+from services.common.goals import idempotency, robot_states, traffic_holds
 from services.common.goals.idempotency import (
     IDEMPOTENCY_TTL_S,
     IdempotencyConflict,
@@ -174,6 +174,11 @@ class GoalStore:
             traffic_holds.load(self._db)
         except ValueError as e:
             raise StateCorrupt(path, f"a reservation does not parse ({e})") from None
+        try:
+            robot_states.load_localisations(self._db)
+            robot_states.load_teach_jobs(self._db)
+        except ValueError as e:
+            raise StateCorrupt(path, f"a kept robot state does not parse ({e})") from None
 
     def close(self) -> None:
         with self._lock:
@@ -482,6 +487,30 @@ class GoalStore:
         """What every robot held when last kept (robot id -> route, its node first)."""
         with self._lock:
             return traffic_holds.load(self._db)
+
+    def set_localisation(self, body: dict[str, Any]) -> None:
+        """Keep a robot's relocalisation state (`body["robot_id"]`'s); committed on return."""
+        with self._lock, self._tx():
+            robot_states.save_localisation(self._db, body, self._clock())
+
+    def localisations(self) -> list[dict[str, Any]]:
+        """Every robot's kept relocalisation state, by robot id."""
+        with self._lock:
+            return robot_states.load_localisations(self._db)
+
+    def set_teach_job(self, body: dict[str, Any]) -> None:
+        """Keep a teach job (`body["job_id"]`'s) as it is now; committed on return."""
+        with self._lock, self._tx():
+            robot_states.save_teach_job(self._db, body, self._clock())
+
+    def drop_teach_job(self, job_id: str) -> None:
+        with self._lock, self._tx():
+            robot_states.delete_teach_job(self._db, job_id)
+
+    def teach_jobs(self) -> list[dict[str, Any]]:
+        """Every kept teach job, oldest first."""
+        with self._lock:
+            return robot_states.load_teach_jobs(self._db)
 
     def robots_with_work(self) -> list[str]:
         """Robots with an active, paused or queued goal, in the order of their oldest such goal."""
