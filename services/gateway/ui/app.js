@@ -159,6 +159,51 @@ function drawPaths() {
   }
 }
 
+// --- traffic control: who holds what, who waits for whom (GET /traffic, `traffic` events)
+
+const HUES = [210, 30, 120, 280, 0, 170, 60, 330];  // one per robot, in the order first seen
+const hues = new Map();
+
+function hueOf(robotId) {
+  if (!hues.has(robotId)) hues.set(robotId, HUES[hues.size % HUES.length]);
+  return hues.get(robotId);
+}
+
+function drawTraffic(traffic) {
+  const g = $("#reservations");
+  g.replaceChildren();
+  if (!traffic.enabled) return;
+  const standsOn = new Map();  // robot -> the node its holding starts at (where it stands)
+  for (const hold of traffic.holds) {
+    const color = `hsl(${hueOf(hold.robot_id)} 70% 45%)`;
+    const nodes = hold.nodes.map((id) => state.nodes.get(id)).filter(Boolean);
+    if (nodes.length) standsOn.set(hold.robot_id, nodes[0]);
+    if (nodes.length > 1) {
+      el("polyline", {points: nodes.map((n) => `${n.x_m},${sy(n.y_m)}`).join(" "),
+                      class: "held-edges", stroke: color,
+                      "data-robot-id": hold.robot_id}, g);
+    }
+    for (const n of nodes) {
+      const c = el("circle", {cx: n.x_m, cy: sy(n.y_m), r: 0.3, class: "held-node",
+                              stroke: color, "data-robot-id": hold.robot_id,
+                              "data-node-id": n.id}, g);
+      el("title", {}, c).textContent = `node ${n.id}: held by ${hold.robot_id}`;
+    }
+  }
+  for (const wait of traffic.waits) {
+    const from = standsOn.get(wait.robot_id);
+    for (const other of wait.waits_for) {
+      const to = standsOn.get(other);
+      if (!from || !to) continue;
+      const line = el("line", {x1: from.x_m, y1: sy(from.y_m), x2: to.x_m, y2: sy(to.y_m),
+                               class: "wait", "data-robot-id": wait.robot_id,
+                               "data-waits-for": other}, g);
+      el("title", {}, line).textContent = `${wait.robot_id} waits for ${other}`;
+    }
+  }
+  $("#map").dataset.deadlock = traffic.deadlock.length ? traffic.deadlock.join(" ") : "";
+}
+
 // --- the goal list --------------------------------------------------------------------
 
 function fmt(v, digits = 1) {
@@ -259,6 +304,8 @@ async function refresh() {
   const [robots, goals] = await Promise.all([api("/robots"), api("/goals")]);
   robots.data.forEach(mergeRobot);
   goals.data.forEach(mergeGoal);
+  // the reservations: 503 while the controller does not answer (the stream brings them)
+  api("/traffic").then(drawTraffic).catch(() => {});
 }
 
 function streamLost() {
@@ -284,6 +331,7 @@ function connect() {
   });
   es.addEventListener("goal", (ev) => { seen(ev); mergeGoal(JSON.parse(ev.data)); });
   es.addEventListener("robot", (ev) => { seen(ev); mergeRobot(JSON.parse(ev.data)); });
+  es.addEventListener("traffic", (ev) => { seen(ev); drawTraffic(JSON.parse(ev.data)); });
   es.addEventListener("resync", (ev) => { seen(ev); refresh().catch(() => {}); });
   es.addEventListener("error", () => {
     streamLost();
