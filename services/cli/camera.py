@@ -6,14 +6,14 @@ pairs the sorted images of the two folders in order and publishes one
 ``--fps``, stamped with the wall clock at publication (a recording has no exposure times of
 its own). ``--rectify`` warps raw images with the calibration first. The calibration file must
 parse; its id on the wire is ``calib-`` and the first 12 hex digits of its SHA-256, so a
-consumer can tell which file a frame was taken with. A pair that cannot be read, or is not of
+consumer can tell which file a frame was taken with, and while it publishes it answers
+``keys.camera_calibration`` of that id with the rectified rig. A pair that cannot be read, or is not of
 the calibration's size, is logged and skipped: the sequence goes on.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import logging
 import os
 import sys
@@ -26,6 +26,7 @@ from pathlib import Path
 import zenoh
 
 from services.cli.edges import read_grey
+from services.common.calibrations import calibration_id, to_message
 from shared.bus import keys
 from shared.bus.codec import encode
 from shared.bus.schemas import StereoFrame
@@ -47,11 +48,6 @@ def list_images(folder: Path) -> list[Path]:
     if not files:
         raise ValueError(f"{folder}: no image files ({', '.join(IMAGE_SUFFIXES)})")
     return files
-
-
-def calibration_id(path: Path) -> str:
-    """``calib-`` + the first 12 hex digits of the file's SHA-256."""
-    return "calib-" + hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -117,6 +113,12 @@ def publish(recording: Recording, settings: BusSettings, robot_id: str, fps: flo
             log.info("no subscriber of %s after %.1f s: publishing anyway",
                      keys.robot_stereo_frames(robot_id), wait_subscriber_s)
         listener.undeclare()
+        # a front end learns the rig of the frames' calibration id from the camera itself
+        calib = to_message(recording.calibration_id, recording.calibration.rectified_rig())
+        calib_payload = encode(calib)
+        calib_server = session.declare_queryable(
+            keys.camera_calibration(recording.calibration_id),
+            lambda query: query.reply(query.key_expr, calib_payload))
         next_s = time.monotonic()
         for frame in recording.frames(robot_id):
             if stop.wait(max(0.0, next_s - time.monotonic())):
@@ -125,6 +127,7 @@ def publish(recording: Recording, settings: BusSettings, robot_id: str, fps: flo
             sent += 1
             next_s += period_s
         publisher.undeclare()
+        calib_server.undeclare()
     return sent
 
 

@@ -94,6 +94,9 @@ class SystemConfig:
     world_seed: int = 0
     profile: str = "paper"
     base_noise: str = "biased"  #: the simulated bases' noise model
+    #: lines: the sensors give line segments; images: stereo pairs, and one front end per
+    #: robot makes the scenes (issue #24)
+    sensor: str = "lines"
     log_dir: Path | None = None
     log_level: str = "INFO"
     #: the children's log lines: text, or json (one object a line, with service and instance)
@@ -212,6 +215,7 @@ class LocalSystem:
             "STEREONAV_WORLD_SEED": str(c.world_seed),
             "STEREONAV_PROFILE": c.profile,
             "STEREONAV_BASE_NOISE": c.base_noise,
+            "STEREONAV_SENSOR": c.sensor,
             "STEREONAV_CLOCK": c.clock,
             "STEREONAV_LOG_LEVEL": c.log_level,
             "STEREONAV_LOG_FORMAT": c.log_format,
@@ -257,6 +261,10 @@ class LocalSystem:
                                            if c.start_unknown else {}))))
             kids.append(Child(f"sensor-{rid}", py + ["services.sensor"],
                               self._env("sensor", STEREONAV_ROBOT_ID=rid, STEREONAV_INSTANCE=rid)))
+            if c.sensor == "images":
+                kids.append(Child(f"frontend-{rid}", py + ["services.frontend"],
+                                  self._env("frontend", STEREONAV_ROBOT_ID=rid,
+                                            STEREONAV_INSTANCE=rid)))
         kids += workers
         reset = ["--reset-state"] if c.reset_state else []
         kids.append(Child("controller", py + ["services.controller", *reset],
@@ -267,7 +275,9 @@ class LocalSystem:
             STEREONAV_API_TOKEN=self.api_token,
             # workers=0: they all run on other hosts (a fleet); at least one must be there
             STEREONAV_EXPECTED_SERVICES=(f"recognition={max(c.workers, 1)},base={c.robots},"
-                                         f"sensor={c.robots}"),
+                                         f"sensor={c.robots}"
+                                         + (f",frontend={c.robots}" if c.sensor == "images"
+                                            else "")),
             **({"STEREONAV_VIEWER_TOKEN": viewer} if viewer else {}))
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
         if c.ros_domain is not None:

@@ -279,7 +279,7 @@ def _system_config(args: argparse.Namespace):
                         zenoh_connect=args.zenoh_connect, secure_bus=args.secure_bus,
                         map_path=str(args.map) if args.map else None,
                         world_seed=args.world_seed, profile=args.profile,
-                        base_noise=args.base_noise, log_dir=args.log_dir,
+                        base_noise=args.base_noise, sensor=args.sensor, log_dir=args.log_dir,
                         state_dir=args.state_dir, reset_state=args.reset_state,
                         foxglove_port=args.foxglove,
                         record_path=str(args.record) if args.record else None,
@@ -481,6 +481,9 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)
     p.add_argument("--base-noise", default="biased", choices=NOISE_MODELS,
                    help="the simulated bases' noise model")
+    p.add_argument("--sensor", default="lines", choices=("lines", "images"),
+                   help="lines: the sensors give perturbed line segments; images: they render "
+                        "stereo pairs and a front end per robot makes the scenes from them")
     _add_log_args(p)
     p.add_argument("--state-dir", type=Path, default=None,
                    help="the controller's goal store lives here (default: $STEREONAV_STATE_DIR, "

@@ -104,6 +104,9 @@ class ServiceSettingsSpec(BusSettingsSpec):
         "perturbation profile", "paper")
     base_noise: Literal["biased", "white"] | None = setting(
         "the simulated base's noise model", "biased")
+    sensor: Literal["lines", "images"] | None = setting(
+        "lines: the sensor gives perturbed line segments (DESIGN §3); images: stereo pairs, "
+        "and the front end service makes the scene and models from them", "lines")
     clock: Literal["lockstep", "realtime"] | None = setting("simulated time", "lockstep")
     log_level: str | None = setting("DEBUG, INFO, WARNING, ERROR or CRITICAL", "INFO")
     log_format: Literal["text", "json"] | None = setting(
@@ -143,6 +146,17 @@ class Ros2SettingsSpec(ServiceSettingsSpec):
 
     ros_domain: str | None = setting("the ROS 2 domain id to join, 0..232",
                                      "$ROS_DOMAIN_ID, else 0")
+
+
+class FrontendSettingsSpec(ServiceSettingsSpec):
+    """The stereo front end (services.frontend, sensor mode images)"""
+
+    frame_source: Literal["simulated", "bus"] | None = setting(
+        "simulated: the simulated sensor renders each capture; bus: the latest frame a camera "
+        "published on the robot's stereo key (stereonav camera, the ROS 2 camera)", "simulated")
+    calibration_files: str | None = setting(
+        "comma-separated OpenCV calibration files (YAML/XML) to know frames by, besides the "
+        "calibrations their cameras serve")
 
 
 class GatewaySettingsSpec(BusSettingsSpec):
@@ -187,6 +201,7 @@ SERVICES: dict[str, type[Settings]] = {
     "sensor": ServiceSettingsSpec, "base": ServiceSettingsSpec,
     "recognition": ServiceSettingsSpec, "controller": ServiceSettingsSpec,
     "viz": VizSettingsSpec, "gateway": GatewaySettingsSpec, "ros2": Ros2SettingsSpec,
+    "frontend": FrontendSettingsSpec,
 }
 _KNOWN = frozenset(name for cls in SERVICES.values() for name in cls.model_fields)
 
@@ -250,8 +265,10 @@ def resolve(service: str, environ: Mapping[str, str]) -> dict[str, str]:
 _SECTIONS: tuple[tuple[type[Settings], str], ...] = (
     (ZenohFileSettingsSpec, "every service and the router"),
     (BusSettingsSpec, "every service but the router"),
-    (ServiceSettingsSpec, "planner, sensor, base, recognition, controller, viz, ros2"),
+    (ServiceSettingsSpec,
+     "planner, sensor, base, recognition, controller, viz, ros2, frontend"),
     (PlannerSettingsSpec, "planner"),
+    (FrontendSettingsSpec, "frontend"),
     (VizSettingsSpec, "viz"),
     (Ros2SettingsSpec, "ros2"),
     (GatewaySettingsSpec, "gateway"),

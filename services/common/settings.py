@@ -20,6 +20,7 @@ from shared.sim.profiles import SIM_PROFILE_NAMES
 
 PROFILES = SIM_PROFILE_NAMES  #: none, paper, double, crowded (shared.sim.profiles)
 CLOCKS = ("lockstep", "realtime")
+SENSOR_MODES = ("lines", "images")  #: what the sensor gives (issue #24)
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 #: text: one line for a person; json: one JSON object a line, with service and instance ids
 LOG_FORMATS = ("text", "json")
@@ -135,6 +136,8 @@ class ServiceSettings:
     #: the simulated base's noise model: biased (DESIGN §3) or white (the first model)
     base_noise: str = "biased"
     clock: str = "lockstep"
+    #: lines: the sensor gives line segments; images: stereo pairs for the front end (#24)
+    sensor: str = "lines"
     log_level: str = "INFO"
     log_format: str = "text"
     instance: str = "local"
@@ -162,6 +165,9 @@ class ServiceSettings:
         if self.base_noise not in NOISE_MODELS:
             raise ConfigError(f"base noise {self.base_noise!r}: expected one of "
                               f"{' | '.join(NOISE_MODELS)}")
+        if self.sensor not in SENSOR_MODES:
+            raise ConfigError(f"sensor {self.sensor!r}: expected one of "
+                              f"{' | '.join(SENSOR_MODES)}")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock {self.clock!r}: expected one of {' | '.join(CLOCKS)}")
         if self.log_level not in LOG_LEVELS:
@@ -177,7 +183,7 @@ class ServiceSettings:
         robot_id = env_id(environ, "STEREONAV_ROBOT_ID", "robot-1")
         # a robot's base and sensor are named after the robot: the controller and the gateway
         # find robots by the base's readiness token
-        per_robot = service in ("base", "sensor")
+        per_robot = service in ("base", "sensor", "frontend")
         return cls(
             service=service,
             bus=BusSettings.from_env(environ),
@@ -187,6 +193,7 @@ class ServiceSettings:
             profile=env_choice(environ, "STEREONAV_PROFILE", PROFILES, "paper"),
             base_noise=env_choice(environ, "STEREONAV_BASE_NOISE", NOISE_MODELS, "biased"),
             clock=env_choice(environ, "STEREONAV_CLOCK", CLOCKS, "lockstep"),
+            sensor=env_choice(environ, "STEREONAV_SENSOR", SENSOR_MODES, "lines"),
             log_level=env_choice(environ, "STEREONAV_LOG_LEVEL", LOG_LEVELS, "INFO", upper=True),
             log_format=env_choice(environ, "STEREONAV_LOG_FORMAT", LOG_FORMATS, "text"),
             instance=env_id(environ, "STEREONAV_INSTANCE",

@@ -39,7 +39,7 @@ from services.common.entry import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 from services.common.parent import stop_with_parent
 from services.common.settings import default_instance
 from services.gateway.auth import ApiTokens
-from services.gateway.backend import REQUIRED_SERVICES
+from services.gateway.backend import OPTIONAL_SERVICES, REQUIRED_SERVICES
 from services.gateway.console import HEARTBEAT_S, ConsoleSettings
 from services.gateway.main import close_app, close_streams, create_app
 from services.gateway.server import GatewayServer, server_config
@@ -85,9 +85,10 @@ class GatewaySettings:
         if not 0 < self.heartbeat_s <= 3600:
             raise ConfigError(f"STEREONAV_SSE_HEARTBEAT_S={self.heartbeat_s}: expected 0-3600 s")
         for name, n in self.expected:
-            if name not in REQUIRED_SERVICES or not 1 <= n <= 10_000:
+            if name not in REQUIRED_SERVICES + OPTIONAL_SERVICES or not 1 <= n <= 10_000:
                 raise ConfigError(f"STEREONAV_EXPECTED_SERVICES: {name}={n}: expected one of "
-                                  f"{', '.join(REQUIRED_SERVICES)} = 1-10000")
+                                  f"{', '.join(REQUIRED_SERVICES + OPTIONAL_SERVICES)} = "
+                                  f"1-10000")
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str]) -> GatewaySettings:

@@ -31,6 +31,9 @@ from shared.method.geometry import Pose2D
 #: services the system view (`/api/v1/system`) waits for (one instance each unless told
 #: more); "recognition" counts the live recognition workers.
 REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base", "recognition")
+#: services only some systems run, waited for when STEREONAV_EXPECTED_SERVICES names them:
+#: the front ends of sensor mode images (issue #24)
+OPTIONAL_SERVICES: tuple[str, ...] = ("frontend",)
 
 
 class BackendError(Exception):

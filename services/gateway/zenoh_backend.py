@@ -35,6 +35,7 @@ from services.common.goals.model import Goal, GoalState
 from services.common.goals.store import GoalPage
 from services.common.goals.wire import goal_from_wire
 from services.gateway.backend import (
+    OPTIONAL_SERVICES,
     REQUIRED_SERVICES,
     BackendError,
     BackendUnavailable,
@@ -409,6 +410,9 @@ class ZenohBackend:
         # one liveliness token per instance: counted, not just "some"
         counts = {name: len(self._instances(name)) for name in REQUIRED_SERVICES}
         counts["recognition"] = len(self._workers.live())
+        for name in OPTIONAL_SERVICES:  # shown where they run
+            if n := len(self._instances(name)):
+                counts[name] = n
         return counts
 
     def gone_instances(self) -> dict[str, list[str]]:

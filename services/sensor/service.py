@@ -10,6 +10,13 @@ models: a map is taught with nobody there). People walk as a function of the cap
 simulated time (the truth's stamp), seeded with the world, so every robot's sensor sees the
 same people; the other robots stand where their bases last published their true poses
 (``sim_truth``, subscribed for every robot).
+
+Sensor mode ``images`` (issue #24): the sensor renders stereo pairs instead
+(``shared.sim.stereo_images``, with the true rig, calibration error included) and answers
+``robot_stereo_render`` with each as a StereoFrame stamped with the nominal rig's calibration
+id, which it serves on ``camera_calibration``; the front end service (``services.frontend``)
+answers the captures from them. Each rendered frame is also published on
+``robot_stereo_frames``, as a camera would, for whoever watches it.
 """
 
 from __future__ import annotations
@@ -27,13 +34,17 @@ from services.common import (
     service_rng,
     serving,
 )
+from services.common.calibrations import SIM_CALIBRATION_ID, sim_calibration, to_message
 from shared.bus import keys
-from shared.bus.codec import WireError, decode
+from shared.bus.codec import WireError, decode, encode
 from shared.bus.schemas import (
+    CameraCalibration,
     CaptureReply,
     CaptureRequest,
     ErrorCode,
+    RenderedFrame,
     Scene,
+    StereoFrame,
     StereoModel,
     TruthPose,
 )
@@ -44,6 +55,7 @@ from shared.sim.crowd import ROBOT, Crowd, place, with_obstacles
 from shared.sim.perturbation import true_rig
 from shared.sim.profiles import sim_profile
 from shared.sim.stereo_head import capture_model, capture_scene
+from shared.sim.stereo_images import render_stereo_pair
 from shared.sim.world import World, generate_world
 
 log = logging.getLogger(__name__)
@@ -66,6 +78,7 @@ class Sensor:
             if sim.people else None
         self.robots_visible = sim.robots_visible
         self._others: dict[str, Pose2D] = {}  # the other robots' latest true poses
+        self.frames = 0  #: stereo pairs rendered (sensor mode images)
         self._lock = threading.Lock()
 
     def note_truth(self, robot_id: str, truth: TruthPose) -> None:
@@ -105,6 +118,23 @@ class Sensor:
         return CaptureReply(scene=scene, model=model)
 
 
+    def render(self, req: CaptureRequest, truth: TruthPose) -> RenderedFrame:
+        """Sensor mode ``images``: the pair the head takes at the true pose and ``req``'s pan."""
+        pose = Pose2D(truth.x_m, truth.y_m, truth.theta_rad)
+        left, right = render_stereo_pair(self.scene_world(truth.stamp_s), self.true_rig, pose,
+                                         req.pan_rad, self.rng)
+        self.frames += 1
+        frame = StereoFrame(robot_id=self.robot_id, seq=self.frames, stamp_s=truth.stamp_s,
+                            right_stamp_s=truth.stamp_s, calibration_id=SIM_CALIBRATION_ID,
+                            left=left, right=right, pan_rad=req.pan_rad)
+        return RenderedFrame(frame=frame, capture_x_m=pose.x_m, capture_y_m=pose.y_m,
+                             capture_theta_rad=pose.theta_rad)
+
+    def calibration(self, _req: None, _key: str) -> CameraCalibration:
+        """The rig the front end triangulates rendered frames with: the nominal one."""
+        return to_message(SIM_CALIBRATION_ID, sim_calibration(self.nominal_rig))
+
+
 def run(settings: ServiceSettings, stop_event: threading.Event, *, world: World | None = None
         ) -> None:
     """Serve captures for ``settings.robot_id`` until ``stop_event`` is set.
@@ -115,19 +145,30 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *, world: World 
     truth_key = keys.sim_truth(settings.robot_id)
     with open_session(settings.bus) as session:
 
-        def on_capture(req: CaptureRequest, key: str) -> CaptureReply:
+        def true_pose(req: CaptureRequest) -> TruthPose:
             if req.robot_id != settings.robot_id:
                 raise ServiceError(
                     ErrorCode.NOT_FOUND,
                     f"this sensor belongs to {settings.robot_id}, not {req.robot_id}",
                 )
             try:
-                truth = request(session, truth_key, None, TruthPose, timeout_s=TRUTH_TIMEOUT_S)
+                return request(session, truth_key, None, TruthPose, timeout_s=TRUTH_TIMEOUT_S)
             except ServiceError as e:
                 raise ServiceError(
                     ErrorCode.UNAVAILABLE, f"no true pose from the base of {req.robot_id}: {e}"
                 ) from None
-            return sensor.capture(req, truth)
+
+        def on_capture(req: CaptureRequest, key: str) -> CaptureReply:
+            return sensor.capture(req, true_pose(req))
+
+        frames = session.declare_publisher(keys.robot_stereo_frames(settings.robot_id)) \
+            if settings.sensor == "images" else None
+
+        def on_render(req: CaptureRequest, key: str) -> RenderedFrame:
+            rendered = sensor.render(req, true_pose(req))
+            if frames is not None:
+                frames.put(encode(rendered.frame))
+            return rendered
 
         def on_truth(sample: zenoh.Sample) -> None:
             try:
@@ -144,15 +185,21 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *, world: World 
                 if reply.ok is not None:
                     on_truth(reply.ok)
         server = QueryServer(session)
-        server.add(keys.robot_capture(settings.robot_id), CaptureRequest, on_capture)
+        if settings.sensor == "images":  # the front end answers the captures
+            server.add(keys.robot_stereo_render(settings.robot_id), CaptureRequest, on_render)
+            server.add(keys.camera_calibration(SIM_CALIBRATION_ID), None, sensor.calibration)
+        else:
+            server.add(keys.robot_capture(settings.robot_id), CaptureRequest, on_capture)
         try:
             with serving(session, server, "sensor", settings.instance):
-                log.info("sensor of %s: world seed %d (%d segments), profile %s",
+                log.info("sensor of %s: world seed %d (%d segments), profile %s, %s",
                          settings.robot_id, settings.world_seed, len(sensor.world.segments),
-                         settings.profile)
+                         settings.profile, settings.sensor)
                 server.serve(stop_event)
         finally:
             if truth_sub is not None:
                 truth_sub.undeclare()
+            if frames is not None:
+                frames.undeclare()
 
 

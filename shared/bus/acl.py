@@ -103,9 +103,19 @@ ROLES: dict[str, Grants] = {
     "sensor": Grants(
         # a camera's stereo frames (stereonav camera runs as the sensor's user)
         publishes=(_own_metrics("sensor"), every(keys.robot_stereo_frames)),
-        serves=(every(keys.robot_capture),),
+        # sensor mode images: pairs rendered for the front end, and the rig they are taken
+        # with (a camera serves its calibration)
+        serves=(every(keys.robot_capture), every(keys.robot_stereo_render),
+                every(keys.camera_calibration)),
         asks=(every(keys.sim_truth),),  # renders from the true pose
         tokens=_own_token("sensor"),
+    ),
+    "frontend": Grants(  # sensor mode images (issue #24): captures made from stereo frames
+        publishes=(_own_metrics("frontend"),),
+        subscribes=(every(keys.robot_stereo_frames),),
+        serves=(every(keys.robot_capture), every(keys.robot_stereo_view)),
+        asks=(every(keys.robot_stereo_render), every(keys.camera_calibration)),
+        tokens=_own_token("frontend"),
     ),
     "recognition": Grants(
         publishes=(_own_metrics("recognition"),),

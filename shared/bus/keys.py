@@ -68,6 +68,23 @@ def robot_stereo_frames(robot_id: str) -> str:
     return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/camera/stereo"
 
 
+def robot_stereo_render(robot_id: str) -> str:
+    """Queryable (simulated sensor, ``images`` mode): CaptureRequest -> RenderedFrame, a
+    pair rendered at the robot's true pose and the request's pan."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/camera/render"
+
+
+def robot_stereo_view(robot_id: str) -> str:
+    """Queryable (front end): no payload -> StereoView, the latest frame's left image and
+    segments."""
+    return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/frontend/view"
+
+
+def camera_calibration(calibration_id: str) -> str:
+    """Queryable (every camera): no payload -> CameraCalibration of its frames' id."""
+    return f"{ROOT}/camera/calibration/{validate_id(calibration_id, 'calibration id')}"
+
+
 def sim_truth(robot_id: str) -> str:
     """Publisher and queryable (base): TruthPose, the current true pose.
 

@@ -585,6 +585,9 @@ class StereoFrame(Message, tag="stereo_frame"):
     calibration_id: Id
     left: GreyImage
     right: GreyImage
+    pan_rad: float = 0.0
+    """The stereo head's pan relative to the robot x axis (CCW) when it took the pair; 0 for
+    a head fixed looking forward."""
 
     def _check(self) -> None:
         if self.left.shape != self.right.shape:
@@ -599,3 +602,50 @@ class StereoFrame(Message, tag="stereo_frame"):
         if not skew_s <= STEREO_SYNC_TOLERANCE_S:
             raise FieldError(f"stereo_frame: left and right are {skew_s * 1e3:.1f} ms apart, "
                              f"out of sync (at most {STEREO_SYNC_TOLERANCE_S * 1e3:.0f} ms)")
+
+
+class CameraCalibration(Message, tag="camera_calibration"):
+    """The rectified rig (``shared.method.stereo.RigCalibration``) of the frames stamped
+    ``calibration_id``: the camera that publishes them answers it on
+    ``keys.camera_calibration``."""
+
+    calibration_id: Id
+    focal_px: float
+    cx_px: float
+    cy_px: float
+    baseline_m: float
+    doffs_px: float
+    width_px: Annotated[int, Range(8, None)]
+    height_px: Annotated[int, Range(8, None)]
+
+    def _check(self) -> None:
+        if not (self.focal_px > 0 and self.baseline_m > 0):
+            raise FieldError(f"camera_calibration: focal_px and baseline_m must be > 0, got "
+                             f"{self.focal_px} px and {self.baseline_m} m")
+
+
+class RenderedFrame(Message, tag="rendered_frame"):
+    """The simulated camera's answer to a CaptureRequest on ``keys.robot_stereo_render``: the
+    pair it rendered and the true pose it rendered it at (simulation only)."""
+
+    frame: StereoFrame
+    capture_x_m: float
+    capture_y_m: float
+    capture_theta_rad: float
+
+
+class StereoView(Message, tag="stereo_view"):
+    """What the front end last made of a robot's camera (the console shows it): the left
+    image of the latest frame, its segments and which of them stereo lifted."""
+
+    robot_id: Id
+    seq: Count
+    stamp_s: float
+    left: GreyImage
+    lines_px: Lines2D
+    lifted: Annotated[np.ndarray, ArraySpec("bool", (None,))]
+
+    def _check(self) -> None:
+        if len(self.lifted) != len(self.lines_px):
+            raise FieldError(f"stereo_view: {len(self.lines_px)} segments but "
+                             f"{len(self.lifted)} lifted flags")

@@ -24,6 +24,7 @@ from shared.bus.map_schemas import (
     TeachStatus,
 )
 from shared.bus.schemas import (
+    CameraCalibration,
     CancelRequest,
     CaptureReply,
     CaptureRequest,
@@ -51,10 +52,12 @@ from shared.bus.schemas import (
     PlanRequest,
     RecognitionJob,
     RecognitionReply,
+    RenderedFrame,
     ResumeRequest,
     Scene,
     StereoFrame,
     StereoModel,
+    StereoView,
     TrafficHold,
     TrafficState,
     TrafficWait,
@@ -235,6 +238,15 @@ EXAMPLES["stereo_frame"] = StereoFrame(  # issue #24: its own failure cases in t
     robot_id="robot-1", seq=7, stamp_s=12.5, right_stamp_s=12.501, calibration_id="calib-1",
     left=_rng.integers(0, 256, (48, 64), dtype=np.uint8),
     right=_rng.integers(0, 256, (48, 64), dtype=np.uint8))
+EXAMPLES["camera_calibration"] = CameraCalibration(
+    calibration_id="calib-1", focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12,
+    doffs_px=0.0, width_px=640, height_px=480)
+EXAMPLES["rendered_frame"] = RenderedFrame(frame=EXAMPLES["stereo_frame"], capture_x_m=1.0,
+                                           capture_y_m=2.0, capture_theta_rad=0.5)
+EXAMPLES["stereo_view"] = StereoView(
+    robot_id="robot-1", seq=7, stamp_s=12.5, left=_rng.integers(0, 256, (48, 64), np.uint8),
+    lines_px=np.array([[1, 2, 30, 40], [5, 5, 5, 30]], np.float32),
+    lifted=np.array([True, False]))
 TRAFFIC_HOLD = TrafficHold(robot_id="robot-1", nodes=(3, 4), resources=("node 3", "edge 3-4",
                                                                        "node 4"),
                            reported_s_ago=0.4)

@@ -297,8 +297,11 @@ class System:
 @contextmanager
 def real_services(map_path: Path, world, sensor_profile: str | None = None, *,
                   profile: str | None = None, planner_state_dir: Path | None = None,
-                  base_noise: str | None = None, blocked=None):
+                  base_noise: str | None = None, blocked=None, sensor_mode: str = "lines"):
     """Router, planner, base, sensor and two recognition workers; yields (router, client).
+
+    ``sensor_mode`` images: the sensor renders stereo pairs and a front end service makes the
+    captures from them (issue #24).
 
     ``profile``: the simulation profile of the planner, the base and the sensor (None: the
     settings' default), ``sensor_profile`` the sensor's over it; ``planner_state_dir`` where
@@ -319,9 +322,13 @@ def real_services(map_path: Path, world, sensor_profile: str | None = None, *,
                                     settings_for(router, "base", instance=ROBOT, **kw, **noise),
                                     blocked=blocked))
         sensor_kw = dict(kw) if sensor_profile is None else {**kw, "profile": sensor_profile}
-        stack.enter_context(running(client, sensor.run, settings_for(router, "sensor",
-                                                                     **sensor_kw),
-                                    world=world))
+        stack.enter_context(running(client, sensor.run, settings_for(
+            router, "sensor", sensor=sensor_mode, **sensor_kw), world=world))
+        if sensor_mode == "images":
+            from services import frontend
+
+            stack.enter_context(running(client, frontend.run, settings_for(
+                router, "frontend", instance=ROBOT)))
         for k in range(2):
             stack.enter_context(running(client, recognition.run,
                                         settings_for(router, "recognition", instance=f"w{k}")))

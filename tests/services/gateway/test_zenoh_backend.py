@@ -250,7 +250,11 @@ def test_settings_from_env() -> None:
     assert (s.host, s.port, s.bus.connect) == ("0.0.0.0", 8080, ("tcp/zenoh:7447",))
     assert GatewaySettings.from_env({"STEREONAV_HTTP_HOST": "gateway.local"}).host == \
         "gateway.local"
+    # the front ends of sensor mode images may be waited for; a service no one runs may not
+    assert GatewaySettings.from_env({"STEREONAV_EXPECTED_SERVICES": "frontend=2,base=2"}
+                                    ).expected == (("frontend", 2), ("base", 2))
     for env, what in [
+        ({"STEREONAV_EXPECTED_SERVICES": "camera=1"}, "STEREONAV_EXPECTED_SERVICES"),
         ({"STEREONAV_HTTP_PORT": "0"}, "STEREONAV_HTTP_PORT"),
         ({"STEREONAV_HTTP_PORT": "70000"}, "STEREONAV_HTTP_PORT"),
         ({"STEREONAV_HTTP_PORT": "80a"}, "STEREONAV_HTTP_PORT"),
