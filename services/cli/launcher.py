@@ -119,6 +119,8 @@ class SystemConfig:
     start_unknown: bool = False
     #: the ros2 bridge (issue #28): the robots as ROS 2 topics in this ROS domain (None: none)
     ros_domain: int | None = None
+    #: robots whose camera is a ROS 2 stereo camera the bridge brings (sensor mode images)
+    ros_camera: tuple[str, ...] = ()
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_state_dir(self) -> Path:
@@ -264,7 +266,9 @@ class LocalSystem:
             if c.sensor == "images":
                 kids.append(Child(f"frontend-{rid}", py + ["services.frontend"],
                                   self._env("frontend", STEREONAV_ROBOT_ID=rid,
-                                            STEREONAV_INSTANCE=rid)))
+                                            STEREONAV_INSTANCE=rid,
+                                            STEREONAV_FRAME_SOURCE="bus" if rid in
+                                            c.ros_camera else "simulated")))
         kids += workers
         reset = ["--reset-state"] if c.reset_state else []
         kids.append(Child("controller", py + ["services.controller", *reset],
@@ -282,7 +286,8 @@ class LocalSystem:
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
         if c.ros_domain is not None:
             kids.append(self.service_child("ros2", "services.ros2", STEREONAV_INSTANCE="ros2",
-                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain)))
+                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain),
+                                           STEREONAV_ROS_CAMERA=",".join(c.ros_camera)))
         return kids
 
     def router_child(self) -> Child:

@@ -285,7 +285,8 @@ def _system_config(args: argparse.Namespace):
                         record_path=str(args.record) if args.record else None,
                         record_ros2=_ros2_schemas(args, args.record, "--record"),
                         start_unknown=args.start_unknown,
-                        ros_domain=_ros_domain(args), log_level=args.log_level,
+                        ros_domain=_ros_domain(args), ros_camera=_ros_camera(args),
+                        log_level=args.log_level,
                         log_format=args.log_format)
 
 
@@ -295,6 +296,19 @@ def _ros2_schemas(args: argparse.Namespace, recording: object, option: str) -> b
         raise SystemExit(f"stereonav: --ros2-schemas needs {option}: it writes the ROS 2 twin "
                          "of a recording")
     return bool(args.ros2_schemas)
+
+
+def _ros_camera(args: argparse.Namespace) -> tuple[str, ...]:
+    """The robots whose camera is a ROS 2 one: the bridge brings it, their front end reads it."""
+    if args.ros_camera and not (args.ros2 and args.sensor == "images"):
+        raise SystemExit("stereonav: --ros-camera needs --ros2 (the bridge brings the camera) "
+                         "and --sensor images (a front end makes the scenes)")
+    robots = [f"robot-{k + 1}" for k in range(args.robots)]
+    unknown = sorted(set(args.ros_camera) - set(robots))
+    if unknown:
+        raise SystemExit(f"stereonav: --ros-camera {', '.join(unknown)}: this system's robots "
+                         f"are {', '.join(robots)}")
+    return tuple(dict.fromkeys(args.ros_camera))
 
 
 def _ros_domain(args: argparse.Namespace) -> int | None:
@@ -504,6 +518,10 @@ def _add_system_args(p: argparse.ArgumentParser) -> None:
                         "from ROS 2 (docs/ros2.md)")
     p.add_argument("--ros-domain", type=_domain_id, default=None, metavar="N",
                    help="the ROS 2 domain the bridge joins (default: $ROS_DOMAIN_ID, else 0)")
+    p.add_argument("--ros-camera", action="append", default=[], metavar="ROBOT",
+                   help="with --ros2 and --sensor images: this robot's camera is a ROS 2 "
+                        "stereo camera (sensor_msgs/Image and CameraInfo, docs/ros2.md), not "
+                        "the simulated one (repeatable)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every bus message and the Foxglove topics into an MCAP file")
     _add_ros2_schemas_arg(p, "--record")

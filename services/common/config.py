@@ -146,6 +146,17 @@ class Ros2SettingsSpec(ServiceSettingsSpec):
 
     ros_domain: str | None = setting("the ROS 2 domain id to join, 0..232",
                                      "$ROS_DOMAIN_ID, else 0")
+    ros_camera: str | None = setting(
+        "comma-separated robots whose stereo camera publishes sensor_msgs/Image and "
+        "CameraInfo on ROS 2: the bridge republishes it as their StereoFrames")
+    ros_left_image: str | None = setting("the left image topic ({ns}: the robot's ROS name)",
+                                         "/{ns}/stereo/left/image_rect")
+    ros_right_image: str | None = setting("the right image topic",
+                                          "/{ns}/stereo/right/image_rect")
+    ros_left_info: str | None = setting("the left camera_info topic",
+                                        "/{ns}/stereo/left/camera_info")
+    ros_right_info: str | None = setting("the right camera_info topic",
+                                         "/{ns}/stereo/right/camera_info")
 
 
 class FrontendSettingsSpec(ServiceSettingsSpec):

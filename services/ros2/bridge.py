@@ -12,13 +12,14 @@ import itertools
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 
 from shared.bus import rmw_zenoh as rmw
-from shared.bus.ros2_messages import ros_type, serialize
+from shared.bus.ros2_messages import RosDecodeError, deserialize, ros_type, serialize
 
 log = logging.getLogger(__name__)
 
@@ -100,3 +101,26 @@ class RosNodeSession:
             self._publishers.clear()
             self._subscriptions.clear()
             self._token.undeclare()
+
+
+def read_message(key: str, payload: bytes, msgtype: str, what: str,
+                 reject: Callable[..., None]) -> tuple[str, Any] | None:
+    """(topic, message) of a sample on rmw_zenoh key ``key`` that must carry ``msgtype``;
+    None, passed to ``reject(reason, where, message, *args)``, for a key that is not a topic
+    key, another type on the topic, or CDR that does not decode. ``what``: the message in
+    the logs ("a goal pose")."""
+    expected = ros_type(msgtype)
+    try:
+        _, topic, type_name, type_hash = rmw.parse_topic_key(key)
+    except rmw.RmwError as e:
+        reject("key", key, f"dropping {what} on %s: %s", e)
+        return None
+    if (type_name, type_hash) != (expected.dds_name, expected.type_hash):
+        reject("type", topic, "dropping a message on %s: %s %s is not %s %s", type_name,
+               type_hash, expected.dds_name, expected.type_hash)
+        return None
+    try:
+        return topic, deserialize(payload, msgtype)
+    except RosDecodeError as e:
+        reject("cdr", topic, f"dropping {what} on %s: %s", e)
+        return None

@@ -12,8 +12,10 @@ Per robot (``<ns>``: its ROS name, ``robot-1`` -> ``robot_1``) it publishes
                                                     base that listens there
   /<ns>/goal_status  action_msgs/GoalStatusArray    each change of a goal of the robot
 
-and takes goals as geometry_msgs/PoseStamped on ``/<ns>/goal_pose`` (RViz's "2D Goal Pose"):
-snapped to the nearest map node (``services.ros2.goals``) and submitted to the controller
+and, for the robots named in ``camera_robots``, takes their ROS 2 stereo camera
+(``sensor_msgs/Image`` left and right, ``sensor_msgs/CameraInfo``) as the camera of sensor
+mode images (``services.ros2.camera``). It takes goals as geometry_msgs/PoseStamped on
+``/<ns>/goal_pose`` (RViz's "2D Goal Pose"): snapped to the nearest map node (``services.ros2.goals``) and submitted to the controller
 as the gateway submits them. A goal that cannot be (an unknown robot, far from every node,
 no map, a refusal of the controller) and any bad input on a ROS key (another type, CDR that
 does not decode) is logged and dropped; the bridge keeps running.
@@ -32,7 +34,8 @@ from typing import Any
 import zenoh
 
 from services.common import ServiceError, ServiceSettings, declare_service_token, request
-from services.ros2.bridge import RosNodeSession
+from services.ros2.bridge import RosNodeSession, read_message
+from services.ros2.camera import CameraTopics, RosStereoCamera
 from services.ros2.goals import GOAL_FRAMES, SNAP_RADIUS_M, GoalRejected, snap_to_node
 from shared.bus import keys
 from shared.bus import rmw_zenoh as rmw
@@ -63,6 +66,9 @@ class Ros2Settings:
     """ROS_DOMAIN_ID of the ROS 2 graph to join (rmw_zenoh's first key chunk)"""
     node_name: str = "stereonav_bridge"
     snap_radius_m: float = SNAP_RADIUS_M
+    camera_robots: tuple[str, ...] = ()
+    """robots whose stereo camera publishes on ROS 2 (``services.ros2.camera``)"""
+    camera_topics: CameraTopics = CameraTopics()
 
     def __post_init__(self) -> None:
         rmw.validate_domain(self.domain_id)
@@ -70,6 +76,11 @@ class Ros2Settings:
             raise rmw.RmwError(f"ROS node name {self.node_name!r}: letters, digits and _")
         if not self.snap_radius_m > 0:
             raise rmw.RmwError(f"snap radius {self.snap_radius_m} m: expected > 0")
+        for robot in self.camera_robots:
+            try:
+                self.camera_topics.of(keys.validate_id(robot, "robot id"))
+            except (keys.InvalidIdError, KeyError, IndexError) as e:
+                raise rmw.RmwError(f"camera of {robot!r}: {e}") from None
 
 
 class Ros2Bridge:
@@ -106,7 +117,7 @@ class Ros2Bridge:
         with self._lock:
             return sorted(self._robots)
 
-    def _reject(self, reason: str, where: object, message: str, *args: object) -> None:
+    def reject(self, reason: str, where: object, message: str, *args: object) -> None:
         """Count and log (the first, the 100th, every 1000th of a reason on a key)."""
         with self._lock:
             self.rejected[reason] += 1
@@ -123,7 +134,7 @@ class Ros2Bridge:
         try:
             return decode(sample.payload.to_bytes(), expected=expected)
         except WireError as e:
-            self._reject("bus", sample.key_expr, "dropping a message on %s: %s", e)
+            self.reject("bus", sample.key_expr, "dropping a message on %s: %s", e)
             return None
 
     def on_odometry(self, sample: zenoh.Sample) -> None:
@@ -146,7 +157,7 @@ class Ros2Bridge:
         if not isinstance(report, NavigationStepReport):
             return
         if str(sample.key_expr) != keys.controller_step(report.robot_id):
-            self._reject("bus", sample.key_expr, "dropping a message on %s: a step report of %s",
+            self.reject("bus", sample.key_expr, "dropping a message on %s: a step report of %s",
                          report.robot_id)
             return
         self._publish(rm.step_topics(report))
@@ -171,26 +182,15 @@ class Ros2Bridge:
         try:
             self.goals.put_nowait((str(sample.key_expr), sample.payload.to_bytes()))
         except queue.Full:
-            self._reject("goal_queue", sample.key_expr,
+            self.reject("goal_queue", sample.key_expr,
                          "dropping a goal pose on %s: %d goals wait already", GOAL_QUEUE)
 
     def submit_goal(self, key: str, payload: bytes) -> GoalStatus | None:
         """The goal pose on ``key`` as a stereonav goal; None (logged) when it cannot be."""
-        expected = rm.ros_type(rm.POSE_STAMPED)
-        try:
-            _, topic, type_name, type_hash = rmw.parse_topic_key(key)
-        except rmw.RmwError as e:
-            self._reject("key", key, "dropping a goal pose on %s: %s", e)
+        read = read_message(key, payload, rm.POSE_STAMPED, "a goal pose", self.reject)
+        if read is None:
             return None
-        if (type_name, type_hash) != (expected.dds_name, expected.type_hash):
-            self._reject("type", topic, "dropping a message on %s: %s %s is not %s %s",
-                         type_name, type_hash, expected.dds_name, expected.type_hash)
-            return None
-        try:
-            goal = rm.deserialize(payload, rm.POSE_STAMPED)
-        except rm.RosDecodeError as e:
-            self._reject("cdr", topic, "dropping a goal pose on %s: %s", e)
-            return None
+        topic, goal = read
         ns = topic.strip("/").split("/")[0]
         robot = self.robot_of(ns)
         try:
@@ -241,6 +241,8 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
             session.liveliness().declare_subscriber(keys.service_alive_all("base"),
                                                     bridge.on_base_token, history=True),
         ]
+        cameras = [RosStereoCamera(session, bridge.node, robot, ros.camera_topics,
+                                   bridge.reject) for robot in ros.camera_robots]
         token = declare_service_token(session, "ros2", settings.instance)
         log.info("ros2 bridge: ROS domain %d, node /%s", ros.domain_id, ros.node_name)
         try:
@@ -254,5 +256,7 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
             token.undeclare()
             for sub in subs:
                 sub.undeclare()
+            for camera in cameras:
+                camera.close()
             bridge.close()
             log.info("ros2 bridge stopped; dropped %s", dict(bridge.rejected))

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from services.cli.launcher import LocalSystem
 from services.cli.main import _system_config, build_parser
 
@@ -31,3 +33,15 @@ def test_lines_mode_is_the_default_and_has_no_front_end(tmp_path: Path) -> None:
     assert not [k for k in kids if k.startswith("frontend")]
     assert kids["sensor-robot-1"]["STEREONAV_SENSOR"] == "lines"
     assert "frontend" not in kids["gateway"]["STEREONAV_EXPECTED_SERVICES"]
+
+
+def test_a_ros_camera_robot_s_front_end_reads_the_bus(tmp_path: Path) -> None:
+    kids = _children(tmp_path, "--sensor", "images", "--ros2", "--ros-camera", "robot-2")
+    assert kids["frontend-robot-2"]["STEREONAV_FRAME_SOURCE"] == "bus"
+    assert kids["frontend-robot-1"]["STEREONAV_FRAME_SOURCE"] == "simulated"
+    assert kids["ros2"]["STEREONAV_ROS_CAMERA"] == "robot-2"
+    for argv, said in ((["--ros-camera", "robot-1"], "needs --ros2"),
+                       (["--sensor", "images", "--ros2", "--ros-camera", "robot-9"],
+                        "robot-9: this system's robots are robot-1, robot-2")):
+        with pytest.raises(SystemExit, match=said):
+            _children(tmp_path, *argv)
