@@ -25,7 +25,7 @@ import numpy as np
 from services.common.goals.model import Goal, GoalState
 from services.common.goals.store import GoalPage
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import ErrorCode, MetricsReport, TrafficState
+from shared.bus.schemas import ErrorCode, MetricsReport, StereoView, TrafficState
 from shared.method.geometry import Pose2D
 
 #: services the system view (`/api/v1/system`) waits for (one instance each unless told
@@ -224,6 +224,11 @@ class GatewayBackend(Protocol):
         ...
 
     def telemetry(self) -> Telemetry: ...
+
+    def camera_view(self, robot_id: str) -> StereoView:
+        """The robot's latest left image with its segments (sensor mode images, issue #24);
+        NotFound when no front end has one."""
+        ...
 
     def traffic(self) -> TrafficState:
         """The fleet's reservations (issue #26); BackendUnavailable when the controller does

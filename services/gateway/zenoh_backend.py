@@ -79,6 +79,7 @@ from shared.bus.schemas import (
     Odometry,
     PauseRequest,
     ResumeRequest,
+    StereoView,
     TrafficState,
 )
 from shared.method.geometry import Pose2D
@@ -455,6 +456,18 @@ class ZenohBackend:
 
     def traffic(self) -> TrafficState:
         return self._ask("controller", keys.CONTROLLER_TRAFFIC, None, TrafficState)
+
+    def camera_view(self, robot_id: str) -> StereoView:
+        try:
+            view = self._ask("frontend", keys.robot_stereo_view(robot_id), None, StereoView)
+        except BackendUnavailable as e:
+            if e.code != ErrorCode.TIMEOUT:
+                raise
+            raise NotFound(f"no camera view of {robot_id}: no front end answers (the system "
+                           f"runs in sensor mode images?)") from None
+        if view.robot_id != robot_id:
+            raise BackendUnavailable(f"frontend: a view of {view.robot_id}, not {robot_id}")
+        return view
 
     def telemetry(self) -> Telemetry:
         with self._lock:

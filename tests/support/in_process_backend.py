@@ -25,7 +25,7 @@ from services.gateway.backend import (
     robot_state,
 )
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import TrafficState
+from shared.bus.schemas import StereoView, TrafficState
 from shared.method.geometry import Pose2D
 
 
@@ -74,6 +74,8 @@ class InProcessBackend:
         self._traffic = traffic
         #: relocalisations asked for, as the goals: kept for whatever runs the robots here
         self.localisations: dict[str, LocalisationInfo] = {}
+        #: the camera views a front end would serve, by robot (tests set them)
+        self.views: dict[str, StereoView] = {}
         self._maps = maps
         self._floorplan = floorplan
         self._telemetry = telemetry
@@ -170,6 +172,13 @@ class InProcessBackend:
 
     def telemetry(self) -> Telemetry:
         return Telemetry() if self._telemetry is None else self._telemetry()
+
+    def camera_view(self, robot_id: str) -> StereoView:
+        """``views[robot_id]``: what a front end last saw (none here unless a test sets it)."""
+        view = self.views.get(robot_id)
+        if view is None:
+            raise NotFound(f"no camera view of {robot_id}")
+        return view
 
     # stored maps: taught by the running system's controller and planner (``maps``: what
     # stands in for them; none: a system without them)

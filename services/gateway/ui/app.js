@@ -17,6 +17,7 @@ const state = {
   stream: null,
   lastEventId: null,
   retryTimer: null,
+  cameraTimer: null,
 };
 
 const $ = (sel) => document.querySelector(sel);
@@ -225,7 +226,39 @@ function mergeRobot(robot) {
 $("#robot-select").addEventListener("change", (ev) => {
   state.selected = ev.target.value;
   state.robots.forEach(drawRobot);
+  showCamera();
 });
+
+// --- the selected robot's camera (sensor mode images) ---------------------------------
+
+const CAMERA_PERIOD_MS = 1000;
+
+async function showCamera() {
+  // the latest left image with its segments, drawn by the gateway (PNG); the pane stays
+  // hidden while there is none (sensor mode lines, or nothing captured yet)
+  clearTimeout(state.cameraTimer);
+  const robot = state.selected;
+  if (robot) {
+    try {
+      const headers = token() ? {"Authorization": `Bearer ${token()}`} : {};
+      const r = await fetch(`${API}/robots/${encodeURIComponent(robot)}/camera`, {headers});
+      if (r.ok && robot === state.selected) {
+        const img = $("#camera");
+        const old = img.src;
+        img.src = URL.createObjectURL(await r.blob());
+        if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+        img.dataset.robot = robot;
+        img.dataset.seq = r.headers.get("X-Stereonav-Seq") || "";
+        $("#camera-caption").textContent =
+          `${robot}: left image, segments lifted by stereo in green, the others in orange`;
+      }
+      $("#camera-pane").hidden = !r.ok;
+    } catch (e) {
+      $("#camera-pane").hidden = true;
+    }
+  }
+  state.cameraTimer = setTimeout(showCamera, CAMERA_PERIOD_MS);
+}
 
 // --- commands -------------------------------------------------------------------------
 
@@ -303,6 +336,7 @@ async function start() {
     drawMap(await api("/map"));
     await refresh();
     connect();
+    showCamera();
   } catch (e) {
     if (!(e instanceof Unauthorized)) {
       $("#map-summary").textContent = `the gateway did not answer: ${e.message}`;

@@ -13,12 +13,14 @@ import re
 import stat
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 from fastapi import FastAPI
 
 from services.gateway.auth import TOKEN_FILE, ApiTokens, Role, operator_token
 from services.gateway.deps import SAFE_METHODS, StreamRoleDep
 from services.gateway.main import API_V1, create_app
+from shared.bus.schemas import StereoView
 from shared.bus.session import ConfigError
 from tests.services.gateway.test_gateway import (
     OPERATOR_TOKEN,
@@ -44,6 +46,9 @@ BODY_SAMPLES = {("POST", f"{API_V1}/goals"): {"robot_id": "r1", "target_node": 2
 def _world_with_a_goal() -> World:
     world = World()
     world.store.submit("r1", 1)  # goal0, queued: it can be read and cancelled
+    world.backend.views["r1"] = StereoView(  # r1's camera can be looked at
+        robot_id="r1", seq=0, stamp_s=0.0, left=np.zeros((8, 8), np.uint8),
+        lines_px=np.zeros((0, 4), np.float32), lifted=np.zeros(0, bool))
     return world
 
 

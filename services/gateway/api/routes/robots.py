@@ -1,7 +1,9 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
+from fastapi.responses import Response
 
+from services.gateway.camera import camera_png
 from services.gateway.deps import BackendDep, IdPath
 from services.gateway.models import Problem, RobotPublic, RobotsPublic
 
@@ -32,3 +34,18 @@ def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
     if robot is None:
         raise HTTPException(status_code=404, detail=f"unknown robot {robot_id!r}")
     return RobotPublic.model_validate(robot)
+
+
+@router.get("/{robot_id}/camera", response_class=Response,
+            responses={200: {"content": {"image/png": {}},
+                             "description": "the left image, PNG"},
+                       404: {"model": Problem}})
+def read_camera(backend: BackendDep, robot_id: IdPath, segments: bool = True) -> Response:
+    """The robot's latest left image as PNG, with the front end's segments over it (green:
+    lifted by stereo, orange: not); `segments=false` for the image alone. 404 unless the
+    system runs in sensor mode images and the robot has been captured."""
+    view = backend.camera_view(robot_id)
+    return Response(camera_png(view, segments), media_type="image/png",
+                    headers={"Cache-Control": "no-store",
+                             "X-Stereonav-Seq": str(view.seq),
+                             "X-Stereonav-Stamp-S": f"{view.stamp_s:.6f}"})
