@@ -40,6 +40,7 @@ from shared.bus.schemas import (
     MapNodes,
     NavigationStepReport,
     Odometry,
+    StereoFrame,
     TruthPose,
 )
 
@@ -140,6 +141,8 @@ class FoxgloveBridge:
         self._robots: dict[str, RobotChannels] = {}
         self._map: fm.SceneUpdate | None = None
         self._world: fm.SceneUpdate | None = None
+        #: robots whose camera frames come on the bus: their camera shows those, not black
+        self._imaged: set[str] = set()
 
     # static scenes ---------------------------------------------------------------------------
 
@@ -203,7 +206,9 @@ class FoxgloveBridge:
         """The scene, the model over it at the step's alignment, and the estimates."""
         ch = self.robot(report.robot_id)
         ch.estimates.log(estimates_json(report), log_time=time_ns)
-        if ch.camera.has_sinks():
+        with self._lock:
+            imaged = report.robot_id in self._imaged
+        if not imaged and ch.camera.has_sinks():
             ch.camera.log(fm.blank_camera(f"{report.robot_id}/camera", time_ns),
                           log_time=time_ns)
         if ch.scene.has_sinks():
@@ -218,6 +223,15 @@ class FoxgloveBridge:
                      f"scale {report.scale:.3f}" + ("" if report.trusted else " (untrusted)"))
             ch.match.log(fm.lines_annotation(lines, fm.MODEL_RED, time_ns, label, 1.5),
                          log_time=time_ns)
+
+    def frame(self, frame: StereoFrame, time_ns: int) -> None:
+        """A stereo frame of the robot's camera: its left image, under the annotations."""
+        ch = self.robot(frame.robot_id)
+        with self._lock:
+            self._imaged.add(frame.robot_id)
+        if ch.camera.has_sinks():  # a PNG a frame: only while someone looks
+            ch.camera.log(fm.camera_image(f"{frame.robot_id}/camera", frame.left, time_ns),
+                          log_time=time_ns)
 
     def goal(self, status: GoalStatus, time_ns: int) -> None:
         self.goals_ch.log(goal_json(status), log_time=time_ns)
@@ -273,6 +287,11 @@ class BusDispatcher:
             self.bridge.step(msg, self._models(msg.node_id, msg.view), time_ns)
             if self.ros2 is not None:
                 self.ros2.step(msg, time_ns)
+        elif kind_of == "frame":
+            if msg.robot_id != parts[2]:
+                self.rejected[key] += 1
+                return
+            self.bridge.frame(msg, time_ns)
         elif kind_of == "status":
             self.bridge.goal(msg, time_ns)
             if self.ros2 is not None:
@@ -281,11 +300,12 @@ class BusDispatcher:
 
 _STREAM_TYPES: dict[str, type[Message]] = {
     "odom": Odometry, "truth": TruthPose, "step": NavigationStepReport, "status": GoalStatus,
+    "frame": StereoFrame,
 }
 
 #: the subscriptions the live view needs (a recording subscribes to every key instead)
 VIEW_KEYS = (keys.ROBOT_ODOM_ALL, keys.SIM_TRUTH_ALL, keys.CONTROLLER_STEP_ALL,
-             keys.CONTROLLER_STATUS_ALL)
+             keys.CONTROLLER_STATUS_ALL, keys.ROBOT_STEREO_FRAMES_ALL)
 
 
 def _stream_kind(parts: list[str]) -> str | None:
@@ -295,6 +315,10 @@ def _stream_kind(parts: list[str]) -> str | None:
                                                                                    "odom"]:
             keys.validate_id(parts[2])
             return "odom"
+        if len(parts) == 5 and parts[:2] == [keys.ROOT, "robot"] and parts[3:] == ["camera",
+                                                                                   "stereo"]:
+            keys.validate_id(parts[2])
+            return "frame"
         if len(parts) == 4 and parts[:2] == [keys.ROOT, "sim"] and parts[3] == "truth":
             keys.validate_id(parts[2])
             return "truth"

@@ -6,14 +6,16 @@
 | /world                    | SceneUpdate       | :func:`world_scene`      | the world's 3D segments   |
 | /tf                       | FrameTransform    | :func:`frame_transform`  | Odometry, TruthPose       |
 | /robots/<id>/pose(_true)  | PoseInFrame       | :func:`pose_in_frame`    | Odometry, TruthPose       |
-| /robots/<id>/camera       | CompressedImage   | :func:`blank_camera`     | (a black 640 × 480 frame) |
+| /robots/<id>/camera       | CompressedImage   | :func:`camera_image`     | StereoFrame's left image  |
+|                           |                   | :func:`blank_camera`     | (else a black 640 × 480)  |
 | /robots/<id>/scene        | ImageAnnotations  | :func:`lines_annotation` | NavigationStepReport      |
 | /robots/<id>/match        | ImageAnnotations  | :func:`lines_annotation` | report + reference model  |
 
 Frames: ``map`` is the world frame (DESIGN §2, z up); ``<robot>`` is the robot's estimated
 (odometry) pose in it and ``<robot>/true`` its true pose. The image annotations are in pixels
-of the 640 × 480 camera (origin top-left), drawn over a black frame of the same size so that
-Foxglove's Image panel has an image to lay them on.
+of the 640 × 480 camera (origin top-left), drawn over the robot's left camera image where
+its frames are on the bus (sensor mode images, a real camera), else over a black frame of the
+same size so that Foxglove's Image panel has an image to lay them on.
 """
 
 from __future__ import annotations
@@ -149,6 +151,15 @@ def blank_camera(frame_id: str, time_ns: int, size_px: tuple[int, int] = (640, 4
         png = _BLANK_PNG[size_px] = buf.tobytes()
     return CompressedImage(timestamp=timestamp(time_ns), frame_id=frame_id, data=png,
                            format="png")
+
+
+def camera_image(frame_id: str, grey: np.ndarray, time_ns: int) -> CompressedImage:
+    """A camera's (H, W) uint8 image as PNG (lossless: the pixels the front end saw)."""
+    ok, buf = cv2.imencode(".png", grey)
+    if not ok:  # a 2-D uint8 array always encodes
+        raise ValueError(f"cv2.imencode refused a {grey.shape} {grey.dtype} image")
+    return CompressedImage(timestamp=timestamp(time_ns), frame_id=frame_id,
+                           data=buf.tobytes(), format="png")
 
 
 def lines_annotation(lines_px: np.ndarray, color: Color, time_ns: int, label: str = "",

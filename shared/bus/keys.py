@@ -68,6 +68,10 @@ def robot_stereo_frames(robot_id: str) -> str:
     return f"{ROOT}/robot/{validate_id(robot_id, 'robot id')}/camera/stereo"
 
 
+ROBOT_STEREO_FRAMES_ALL = f"{ROOT}/robot/*/camera/stereo"
+"""Subscriber key expression for every robot's StereoFrames."""
+
+
 def robot_stereo_render(robot_id: str) -> str:
     """Queryable (simulated sensor, ``images`` mode): CaptureRequest -> RenderedFrame, a
     pair rendered at the robot's true pose and the request's pan."""
