@@ -161,6 +161,16 @@ class Telemetry:
     rejected_messages: int = 0
 
 
+@dataclass(frozen=True, eq=False)  # arrays
+class CameraPicture:
+    """What the console's camera shows: the front end's view and, when at hand, the reference
+    model placed over it at the step's alignment ((K, 4) px)."""
+
+    view: StereoView
+    model_lines_px: np.ndarray | None = None
+    model_label: str = ""
+
+
 #: called with each new revision of a goal, from whatever thread the backend learns it on
 GoalListener = Callable[[Goal], None]
 
@@ -225,9 +235,10 @@ class GatewayBackend(Protocol):
 
     def telemetry(self) -> Telemetry: ...
 
-    def camera_view(self, robot_id: str) -> StereoView:
-        """The robot's latest left image with its segments (sensor mode images, issue #24);
-        NotFound when no front end has one."""
+    def camera_view(self, robot_id: str) -> CameraPicture:
+        """The robot's latest left image with its segments (sensor mode images, issue #24)
+        and, when its last control step recognised that very scene, the matched model's
+        lines; NotFound when no front end has one."""
         ...
 
     def traffic(self) -> TrafficState:

@@ -28,18 +28,21 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import TypeVar
 
+import numpy as np
 import zenoh
 
 from services.common import MessageCounters, ServiceError, request
 from services.common.goals.model import Goal, GoalState
 from services.common.goals.store import GoalPage
 from services.common.goals.wire import goal_from_wire
+from services.common.model_overlay import aligned_model_lines
 from services.gateway.backend import (
     OPTIONAL_SERVICES,
     REQUIRED_SERVICES,
     BackendError,
     BackendUnavailable,
     BadRequest,
+    CameraPicture,
     Conflict,
     FloorPlanInfo,
     GoalListener,
@@ -76,15 +79,19 @@ from shared.bus.schemas import (
     LocalizeRequest,
     MapNodes,
     MetricsReport,
+    NavigationStepReport,
     Odometry,
     PauseRequest,
     ResumeRequest,
+    StereoModel,
     StereoView,
     TrafficState,
 )
 from shared.method.geometry import Pose2D
 
 log = logging.getLogger(__name__)
+
+MODELS_KEPT = 16  #: reference models kept for the console's camera
 
 MAX_REPORTING_INSTANCES = 256  #: service instances whose metrics are kept (oldest dropped)
 
@@ -179,9 +186,13 @@ class ZenohBackend:
         self._reports: OrderedDict[tuple[str, str], MetricsReport] = OrderedDict()
         self._status_subs: list[zenoh.Subscriber] = []
         self._metrics = session.declare_subscriber(keys.SERVICE_METRICS_ALL, self._on_metrics)
+        #: the console's camera: step reports of the robots looked at, models they matched
+        self._step_subs: dict[str, zenoh.Subscriber] = {}
+        self._steps: dict[str, NavigationStepReport] = {}
+        self._models: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
 
     def close(self) -> None:
-        for sub in self._status_subs:
+        for sub in [*self._status_subs, *self._step_subs.values()]:
             sub.undeclare()
         self._metrics.undeclare()
         self._odom.undeclare()
@@ -457,7 +468,8 @@ class ZenohBackend:
     def traffic(self) -> TrafficState:
         return self._ask("controller", keys.CONTROLLER_TRAFFIC, None, TrafficState)
 
-    def camera_view(self, robot_id: str) -> StereoView:
+    def camera_view(self, robot_id: str) -> CameraPicture:
+        self._watch_steps(robot_id)
         try:
             view = self._ask("frontend", keys.robot_stereo_view(robot_id), None, StereoView)
         except BackendUnavailable as e:
@@ -467,7 +479,48 @@ class ZenohBackend:
                            f"runs in sensor mode images?)") from None
         if view.robot_id != robot_id:
             raise BackendUnavailable(f"frontend: a view of {view.robot_id}, not {robot_id}")
-        return view
+        with self._lock:
+            step = self._steps.get(robot_id)
+        # the step's scene is the capture's lines: equal arrays say it recognised this view
+        if step is None or not np.array_equal(step.scene_lines_px, view.lines_px):
+            return CameraPicture(view)
+        try:
+            model = self._model(step.node_id, step.view)
+        except BackendError as e:  # the picture without the model, rather than none
+            log.info("camera of %s without its model %d/%d: %s", robot_id, step.node_id,
+                     step.view, e)
+            return CameraPicture(view)
+        return CameraPicture(view, aligned_model_lines(model, step),
+                             f"model {step.node_id}/{step.view}")
+
+    def _watch_steps(self, robot_id: str) -> None:
+        """Subscribe to the robot's step reports once its camera is first looked at: the
+        controller builds them only while someone listens."""
+        key = keys.controller_step(robot_id)
+        with self._lock:
+            if key in self._step_subs:
+                return
+            self._step_subs[key] = self._session.declare_subscriber(key, self._on_step)
+
+    def _on_step(self, sample: zenoh.Sample) -> None:
+        report = self._accept(sample, keys.CONTROLLER_STEP_ALL, "step report",
+                              lambda key, data: decode(data, expected=NavigationStepReport))
+        if report is None or str(sample.key_expr) != keys.controller_step(report.robot_id):
+            return
+        with self._lock:
+            self._steps[report.robot_id] = report
+
+    def _model(self, node_id: int, view: int) -> np.ndarray:
+        with self._lock:
+            seg = self._models.get((node_id, view))
+        if seg is None:
+            seg = self._ask("planner", keys.planner_model(node_id, view), None,
+                            StereoModel).segments_cam_m
+            with self._lock:
+                self._models[(node_id, view)] = seg
+                while len(self._models) > MODELS_KEPT:
+                    self._models.popitem(last=False)
+        return seg
 
     def telemetry(self) -> Telemetry:
         with self._lock:

@@ -28,9 +28,9 @@ from foxglove.channels import (
     SceneUpdateChannel,
 )
 
+from services.common.model_overlay import aligned_model_lines
 from services.viz import foxglove_messages as fm
 from services.viz.format import KIND_PUT
-from services.viz.match import aligned_model_lines
 from services.viz.recording import BusRecorder
 from services.viz.ros2_recording import Ros2Recording
 from shared.bus import keys

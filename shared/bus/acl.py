@@ -137,8 +137,10 @@ ROLES: dict[str, Grants] = {
     "gateway": Grants(
         # its own metrics key too, though it exports its counters itself (GET /metrics)
         publishes=(_own_metrics("gateway"),),
-        subscribes=(keys.ROBOT_ODOM_ALL, keys.CONTROLLER_STATUS_ALL, keys.SERVICE_METRICS_ALL),
-        asks=(*_GOALS, *_PLANNER_ALL, every(keys.robot_stereo_view)),  # the console's camera
+        # the console's camera: the step reports of the robot looked at, and its view
+        subscribes=(keys.ROBOT_ODOM_ALL, keys.CONTROLLER_STATUS_ALL, keys.SERVICE_METRICS_ALL,
+                    keys.CONTROLLER_STEP_ALL),
+        asks=(*_GOALS, *_PLANNER_ALL, every(keys.robot_stereo_view)),
         tokens=_own_token("gateway"),
         watches=(keys.RECOGNITION_ALIVE_ALL,),
     ),

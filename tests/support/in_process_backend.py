@@ -14,6 +14,7 @@ from services.common.goals.store import GoalPage, GoalStore, IdempotencyConflict
 from services.gateway.backend import (
     REQUIRED_SERVICES,
     BackendUnavailable,
+    CameraPicture,
     Conflict,
     FloorPlanInfo,
     GoalListener,
@@ -173,12 +174,13 @@ class InProcessBackend:
     def telemetry(self) -> Telemetry:
         return Telemetry() if self._telemetry is None else self._telemetry()
 
-    def camera_view(self, robot_id: str) -> StereoView:
-        """``views[robot_id]``: what a front end last saw (none here unless a test sets it)."""
+    def camera_view(self, robot_id: str) -> CameraPicture:
+        """``views[robot_id]``: what a front end last saw (none here unless a test sets it);
+        no model: nothing recognises here."""
         view = self.views.get(robot_id)
         if view is None:
             raise NotFound(f"no camera view of {robot_id}")
-        return view
+        return CameraPicture(view)
 
     # stored maps: taught by the running system's controller and planner (``maps``: what
     # stands in for them; none: a system without them)

@@ -249,8 +249,10 @@ async function showCamera() {
         if (old.startsWith("blob:")) URL.revokeObjectURL(old);
         img.dataset.robot = robot;
         img.dataset.seq = r.headers.get("X-Stereonav-Seq") || "";
+        const model = r.headers.get("X-Stereonav-Model");
         $("#camera-caption").textContent =
-          `${robot}: left image, segments lifted by stereo in green, the others in orange`;
+          `${robot}: left image, segments lifted by stereo in green, the others in orange` +
+          (model ? `; ${model} where the last step placed it, in red` : "");
       }
       $("#camera-pane").hidden = !r.ok;
     } catch (e) {

@@ -4,17 +4,22 @@ the bus from a front end's view."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
-from services.gateway.camera import FLAT_BGR, LIFTED_BGR
+from services.common.model_overlay import aligned_model_lines
+from services.gateway.camera import FLAT_BGR, LIFTED_BGR, MODEL_BGR
 from services.gateway.zenoh_backend import ZenohBackend
 from shared.bus import keys
 from shared.bus.codec import encode
-from shared.bus.schemas import StereoView
+from shared.bus.schemas import StereoModel, StereoView
 from shared.bus.session import open_session, start_router
 from tests.services.gateway.test_console import browser  # noqa: F401, F811 - the fixture
 from tests.services.gateway.test_gateway import VIEWER_TOKEN, World, client_of
+from tests.services.ros2.messages import step_report
+from tests.support.wait import wait_until
 
 CAMERA = "/api/v1/robots/r1/camera"
 
@@ -112,3 +117,64 @@ def test_the_console_shows_the_selected_robot_s_camera(browser) -> None:  # noqa
             page.wait_for_selector("#camera-pane", state="hidden", timeout=20_000)
         finally:
             page.close()
+
+
+def test_the_matched_model_is_drawn_where_the_step_on_this_scene_put_it() -> None:
+    """Over the bus: a step report whose scene is the view's lines names model 2/1; the
+    planner serves it; the picture has it in red where ``aligned_model_lines`` puts it, and
+    a step on another scene leaves the picture without it."""
+    left = np.full((480, 640), 128, np.uint8)
+    view = StereoView(robot_id="robot-1", seq=4, stamp_s=1.0, left=left,
+                      lines_px=np.array([[10, 400, 600, 400]], np.float32),
+                      lifted=np.array([False]))
+    model = np.array([[[-0.3, 0.1, 2.0], [0.3, 0.1, 2.0]],
+                      [[-0.3, -0.2, 2.0], [-0.3, 0.1, 2.0]]], np.float32)
+    stored = StereoModel(robot_id="robot-1", stamp_s=0.0, pan_rad=0.0, capture_x_m=0.0,
+                         capture_y_m=0.0, capture_theta_rad=0.0, segments_cam_m=model,
+                         node_id=2, view=1)
+    step = step_report(robot_id="robot-1", scene_lines_px=view.lines_px, node_id=2, view=1,
+                       angle_deg=0.0, scale=1.1, position_x_px=330.0, position_y_px=250.0,
+                       model_ref_x_px=320.0, model_ref_y_px=240.0)
+    with start_router() as router, open_session(router.client_settings()) as session:
+        servers = [session.declare_queryable(keys.robot_stereo_view("robot-1"),
+                                             lambda q: q.reply(q.key_expr, encode(view))),
+                   session.declare_queryable(keys.planner_model(2, 1),
+                                             lambda q: q.reply(q.key_expr, encode(stored)))]
+        backend = ZenohBackend(session, timeout_s=2.0)
+        try:
+            client = client_of(backend)
+            first = client.get("/api/v1/robots/robot-1/camera")  # starts watching the steps
+            assert first.headers["x-stereonav-model"] == ""
+            publisher = session.declare_publisher(keys.controller_step("robot-1"))
+            wait_until(lambda: publisher.matching_status.matching, 5.0,
+                       message="the gateway's step subscriber")
+            publisher.put(encode(replace(step, scene_lines_px=view.lines_px + 1)))  # not this
+            wait_until(lambda: backend._steps.get("robot-1") is not None, 5.0,
+                       message="the first step report")
+            other = client.get("/api/v1/robots/robot-1/camera")
+            publisher.put(encode(step))
+            wait_until(lambda: backend._steps["robot-1"].scene_lines_px[0, 0] == 10, 5.0,
+                       message="the second step report")
+            r = client.get("/api/v1/robots/robot-1/camera")
+            publisher.undeclare()
+        finally:
+            backend.close()
+            for s in servers:
+                s.undeclare()
+    assert other.headers["x-stereonav-model"] == ""
+    assert not np.any(np.all(_decode_any(other.content) == MODEL_BGR, axis=-1))
+    assert r.headers["x-stereonav-model"] == "model 2/1"
+    image = _decode_any(r.content)
+    expected = aligned_model_lines(model, step)
+    assert len(expected) == 2
+    for x1, y1, x2, y2 in expected:  # the middle of each model line is red
+        u, v = int(round((x1 + x2) / 2)), int(round((y1 + y2) / 2))
+        assert tuple(image[v, u]) == MODEL_BGR, (u, v)
+    red = np.all(image == MODEL_BGR, axis=-1)
+    assert 100 < red.sum() < 400  # two lines of about 180 and 90 px, nothing else
+
+
+def _decode_any(png: bytes) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None
+    return image

@@ -28,11 +28,11 @@ from mcap.reader import make_reader
 
 from services import controller
 from services.common import request
+from services.common.model_overlay import aligned_model_lines
 from services.common.step_reports import StepReports, step_report
 from services.controller import ControllerParams
 from services.viz.__main__ import viz_settings
 from services.viz.bridge import BusDispatcher, FoxgloveBridge, robot_topics
-from services.viz.match import aligned_model_lines
 from services.viz.recording import BusRecorder, LogClock, open_recording
 from services.viz.replay import RecordingError, Replay, read_bus_messages
 from services.viz.service import Viz, VizSettings

@@ -42,10 +42,12 @@ def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
                        404: {"model": Problem}})
 def read_camera(backend: BackendDep, robot_id: IdPath, segments: bool = True) -> Response:
     """The robot's latest left image as PNG, with the front end's segments over it (green:
-    lifted by stereo, orange: not); `segments=false` for the image alone. 404 unless the
-    system runs in sensor mode images and the robot has been captured."""
-    view = backend.camera_view(robot_id)
-    return Response(camera_png(view, segments), media_type="image/png",
+    lifted by stereo, orange: not) and, in red, the reference model where the control step
+    that recognised this scene placed it; `segments=false` for the image alone. 404 unless
+    the system runs in sensor mode images and the robot has been captured."""
+    picture = backend.camera_view(robot_id)
+    return Response(camera_png(picture, segments), media_type="image/png",
                     headers={"Cache-Control": "no-store",
-                             "X-Stereonav-Seq": str(view.seq),
-                             "X-Stereonav-Stamp-S": f"{view.stamp_s:.6f}"})
+                             "X-Stereonav-Seq": str(picture.view.seq),
+                             "X-Stereonav-Stamp-S": f"{picture.view.stamp_s:.6f}",
+                             "X-Stereonav-Model": picture.model_label})

@@ -1,4 +1,5 @@
-"""The reference model placed over the scene at the estimated alignment (paper Fig. 8, live).
+"""The reference model placed over the scene at the estimated alignment (paper Fig. 8, live):
+what the Foxglove view and the console draw over the camera.
 
 A step report names the reference model (node, view), the best job's out-of-plane angle, and
 where that job put the model's reference point in the scene and at which scale. The model
