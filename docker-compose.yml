@@ -18,6 +18,9 @@ x-service: &service
     STEREONAV_WORLD_SEED: "${STEREONAV_WORLD_SEED:-0}"
     STEREONAV_PROFILE: "${STEREONAV_PROFILE:-paper}"
     STEREONAV_CLOCK: "${STEREONAV_CLOCK:-lockstep}"
+    # images: the sensor renders stereo pairs and the frontend (profile images) makes the
+    # scenes from them (docs/stereo-front-end.md)
+    STEREONAV_SENSOR: "${STEREONAV_SENSOR:-lines}"
     STEREONAV_LOG_LEVEL: "${STEREONAV_LOG_LEVEL:-INFO}"
     # one BLAS thread per container: the containers are the parallelism
     OPENBLAS_NUM_THREADS: "1"
@@ -146,6 +149,21 @@ services:
     healthcheck:
       <<: *bus-health
       test: ["CMD", "python", "-m", "services.common.healthcheck", "viz"]
+
+  frontend:
+    # sensor mode images (issue #24): `STEREONAV_SENSOR=images docker compose --profile images
+    # up` adds robot-1's stereo front end, which answers its captures from stereo frames
+    # (STEREONAV_FRAME_SOURCE=bus: a camera's on the bus instead of the simulated renders)
+    <<: *service
+    profiles: ["images"]
+    command: ["python", "-m", "services.frontend"]
+    environment:
+      <<: *env
+      STEREONAV_ROBOT_ID: robot-1
+      STEREONAV_FRAME_SOURCE: "${STEREONAV_FRAME_SOURCE:-simulated}"
+    healthcheck:
+      <<: *bus-health
+      test: ["CMD", "python", "-m", "services.common.healthcheck", "frontend"]
 
   ros2:
     # optional (issue #28): `docker compose --profile ros2 up` adds the ROS 2 bridge: the

@@ -37,6 +37,10 @@ services:
     environment:
       STEREONAV_ZENOH_USER: sensor
       STEREONAV_ZENOH_PASSWORD: "${STEREONAV_ZENOH_PASSWORD_SENSOR:?see deploy/compose.secure.yml}"
+  frontend:
+    environment:
+      STEREONAV_ZENOH_USER: frontend
+      STEREONAV_ZENOH_PASSWORD: "${STEREONAV_ZENOH_PASSWORD_FRONTEND:?see deploy/compose.secure.yml}"
   base:
     environment:
       STEREONAV_ZENOH_USER: base

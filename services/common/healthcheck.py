@@ -56,7 +56,7 @@ def own_instance_key(service: str, environ: Mapping[str, str], instance: str | N
     """The key expression of the instance this probe checks (see the module doc)."""
     if instance is None and environ.get("STEREONAV_INSTANCE", "").strip():
         instance = env_id(environ, "STEREONAV_INSTANCE", "")
-    if instance is None and service in ("base", "sensor"):
+    if instance is None and service in ("base", "sensor", "frontend"):
         instance = env_id(environ, "STEREONAV_ROBOT_ID", "robot-1")
     if instance is not None:
         return keys.service_alive(service, instance)

@@ -96,6 +96,17 @@ def test_the_ros2_bridge_is_an_optional_profile(compose):
     assert ros2["environment"]["STEREONAV_ROS_DOMAIN"] == "0"  # ROS_DOMAIN_ID unset
 
 
+def test_sensor_mode_images_is_a_setting_and_the_front_end_a_profile(compose):
+    frontend = compose["services"]["frontend"]
+    assert frontend["profiles"] == ["images"]
+    assert frontend["command"] == ["python", "-m", "services.frontend"]
+    assert (frontend["environment"]["STEREONAV_ROBOT_ID"],
+            frontend["environment"]["STEREONAV_FRAME_SOURCE"]) == ("robot-1", "simulated")
+    assert compose["services"]["sensor"]["environment"]["STEREONAV_SENSOR"] == "lines"
+    images = _config("docker-compose.yml", env={"STEREONAV_SENSOR": "images"})["services"]
+    assert images["sensor"]["environment"]["STEREONAV_SENSOR"] == "images"
+
+
 def test_offline_override_runs_the_router_from_the_project_image() -> None:
     zenoh = _config("docker-compose.yml", "deploy/compose.offline.yml")["services"]["zenoh"]
     assert zenoh["image"] == "stereonav:latest"
@@ -145,3 +156,4 @@ def test_secure_override_gives_every_service_its_role(tmp_path) -> None:
         assert e["STEREONAV_ZENOH_USER"] == name and name in acl.ROLES
         assert e["STEREONAV_ZENOH_PASSWORD"] == env[f"STEREONAV_ZENOH_PASSWORD_{name.upper()}"]
     assert "--users-file" in services["zenoh"]["command"]
+    assert services["frontend"]["environment"]["STEREONAV_ZENOH_USER"] == "frontend"

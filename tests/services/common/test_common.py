@@ -199,6 +199,14 @@ def test_healthcheck_sees_a_ready_service(router: Router, session: zenoh.Session
     finally:
         token.undeclare()
     assert healthcheck.main(["bad/name"], env) == 2
+    # a robot's front end is named after its robot, as its sensor and base are
+    token = declare_service_token(session, "frontend", "robot-2")
+    try:
+        robot2 = {**env, "STEREONAV_ROBOT_ID": "robot-2"}
+        assert healthcheck.main(["frontend", "--timeout-s", "5"], robot2) == 0
+        assert healthcheck.main(["frontend", "--timeout-s", "0.5"], env) == 1  # robot-1's
+    finally:
+        token.undeclare()
 
 
 def test_healthcheck_without_a_router_fails() -> None:
