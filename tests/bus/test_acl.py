@@ -156,6 +156,40 @@ def _key_samples() -> list[tuple[str, str]]:
     return out
 
 
+def test_sensor_mode_images_runs_on_the_secure_bus(sessions) -> None:
+    """The front end serves the captures from the sensor's renders and a camera's frames;
+    the gateway may look at its view; a base may neither render nor serve captures."""
+    sensor, front, controller = sessions("sensor"), sessions("frontend"), sessions("controller")
+    gateway, base = sessions("gateway"), sessions("base")
+    frames: list[bytes] = []
+    got = threading.Event()
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        frames.append(sample.payload.to_bytes())
+        got.set()
+
+    with (
+        _answer(sensor, keys.robot_stereo_render(ROBOT), b"a pair"),
+        _answer(sensor, keys.camera_calibration("sim-nominal"), b"the rig"),
+        _answer(base, keys.robot_stereo_render(ROBOT), b"forged pair"),
+        _answer(front, keys.robot_capture(ROBOT), b"a scene"),
+        _answer(front, keys.robot_stereo_view(ROBOT), b"a view"),
+        front.declare_subscriber(keys.robot_stereo_frames(ROBOT), on_frame),
+    ):
+        ready(sensor, "sensor", front)
+        ready(base, "base", front)
+        ready(front, "frontend", controller)
+        ready(front, "frontend", sensor)
+        assert _replies(front, keys.robot_stereo_render(ROBOT)) == [b"a pair"]
+        assert _replies(front, keys.camera_calibration("sim-nominal")) == [b"the rig"]
+        assert _replies(controller, keys.robot_capture(ROBOT)) == [b"a scene"]
+        assert _replies(gateway, keys.robot_stereo_view(ROBOT)) == [b"a view"]
+        base.put(keys.robot_stereo_frames(ROBOT), b"forged frame")
+        sensor.put(keys.robot_stereo_frames(ROBOT), b"a frame")  # stereonav camera's user
+        assert got.wait(WAIT_S)
+        assert frames == [b"a frame"]
+
+
 def test_every_key_belongs_to_some_role() -> None:
     granted = [zenoh.KeyExpr(e) for role in acl.ROLES for g in [acl.grants(role)]
                for use in ("publishes", "serves", "tokens") for e in getattr(g, use)]
