@@ -127,6 +127,13 @@ def test_without_frames_a_capture_says_so(session, bus_frontend) -> None:
 # --- bad input (issue #24 item 7) -----------------------------------------------------------
 
 
+def put_frame(session: zenoh.Session, payload: bytes) -> None:
+    """A frame's bytes on robot-1's stereo key, waiting for room on the link: zenoh's default
+    drops a large sample under congestion, and a test's one frame must arrive."""
+    session.put(keys.robot_stereo_frames("robot-1"), payload,
+                congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def _raw_frame(**changes: object) -> bytes:
     """A frame's bytes with ``changes`` made on the wire (a sender that does not validate)."""
     img = np.zeros((480, 640), np.uint8)
@@ -149,7 +156,7 @@ def _raw_frame(**changes: object) -> bytes:
 def test_a_frame_that_does_not_decode_is_logged_and_dropped(
         router, session, bus_frontend, camera_files, caplog, changes, logged) -> None:
     with caplog.at_level(logging.ERROR, logger="services.frontend.service"):
-        session.put(keys.robot_stereo_frames("robot-1"), _raw_frame(**changes))
+        put_frame(session, _raw_frame(**changes))
         wait_until(lambda: any(logged in r.getMessage() for r in caplog.records), 10.0,
                    message=f"a log saying {logged!r}")
     assert "dropping a stereo frame of robot-1" in caplog.records[-1].getMessage()
@@ -186,7 +193,7 @@ def test_a_frame_of_an_unknown_rig_or_the_wrong_size_fails_its_capture(
     served = session.declare_queryable(keys.camera_calibration(SIM_CALIBRATION_ID),
                                        lambda q: q.reply(q.key_expr, encode(calib)))
     try:
-        session.put(keys.robot_stereo_frames("robot-1"), encode(StereoFrame(
+        put_frame(session, encode(StereoFrame(
             robot_id="robot-1", seq=1, stamp_s=5.0, right_stamp_s=5.0, left=small,
             right=small, **frame)))
         with caplog.at_level(logging.ERROR, logger="services.frontend.service"):
@@ -217,7 +224,7 @@ def test_a_calibration_file_that_does_not_parse_is_logged_and_left_out(
         assert any("calibration file left out" in r.getMessage() and "broken.yml" in
                    r.getMessage() for r in caplog.records)
         # the good file's rig serves frames stamped with its id, no camera asked
-        session.put(keys.robot_stereo_frames("robot-1"), encode(StereoFrame(
+        put_frame(session, encode(StereoFrame(
             robot_id="robot-1", seq=1, stamp_s=5.0, right_stamp_s=5.0,
             calibration_id=calibration_id(calib), left=left, right=right)))
         reply = wait_until(lambda: _try_capture(session), 10.0, message="a capture")

@@ -11,6 +11,7 @@ dropped and the bridge goes on.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -91,7 +92,9 @@ class Camera:
     def put(self, k: str, payload: bytes) -> None:
         self.seq += 1
         att = zext.z_serialize((zext.Int64(self.seq), zext.Int64(time.time_ns()), bytes(16)))
-        self.session.put(k, payload, attachment=att)
+        # a test's every message must arrive: wait for room rather than drop a large one
+        self.session.put(k, payload, attachment=att,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
     def infos(self) -> None:
         self.put(LEFT_INFO, info_cdr(False))
@@ -140,12 +143,20 @@ def test_a_ros_stereo_camera_makes_the_robot_s_captures(session, system) -> None
     left, right = _boards(np.random.default_rng(7))
     frames = Frames(session)
     system.infos()
-    # the right image in rgb8, the left mono8: both reach the front end as the same grey
-    for k in range(3):
-        system.pair(left, right, 10.0 + 0.1 * k, right_t_s=10.001 + 0.1 * k, encoding="rgb8")
-    wait_until(lambda: len(frames.got) >= 3, 20.0, message="three frames")
+    # the right image in rgb8, the left mono8: both reach the front end as the same grey;
+    # pairs at 5 Hz until three came through (each topic has its own subscriber, so the first
+    # images may overtake the small camera infos and be dropped for want of a rig)
+    sent = itertools.count()
+
+    def three() -> bool:
+        t_s = 10.0 + 0.2 * next(sent)
+        system.pair(left, right, t_s, right_t_s=t_s + 0.001, encoding="rgb8")
+        return len(frames.got) >= 3
+
+    wait_until(three, 20.0, interval_s=0.2, message="three frames")
     frame = frames.got[-1]
-    assert (frame.stamp_s, frame.right_stamp_s) == pytest.approx((10.2, 10.201), abs=1e-6)
+    assert frame.right_stamp_s - frame.stamp_s == pytest.approx(0.001, abs=1e-6)
+    assert round((frame.stamp_s - 10.0) / 0.2, 6).is_integer()  # one of the stamps sent
     np.testing.assert_array_equal(frame.left, left)
     np.testing.assert_array_equal(frame.right, right)  # rgb of a grey: back exactly
     calib = request(session, keys.camera_calibration(frame.calibration_id), None,
@@ -178,6 +189,9 @@ def test_bad_camera_input_is_logged_and_dropped(session, system, caplog) -> None
     frames = Frames(session)
     with caplog.at_level(logging.WARNING, logger="services.ros2.service"):
         system.pair(left, right, 1.0)  # before any camera_info: no rig yet
+        # (each topic has its own subscriber: wait, or a small info may overtake an image)
+        wait_until(lambda: "no camera info on /robot_1/stereo/left/camera_info yet" in
+                   caplog.text, 20.0, message=lambda: f"the no-rig log in:\n{caplog.text}")
         system.infos()
         good = image_cdr(left, 2.0)
         system.put(LEFT, good[: len(good) // 2])  # truncated CDR
@@ -190,7 +204,8 @@ def test_bad_camera_input_is_logged_and_dropped(session, system, caplog) -> None
                      "dropping a camera message on /robot_1/stereo/left/image_rect: not a CDR",
                      "encoding 'mono16': expected one of mono8, rgb8, bgr8",
                      "CompressedImage_",
-                     "image within 5 ms (the nearest is 20.0 ms apart): out of sync"):
+                     # (which side's image is given up first depends on arrival order)
+                     "image within 5 ms (the nearest is ", "ms apart): out of sync"):
             wait_until(lambda text=text: text in caplog.text, 20.0,
                        message=lambda text=text: f"a log of {text!r} in:\n{caplog.text}")
     assert frames.got == []
