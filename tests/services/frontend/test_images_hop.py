@@ -15,7 +15,7 @@ from services.common import request
 from services.controller import ControllerParams
 from services.controller.adapters import BusSensor
 from shared.bus import keys
-from shared.bus.schemas import GoalRequest, GoalStatus
+from shared.bus.schemas import GoalRequest, GoalStatus, StereoView
 from tests.support.scripted_system import ROBOT, StatusLog, real_services
 from tests.support.service_harness import running, settings_for
 
@@ -25,10 +25,12 @@ def test_the_controller_s_sensor_port_gets_front_end_scenes_and_models(corridor_
     with real_services(corridor_map, world0, "none", sensor_mode="images") as (_, client):
         head = BusSensor(client, ROBOT)
         scene = head.capture()
+        # the front end made it: its view of that capture holds the same segments
+        view = request(client, keys.robot_stereo_view(ROBOT), None, StereoView)
         model = head.capture_model(0.5236)
     assert scene.dtype == np.float32 and scene.shape[1] == 4 and len(scene) > 30
-    # LSD's segments, not the world's: sub-pixel endpoints, none shorter than its 10 px
-    assert np.all(np.hypot(scene[:, 2] - scene[:, 0], scene[:, 3] - scene[:, 1]) >= 10.0)
+    np.testing.assert_array_equal(view.lines_px, scene)
+    assert view.left.shape == (480, 640) and not view.lifted.any()  # a scene: no stereo
     assert model.shape[1:] == (2, 3) and len(model) > 10
     assert np.all((model[..., 2] > 0.3) & (model[..., 2] < 24.0))  # lifted, in front
 
