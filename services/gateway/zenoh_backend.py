@@ -469,7 +469,6 @@ class ZenohBackend:
         return self._ask("controller", keys.CONTROLLER_TRAFFIC, None, TrafficState)
 
     def camera_view(self, robot_id: str) -> CameraPicture:
-        self._watch_steps(robot_id)
         try:
             view = self._ask("frontend", keys.robot_stereo_view(robot_id), None, StereoView)
         except BackendUnavailable as e:
@@ -479,6 +478,7 @@ class ZenohBackend:
                            f"runs in sensor mode images?)") from None
         if view.robot_id != robot_id:
             raise BackendUnavailable(f"frontend: a view of {view.robot_id}, not {robot_id}")
+        self._watch_steps(robot_id)  # a robot with a camera: its steps may place a model
         with self._lock:
             step = self._steps.get(robot_id)
         # the step's scene is the capture's lines: equal arrays say it recognised this view
@@ -494,7 +494,7 @@ class ZenohBackend:
                              f"model {step.node_id}/{step.view}")
 
     def _watch_steps(self, robot_id: str) -> None:
-        """Subscribe to the robot's step reports once its camera is first looked at: the
+        """Subscribe to the robot's step reports once its camera is first seen: the
         controller builds them only while someone listens."""
         key = keys.controller_step(robot_id)
         with self._lock:

@@ -18,6 +18,7 @@ const state = {
   lastEventId: null,
   retryTimer: null,
   cameraTimer: null,
+  cameraGen: 0,
 };
 
 const $ = (sel) => document.querySelector(sel);
@@ -232,20 +233,26 @@ $("#robot-select").addEventListener("change", (ev) => {
 // --- the selected robot's camera (sensor mode images) ---------------------------------
 
 const CAMERA_PERIOD_MS = 1000;
+const NO_CAMERA_PERIOD_MS = 5000;  // while the robot has no picture (sensor mode lines)
 
 async function showCamera() {
   // the latest left image with its segments, drawn by the gateway (PNG); the pane stays
   // hidden while there is none (sensor mode lines, or nothing captured yet)
   clearTimeout(state.cameraTimer);
+  const gen = ++state.cameraGen;  // a newer call (another robot chosen) takes over
   const robot = state.selected;
+  let shown = false;
   if (robot) {
     try {
       const headers = token() ? {"Authorization": `Bearer ${token()}`} : {};
       const r = await fetch(`${API}/robots/${encodeURIComponent(robot)}/camera`, {headers});
-      if (r.ok && robot === state.selected) {
+      if (gen !== state.cameraGen) return;
+      if (r.ok) {
         const img = $("#camera");
         const old = img.src;
-        img.src = URL.createObjectURL(await r.blob());
+        const blob = await r.blob();
+        if (gen !== state.cameraGen) return;
+        img.src = URL.createObjectURL(blob);
         if (old.startsWith("blob:")) URL.revokeObjectURL(old);
         img.dataset.robot = robot;
         img.dataset.seq = r.headers.get("X-Stereonav-Seq") || "";
@@ -254,12 +261,14 @@ async function showCamera() {
           `${robot}: left image, segments lifted by stereo in green, the others in orange` +
           (model ? `; ${model} where the last step placed it, in red` : "");
       }
-      $("#camera-pane").hidden = !r.ok;
+      shown = r.ok;
     } catch (e) {
-      $("#camera-pane").hidden = true;
+      shown = false;
     }
   }
-  state.cameraTimer = setTimeout(showCamera, CAMERA_PERIOD_MS);
+  if (gen !== state.cameraGen) return;
+  $("#camera-pane").hidden = !shown;
+  state.cameraTimer = setTimeout(showCamera, shown ? CAMERA_PERIOD_MS : NO_CAMERA_PERIOD_MS);
 }
 
 // --- commands -------------------------------------------------------------------------
