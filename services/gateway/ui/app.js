@@ -247,7 +247,7 @@ async function showCamera() {
       const headers = token() ? {"Authorization": `Bearer ${token()}`} : {};
       const r = await fetch(`${API}/robots/${encodeURIComponent(robot)}/camera`, {headers});
       if (gen !== state.cameraGen) return;
-      if (r.ok) {
+      if (r.status === 200) {  // 204: no picture (sensor mode lines, nothing captured)
         const img = $("#camera");
         const old = img.src;
         const blob = await r.blob();
@@ -261,7 +261,7 @@ async function showCamera() {
           `${robot}: left image, segments lifted by stereo in green, the others in orange` +
           (model ? `; ${model} where the last step placed it, in red` : "");
       }
-      shown = r.ok;
+      shown = r.status === 200;
     } catch (e) {
       shown = false;
     }

@@ -61,9 +61,10 @@ def test_the_camera_is_the_left_image_with_its_segments() -> None:
     assert client_of(world.backend, None).get(CAMERA).status_code == 401
 
 
-def test_no_view_is_a_404_saying_so() -> None:
+def test_no_view_is_no_content_saying_why() -> None:
     r = World().client.get("/api/v1/robots/r2/camera")
-    assert r.status_code == 404 and "no camera view of r2" in r.json()["detail"]
+    assert r.status_code == 204 and r.content == b""
+    assert "no camera view of r2" in r.headers["x-stereonav-reason"]
 
 
 def test_over_the_bus_the_view_is_the_front_end_s() -> None:
@@ -73,7 +74,8 @@ def test_over_the_bus_the_view_is_the_front_end_s() -> None:
         try:
             client = client_of(backend)
             r = client.get("/api/v1/robots/robot-1/camera")  # no front end: sensor mode lines
-            assert r.status_code == 404 and "sensor mode images" in r.json()["detail"]
+            assert r.status_code == 204 and "sensor mode images" in r.headers[
+                "x-stereonav-reason"]
             server = session.declare_queryable(keys.robot_stereo_view("robot-1"),
                                                lambda q: q.reply(q.key_expr, encode(view)))
             r = client.get("/api/v1/robots/robot-1/camera")
@@ -96,6 +98,9 @@ def test_the_console_shows_the_selected_robot_s_camera(browser) -> None:  # noqa
     view = world.backend.views["r1"] = _view()
     with serving(create_app(world.backend, TOKENS)) as url:
         page = browser.new_page()
+        errors: list[str] = []
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
         try:
             page.goto(f"{url}/ui/#token={OPERATOR_TOKEN}")
             page.wait_for_selector("#camera-pane:not([hidden])", timeout=20_000)
@@ -117,6 +122,7 @@ def test_the_console_shows_the_selected_robot_s_camera(browser) -> None:  # noqa
             page.wait_for_selector("#camera-pane", state="hidden", timeout=20_000)
         finally:
             page.close()
+    assert errors == []  # a robot without a picture is no error in the browser either
 
 
 def test_the_matched_model_is_drawn_where_the_step_on_this_scene_put_it() -> None:

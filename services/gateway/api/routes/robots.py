@@ -3,6 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
 
+from services.gateway.backend import NotFound
 from services.gateway.camera import camera_png
 from services.gateway.deps import BackendDep, IdPath
 from services.gateway.models import Problem, RobotPublic, RobotsPublic
@@ -39,13 +40,18 @@ def read_robot(backend: BackendDep, robot_id: IdPath) -> RobotPublic:
 @router.get("/{robot_id}/camera", response_class=Response,
             responses={200: {"content": {"image/png": {}},
                              "description": "the left image, PNG"},
-                       404: {"model": Problem}})
+                       204: {"description": "no picture of this robot (yet): the reason in "
+                                            "X-Stereonav-Reason"}})
 def read_camera(backend: BackendDep, robot_id: IdPath, segments: bool = True) -> Response:
     """The robot's latest left image as PNG, with the front end's segments over it (green:
     lifted by stereo, orange: not) and, in red, the reference model where the control step
-    that recognised this scene placed it; `segments=false` for the image alone. 404 unless
-    the system runs in sensor mode images and the robot has been captured."""
-    picture = backend.camera_view(robot_id)
+    that recognised this scene placed it; `segments=false` for the image alone. 204 (no
+    content) while there is no picture: the system runs in sensor mode lines, or the robot
+    has not been captured yet."""
+    try:
+        picture = backend.camera_view(robot_id)
+    except NotFound as e:  # not an error for a console that asks: nothing to show
+        return Response(status_code=204, headers={"X-Stereonav-Reason": str(e)})
     return Response(camera_png(picture, segments), media_type="image/png",
                     headers={"Cache-Control": "no-store",
                              "X-Stereonav-Seq": str(picture.view.seq),
