@@ -94,6 +94,9 @@ class SystemConfig:
     world_seed: int = 0
     profile: str = "paper"
     base_noise: str = "biased"  #: the simulated bases' noise model
+    #: lines: the sensors give line segments; images: stereo pairs, and one front end per
+    #: robot makes the scenes (issue #24)
+    sensor: str = "lines"
     log_dir: Path | None = None
     log_level: str = "INFO"
     #: the children's log lines: text, or json (one object a line, with service and instance)
@@ -116,6 +119,8 @@ class SystemConfig:
     start_unknown: bool = False
     #: the ros2 bridge (issue #28): the robots as ROS 2 topics in this ROS domain (None: none)
     ros_domain: int | None = None
+    #: robots whose camera is a ROS 2 stereo camera the bridge brings (sensor mode images)
+    ros_camera: tuple[str, ...] = ()
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_state_dir(self) -> Path:
@@ -212,6 +217,7 @@ class LocalSystem:
             "STEREONAV_WORLD_SEED": str(c.world_seed),
             "STEREONAV_PROFILE": c.profile,
             "STEREONAV_BASE_NOISE": c.base_noise,
+            "STEREONAV_SENSOR": c.sensor,
             "STEREONAV_CLOCK": c.clock,
             "STEREONAV_LOG_LEVEL": c.log_level,
             "STEREONAV_LOG_FORMAT": c.log_format,
@@ -257,6 +263,12 @@ class LocalSystem:
                                            if c.start_unknown else {}))))
             kids.append(Child(f"sensor-{rid}", py + ["services.sensor"],
                               self._env("sensor", STEREONAV_ROBOT_ID=rid, STEREONAV_INSTANCE=rid)))
+            if c.sensor == "images":
+                kids.append(Child(f"frontend-{rid}", py + ["services.frontend"],
+                                  self._env("frontend", STEREONAV_ROBOT_ID=rid,
+                                            STEREONAV_INSTANCE=rid,
+                                            STEREONAV_FRAME_SOURCE="bus" if rid in
+                                            c.ros_camera else "simulated")))
         kids += workers
         reset = ["--reset-state"] if c.reset_state else []
         kids.append(Child("controller", py + ["services.controller", *reset],
@@ -267,12 +279,15 @@ class LocalSystem:
             STEREONAV_API_TOKEN=self.api_token,
             # workers=0: they all run on other hosts (a fleet); at least one must be there
             STEREONAV_EXPECTED_SERVICES=(f"recognition={max(c.workers, 1)},base={c.robots},"
-                                         f"sensor={c.robots}"),
+                                         f"sensor={c.robots}"
+                                         + (f",frontend={c.robots}" if c.sensor == "images"
+                                            else "")),
             **({"STEREONAV_VIEWER_TOKEN": viewer} if viewer else {}))
         kids.append(Child("gateway", py + ["services.gateway"], gateway_env))
         if c.ros_domain is not None:
             kids.append(self.service_child("ros2", "services.ros2", STEREONAV_INSTANCE="ros2",
-                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain)))
+                                           STEREONAV_ROS_DOMAIN=str(c.ros_domain),
+                                           STEREONAV_ROS_CAMERA=",".join(c.ros_camera)))
         return kids
 
     def router_child(self) -> Child:

@@ -104,6 +104,9 @@ class ServiceSettingsSpec(BusSettingsSpec):
         "perturbation profile", "paper")
     base_noise: Literal["biased", "white"] | None = setting(
         "the simulated base's noise model", "biased")
+    sensor: Literal["lines", "images"] | None = setting(
+        "lines: the sensor gives perturbed line segments (DESIGN §3); images: stereo pairs, "
+        "and the front end service makes the scene and models from them", "lines")
     clock: Literal["lockstep", "realtime"] | None = setting("simulated time", "lockstep")
     log_level: str | None = setting("DEBUG, INFO, WARNING, ERROR or CRITICAL", "INFO")
     log_format: Literal["text", "json"] | None = setting(
@@ -143,6 +146,28 @@ class Ros2SettingsSpec(ServiceSettingsSpec):
 
     ros_domain: str | None = setting("the ROS 2 domain id to join, 0..232",
                                      "$ROS_DOMAIN_ID, else 0")
+    ros_camera: str | None = setting(
+        "comma-separated robots whose stereo camera publishes sensor_msgs/Image and "
+        "CameraInfo on ROS 2: the bridge republishes it as their StereoFrames")
+    ros_left_image: str | None = setting("the left image topic ({ns}: the robot's ROS name)",
+                                         "/{ns}/stereo/left/image_rect")
+    ros_right_image: str | None = setting("the right image topic",
+                                          "/{ns}/stereo/right/image_rect")
+    ros_left_info: str | None = setting("the left camera_info topic",
+                                        "/{ns}/stereo/left/camera_info")
+    ros_right_info: str | None = setting("the right camera_info topic",
+                                         "/{ns}/stereo/right/camera_info")
+
+
+class FrontendSettingsSpec(ServiceSettingsSpec):
+    """The stereo front end (services.frontend, sensor mode images)"""
+
+    frame_source: Literal["simulated", "bus"] | None = setting(
+        "simulated: the simulated sensor renders each capture; bus: the latest frame a camera "
+        "published on the robot's stereo key (stereonav camera, the ROS 2 camera)", "simulated")
+    calibration_files: str | None = setting(
+        "comma-separated OpenCV calibration files (YAML/XML) to know frames by, besides the "
+        "calibrations their cameras serve")
 
 
 class GatewaySettingsSpec(BusSettingsSpec):
@@ -187,6 +212,7 @@ SERVICES: dict[str, type[Settings]] = {
     "sensor": ServiceSettingsSpec, "base": ServiceSettingsSpec,
     "recognition": ServiceSettingsSpec, "controller": ServiceSettingsSpec,
     "viz": VizSettingsSpec, "gateway": GatewaySettingsSpec, "ros2": Ros2SettingsSpec,
+    "frontend": FrontendSettingsSpec,
 }
 _KNOWN = frozenset(name for cls in SERVICES.values() for name in cls.model_fields)
 
@@ -250,8 +276,10 @@ def resolve(service: str, environ: Mapping[str, str]) -> dict[str, str]:
 _SECTIONS: tuple[tuple[type[Settings], str], ...] = (
     (ZenohFileSettingsSpec, "every service and the router"),
     (BusSettingsSpec, "every service but the router"),
-    (ServiceSettingsSpec, "planner, sensor, base, recognition, controller, viz, ros2"),
+    (ServiceSettingsSpec,
+     "planner, sensor, base, recognition, controller, viz, ros2, frontend"),
     (PlannerSettingsSpec, "planner"),
+    (FrontendSettingsSpec, "frontend"),
     (VizSettingsSpec, "viz"),
     (Ros2SettingsSpec, "ros2"),
     (GatewaySettingsSpec, "gateway"),

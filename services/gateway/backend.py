@@ -25,12 +25,15 @@ import numpy as np
 from services.common.goals.model import Goal, GoalState
 from services.common.goals.store import GoalPage
 from shared.bus.map_schemas import StoredMap, StoredMapList, TeachRequest, TeachStatus
-from shared.bus.schemas import ErrorCode, MetricsReport, TrafficState
+from shared.bus.schemas import ErrorCode, MetricsReport, StereoView, TrafficState
 from shared.method.geometry import Pose2D
 
 #: services the system view (`/api/v1/system`) waits for (one instance each unless told
 #: more); "recognition" counts the live recognition workers.
 REQUIRED_SERVICES: tuple[str, ...] = ("planner", "controller", "sensor", "base", "recognition")
+#: services only some systems run, waited for when STEREONAV_EXPECTED_SERVICES names them:
+#: the front ends of sensor mode images (issue #24)
+OPTIONAL_SERVICES: tuple[str, ...] = ("frontend",)
 
 
 class BackendError(Exception):
@@ -158,6 +161,16 @@ class Telemetry:
     rejected_messages: int = 0
 
 
+@dataclass(frozen=True, eq=False)  # arrays
+class CameraPicture:
+    """What the console's camera shows: the front end's view and, when at hand, the reference
+    model placed over it at the step's alignment ((K, 4) px)."""
+
+    view: StereoView
+    model_lines_px: np.ndarray | None = None
+    model_label: str = ""
+
+
 #: called with each new revision of a goal, from whatever thread the backend learns it on
 GoalListener = Callable[[Goal], None]
 
@@ -221,6 +234,12 @@ class GatewayBackend(Protocol):
         ...
 
     def telemetry(self) -> Telemetry: ...
+
+    def camera_view(self, robot_id: str) -> CameraPicture:
+        """The robot's latest left image with its segments (sensor mode images, issue #24)
+        and, when its last control step recognised that very scene, the matched model's
+        lines; NotFound when no front end has one."""
+        ...
 
     def traffic(self) -> TrafficState:
         """The fleet's reservations (issue #26); BackendUnavailable when the controller does

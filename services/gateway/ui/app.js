@@ -17,6 +17,8 @@ const state = {
   stream: null,
   lastEventId: null,
   retryTimer: null,
+  cameraTimer: null,
+  cameraGen: 0,
 };
 
 const $ = (sel) => document.querySelector(sel);
@@ -270,7 +272,49 @@ function mergeRobot(robot) {
 $("#robot-select").addEventListener("change", (ev) => {
   state.selected = ev.target.value;
   state.robots.forEach(drawRobot);
+  showCamera();
 });
+
+// --- the selected robot's camera (sensor mode images) ---------------------------------
+
+const CAMERA_PERIOD_MS = 1000;
+const NO_CAMERA_PERIOD_MS = 5000;  // while the robot has no picture (sensor mode lines)
+
+async function showCamera() {
+  // the latest left image with its segments, drawn by the gateway (PNG); the pane stays
+  // hidden while there is none (sensor mode lines, or nothing captured yet)
+  clearTimeout(state.cameraTimer);
+  const gen = ++state.cameraGen;  // a newer call (another robot chosen) takes over
+  const robot = state.selected;
+  let shown = false;
+  if (robot) {
+    try {
+      const headers = token() ? {"Authorization": `Bearer ${token()}`} : {};
+      const r = await fetch(`${API}/robots/${encodeURIComponent(robot)}/camera`, {headers});
+      if (gen !== state.cameraGen) return;
+      if (r.status === 200) {  // 204: no picture (sensor mode lines, nothing captured)
+        const img = $("#camera");
+        const old = img.src;
+        const blob = await r.blob();
+        if (gen !== state.cameraGen) return;
+        img.src = URL.createObjectURL(blob);
+        if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+        img.dataset.robot = robot;
+        img.dataset.seq = r.headers.get("X-Stereonav-Seq") || "";
+        const model = r.headers.get("X-Stereonav-Model");
+        $("#camera-caption").textContent =
+          `${robot}: left image, segments lifted by stereo in green, the others in orange` +
+          (model ? `; ${model} where the last step placed it, in red` : "");
+      }
+      shown = r.status === 200;
+    } catch (e) {
+      shown = false;
+    }
+  }
+  if (gen !== state.cameraGen) return;
+  $("#camera-pane").hidden = !shown;
+  state.cameraTimer = setTimeout(showCamera, shown ? CAMERA_PERIOD_MS : NO_CAMERA_PERIOD_MS);
+}
 
 // --- commands -------------------------------------------------------------------------
 
@@ -351,6 +395,7 @@ async function start() {
     drawMap(await api("/map"));
     await refresh();
     connect();
+    showCamera();
   } catch (e) {
     if (!(e instanceof Unauthorized)) {
       $("#map-summary").textContent = `the gateway did not answer: ${e.message}`;
