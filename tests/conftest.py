@@ -65,14 +65,14 @@ def corridor_map(tmp_path_factory, world0) -> Path:
     import numpy as np
 
     from shared.method.teaching import ExplorationParams
-    from shared.method.topomap import save_map
     from shared.sim.exploration import exploration_path, explore
+    from shared.sim.mapbuild import save_built
 
     start = exploration_path(world0)[0]
     tmap = explore(world0, np.array([start, start + np.array([2.4, 0.0])]),
                    params=ExplorationParams(n_nodes=4, views_per_node=12))
     path = tmp_path_factory.mktemp("maps") / "corridor.snmap"
-    save_map(tmap, path)
+    save_built(tmap, path)
     return path
 
 

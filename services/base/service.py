@@ -32,6 +32,7 @@ import numpy as np
 import zenoh
 
 from services.base import sim_state
+from services.base.capture_truth import CaptureTruthSource
 from services.base.sim_state import BaseState
 from services.common import (
     QueryServer,
@@ -201,11 +202,12 @@ def unknown_frame(rng: np.random.Generator) -> Pose2D:
 
 def start_pose(
     session: object, settings: ServiceSettings, stop_event: StopFlag, *,
-    backoff: Backoff | None = None,
+    backoff: Backoff | None = None, truth: CaptureTruthSource | None = None,
 ) -> Pose2D | None:
-    """``settings.start_pose``, or the true pose of ``start_node`` from the planner (waits for
-    the planner, with jittered backoff; None if stopped first). Raises StartupError for a node
-    the map lacks."""
+    """``settings.start_pose``, or the true capture pose of ``start_node`` (``truth``, the
+    simulator's; its believed pose where the map has no truth) once the planner serves it
+    (waits for the planner, with jittered backoff; None if stopped first). Raises
+    StartupError for a node the map lacks."""
     if settings.start_pose is not None:
         return settings.start_pose
     key = keys.planner_node(settings.start_node)
@@ -223,7 +225,12 @@ def start_pose(
             waited += 1
             retry.wait()
             continue
-        return Pose2D(node.true_x_m, node.true_y_m, node.true_theta_rad)
+        true = truth.pose(settings.start_node) if truth is not None else None
+        if true is None:  # a map without its simulator's truth: the robot's belief
+            log.info("no capture truth for start node %d: starting at its believed pose",
+                     settings.start_node)
+            return Pose2D(node.x_m, node.y_m, node.theta_rad)
+        return true
     return None
 
 
@@ -240,7 +247,9 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
     state_path = settings.sim_state_path
     kept = sim_state.load(state_path, robot) if state_path is not None else None
     with open_session(settings.bus) as session:
-        start = kept.true_pose if kept is not None else start_pose(session, settings, stop_event)
+        captures = CaptureTruthSource(settings)
+        start = kept.true_pose if kept is not None else start_pose(session, settings,
+                                                                   stop_event, truth=captures)
         if start is None:
             return
         sim = SimulatedBase(settings, start, blocked=blocked)
@@ -290,6 +299,7 @@ def run(settings: ServiceSettings, stop_event: threading.Event, *,
         server = QueryServer(session)
         server.add(keys.robot_cmd(robot), VelocityCommand, on_cmd)
         server.add(keys.sim_truth(robot), None, on_truth)
+        server.add(keys.SIM_CAPTURE_TRUTH, None, captures.reply)
         keep()
         publish(sim.base.compass_rad())
         with serving(session, server, "base", settings.instance):

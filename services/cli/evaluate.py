@@ -30,6 +30,7 @@ from shared.experiments.table1 import (
 )
 from shared.method.local_navigation import LocalNavigator
 from shared.method.topomap import TopologicalMap
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.crowd import Crowd
 from shared.sim.perturbation import DetectorNoise
 from shared.sim.profiles import sim_profile
@@ -226,7 +227,6 @@ def write_figures(out_dir: Path, tmap: TopologicalMap, world_seed: int, profile:
     """Figure 9 (trajectories over the map) and Figure 8 (a model over its scene)."""
     from services.cli.figures import draw_map, draw_overlay
     from shared.method.camera import StereoRig
-    from shared.method.geometry import Pose2D
     from shared.method.recognition import model_view
     from shared.sim.perturbation import true_rig
     from shared.sim.stereo_head import capture_scene
@@ -241,7 +241,7 @@ def write_figures(out_dir: Path, tmap: TopologicalMap, world_seed: int, profile:
     node = tmap.node(results[0].path[1])
     view = results[0].approaches[0]["view"] if results[0].approaches else 0
     prof = sim_profile(profile).perturbation
-    pose = Pose2D(node.true_pose.x_m, node.true_pose.y_m, node.view_direction_rad(view, true=True))
+    pose = true_view_pose(node, view)
     scene = capture_scene(world, true_rig(StereoRig(), prof), pose, prof,
                           np.random.default_rng(seed))
     fig8 = out_dir / "overlay.png"

@@ -38,15 +38,14 @@ def _progress_bar(desc: str, total: int | None = None):
 
 def cmd_map_build(args: argparse.Namespace) -> int:
     from shared.method.teaching import ExplorationParams
-    from shared.method.topomap import save_map
-    from shared.sim.mapbuild import build_map
+    from shared.sim.mapbuild import build_map, save_built
 
     bar, update = _progress_bar("exploring")
     with bar:
         tmap = build_map(args.world_seed, args.profile, base_noise=args.base_noise,
                          params=ExplorationParams(heading_reference=args.heading_reference),
                          jobs=args.jobs, progress=update)
-    save_map(tmap, args.out)
+    save_built(tmap, args.out)
     s = tmap.summary()
     print(f"wrote {args.out}: {s['nodes']} nodes × {s['models_per_node']} models, "
           f"{s['edges']} edges, world of {s['segments']} segments")
@@ -77,9 +76,22 @@ def cmd_map_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_map_path(args: argparse.Namespace) -> int:
+    import json
+
+    from shared.sim.exploration import exploration_path
+    from shared.sim.world import generate_world
+
+    # the simulated world's predefined path, for a teach job's request (a robot is told it)
+    path = exploration_path(generate_world(args.world_seed))
+    print(json.dumps([[round(float(x), 4), round(float(y), 4)] for x, y in path]))
+    return 0
+
+
 def cmd_map_check(args: argparse.Namespace) -> int:
     from services.cli.map_check import check_map, report, write_json
     from shared.method.teaching import ExplorationParams
+    from shared.sim.capture_truth import has_truth, truth_path
     from shared.sim.mapbuild import load_or_build
 
     bar, update = _progress_bar("map (built once, then cached)")
@@ -88,6 +100,10 @@ def cmd_map_check(args: argparse.Namespace) -> int:
                              base_noise=args.base_noise,
                              params=ExplorationParams(heading_reference=args.heading_reference),
                              progress=update)
+    if not has_truth(tmap):
+        print(f"error: {args.map} has no truth sidecar ({truth_path(args.map).name}): only a map "
+              "the simulator built can be checked against its truth", file=sys.stderr)
+        return 2
     check = check_map(tmap)
     h, n = check.hop_error_cm, check.node_error_m
     print(f"world {args.world_seed}, profile {args.profile}: {check.nodes} nodes, "
@@ -195,9 +211,12 @@ def cmd_fleet_eval(args: argparse.Namespace) -> int:
 
     from shared.experiments.fleet import FleetConfig, run_fleet
     from shared.method.topomap import load_map
+    from shared.sim.capture_truth import attach_truth, load_truth
     from shared.sim.mapbuild import load_or_build
 
-    tmap = load_map(args.map) if args.map else load_or_build(args.world_seed, args.profile)
+    # the fleet is simulated: the map's true capture poses from its truth sidecar
+    tmap = (attach_truth(load_map(args.map), load_truth(args.map)) if args.map
+            else load_or_build(args.world_seed, args.profile))
     runs = [True, False] if args.compare else [not args.no_traffic]
     results = []
     for traffic in runs:
@@ -541,6 +560,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", type=Path)
     s.add_argument("--png", type=Path, required=True)
     s.set_defaults(func=cmd_map_show)
+    pth = msub.add_parser("path", help="a simulated world's exploration path, as JSON [[x, y], "
+                          "...] m (the `path` of POST /api/v1/maps/teach)")
+    pth.add_argument("--world-seed", type=int, default=0)
+    pth.set_defaults(func=cmd_map_path)
     c = msub.add_parser("check", help="a map's node poses against the simulator's truth")
     c.add_argument("--world-seed", type=int, default=0)
     c.add_argument("--profile", default="paper", choices=SIM_PROFILE_NAMES)

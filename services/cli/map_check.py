@@ -7,11 +7,12 @@ from pathlib import Path
 
 from shared.experiments.map_check import MapCheck, check_poses
 from shared.method.topomap import TopologicalMap
+from shared.sim.capture_truth import true_pose_of
 
 
 def check_map(tmap: TopologicalMap) -> MapCheck:
     """The map's believed node poses against the true capture poses, over its edges."""
-    return check_poses([n.pose for n in tmap.nodes], [n.true_pose for n in tmap.nodes],
+    return check_poses([n.pose for n in tmap.nodes], [true_pose_of(n) for n in tmap.nodes],
                        tmap.edges)
 
 

@@ -41,6 +41,7 @@ from shared.bus.retry import Retry
 from shared.bus.schemas import (
     CaptureReply,
     CaptureRequest,
+    CaptureTruths,
     ErrorCode,
     Odometry,
     RecognitionJob,
@@ -304,11 +305,28 @@ class BusBase:
 
 
 class BusTruth:
-    """The simulation's ground truth of one robot (evaluation only: residuals)."""
+    """The simulation's ground truth of one robot and of the map's capture poses (evaluation
+    only: residuals). The map the controller holds has no true pose; the simulator serves
+    them while it runs (DESIGN §9)."""
 
     def __init__(self, session: zenoh.Session, robot_id: str, *, timeout_s: float = 2.0) -> None:
         self._session, self.robot_id, self.timeout_s = session, robot_id, timeout_s
         self._key = keys.sim_truth(robot_id)
+        self._captures: CaptureTruths | None = None
+
+    def capture_pose(self, node_id: int, map_fingerprint: str) -> Pose2D:
+        """Node `node_id`'s true capture pose on the map of `map_fingerprint` (asked once
+        per mission, then kept); raises ServiceMissing / BadReply when the simulation does
+        not say, or says it of another map."""
+        if self._captures is None:
+            self._captures = ask(self._session, "the simulation's capture truth",
+                                 keys.SIM_CAPTURE_TRUTH, None, CaptureTruths, self.timeout_s)
+        c = self._captures
+        if c.map_fingerprint != map_fingerprint:
+            raise BadReply("the simulation's capture truth is of another map")
+        if not 0 <= node_id < len(c.x_m):
+            raise BadReply(f"the simulation's capture truth has no node {node_id}")
+        return Pose2D(c.x_m[node_id], c.y_m[node_id], c.theta_rad[node_id])
 
     def pose(self) -> Pose2D:
         """Raises ServiceMissing / BadReply when the simulation does not say."""

@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 from services.common.goals.model import GoalState, InvalidTransition, Residual
 from services.common.goals.store import GoalStore, RobotAnchor
-from services.controller.adapters import BadReply, BaseReading, ServiceMissing
+from services.controller.adapters import BadReply, BaseReading, BusTruth, ServiceMissing
 from services.controller.maps import path_length_m
-from shared.method.geometry import Pose2D
-from shared.method.navigation import MissionEvents, NodeApproach, residual
+from shared.method.geometry import Pose2D, relative_pose
+from shared.method.navigation import MissionEvents, NodeApproach
 from shared.method.topomap import TopologicalMap
 
 log = logging.getLogger(__name__)
@@ -26,13 +26,14 @@ class MissionFeedback:
     ``prefix``: the nodes a resumed goal had already driven before the anchor it resumes from
     (the goal's path reads start to target across the restart). ``reading``: the base's latest
     reading, stored with each node reached so a restarted controller finds the robot again.
-    ``truth``: the simulation's true pose for the residuals (None: no residuals).
+    ``truth``: the simulation's true poses for the residuals, the robot's and the nodes'
+    (None: no residuals).
     """
 
     def __init__(
         self, store: GoalStore, goal_id: str, robot_id: str, tmap: TopologicalMap,
         map_fingerprint: str,
-        *, reading: Callable[[], BaseReading | None], truth: Callable[[], Pose2D] | None,
+        *, reading: Callable[[], BaseReading | None], truth: BusTruth | None,
         should_stop: Callable[[], bool], prefix: tuple[int, ...] = (),
     ) -> None:
         self._store, self._goal_id, self._robot_id, self._map = store, goal_id, robot_id, tmap
@@ -95,15 +96,21 @@ class MissionFeedback:
     def _residual(self, approach: NodeApproach) -> Residual | None:
         if self._truth is None:
             return None
+        node = self._map.node(approach.node)
         try:
-            pose = self._truth()
+            pose = self._truth.pose()
+            capture = self._truth.capture_pose(approach.node, self._fingerprint)
         except (ServiceMissing, BadReply) as e:
             if not self._truth_warned:
                 log.warning("goal %s: no residuals, the simulation truth is missing: %s",
                             self._goal_id, e)
                 self._truth_warned = True
             return None
-        dx, dy, dth = residual(pose, self._map.node(approach.node), approach.view)
+        # Table 1's residual (DESIGN §4): heading along the reference's true view direction
+        ref = Pose2D(capture.x_m, capture.y_m,
+                     capture.theta_rad + node.models[approach.view].pan_rad)
+        rel = relative_pose(ref, pose)
+        dx, dy, dth = rel.x_m, rel.y_m, rel.theta_rad
         return Residual(approach.node, dx * 100.0, dy * 100.0, math.degrees(dth))
 
     def should_cancel(self) -> bool:

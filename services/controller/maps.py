@@ -35,7 +35,7 @@ def map_from_nodes(msg: MapNodes) -> TopologicalMap:
         Node(
             n.node_id,
             Pose2D(n.x_m, n.y_m, n.theta_rad),
-            Pose2D(n.true_x_m, n.true_y_m, n.true_theta_rad),
+            None,  # the true capture pose is the simulator's, never the map's (DESIGN §9)
             tuple(StereoModel(_NO_SEGMENTS, float(p)) for p in n.view_pans_rad),
         )
         for n in infos

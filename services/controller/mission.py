@@ -471,7 +471,7 @@ class MissionRunner:
         def drive(path: list[int], view: int | None, driven: tuple[int, ...]) -> list:
             feedback = MissionFeedback(
                 self.store, goal.goal_id, goal.robot_id, self.map, self.fingerprint,
-                reading=lambda: base.last, truth=truth.pose,
+                reading=lambda: base.last, truth=truth,
                 should_stop=self.stop_event.is_set, prefix=(*prefix, *driven))
             events = self.step_reports.wrap(feedback.events(), goal.robot_id, goal.goal_id,
                                             lambda: sensor.last_lines)

@@ -2,11 +2,13 @@
 
 A teach job drives one robot along the predefined path over the bus (its base), stops at the
 nodes spaced along it, and has the sensor triangulate the 12 stereo models at each; the map
-is assembled as the offline build assembles it (`shared.sim.exploration`: the same stops, the
-same edges, the same provenance) and uploaded to the planner in chunks, which stores it under
-the job's name. The node poses the map keeps are the robot's odometry at each stop (its
-belief, its heading held by the compass), the true capture poses come from the simulation's
-truth, as in the offline build.
+is assembled from what the robot did and saw, and uploaded to the planner in chunks, which
+stores it under the job's name. The path is the request's (a robot is told where to go; the
+job never asks the simulated world). The node poses the map keeps are the robot's belief at
+each stop (its heading held by the compass); edges join consecutive stops (it drove between
+them) and close nodes that its own stereo models show a clear line between
+(`shared.method.teaching.seen_clear`). The map holds no true pose (DESIGN §9): a map taught
+this way has no truth sidecar, so missions on it report no residuals.
 
 One job per robot, and none while the robot has goals (nor goals while it teaches). Jobs are
 kept in memory: a controller restart forgets them (the map of a finished job is stored by
@@ -33,7 +35,6 @@ from services.controller.adapters import (
     BusBase,
     BusCounters,
     BusSensor,
-    BusTruth,
     ServiceMissing,
 )
 from shared.bus import keys
@@ -49,11 +50,20 @@ from shared.method.camera import pan_angles_rad
 from shared.method.compass_dead_reckoning import CompassDeadReckoning
 from shared.method.geometry import Pose2D
 from shared.method.ports import BaseLimits
-from shared.method.teaching import ExplorationParams, drive_to, resample_polyline
-from shared.method.topomap import StereoModel, TopologicalMap, map_fingerprint, map_to_bytes
-from shared.sim.exploration import assemble_map, exploration_path
-from shared.sim.mapbuild import world_digest
-from shared.sim.world import generate_world
+from shared.method.teaching import (
+    ExplorationParams,
+    drive_to,
+    map_edges,
+    resample_polyline,
+    seen_clear,
+)
+from shared.method.topomap import (
+    Node,
+    StereoModel,
+    TopologicalMap,
+    map_fingerprint,
+    map_to_bytes,
+)
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +144,11 @@ class Teacher:
                          and robot_id in (None, j.robot_id)), None)
 
     def start(self, req: TeachRequest) -> TeachStatus:
-        """Raises ServiceError conflict when the robot is teaching already."""
+        """Raises ServiceError conflict when the robot is teaching already, bad_request
+        without a path."""
+        if not req.path_m:
+            raise ServiceError(ErrorCode.BAD_REQUEST, "a teach job needs its path: path_m, "
+                               "two or more (x, y) points [m] for the robot to drive")
         world_seed = self.world_seed if req.world_seed is None else req.world_seed
         params = ExplorationParams(n_nodes=req.n_nodes or ExplorationParams.n_nodes)
         with self._lock:
@@ -225,17 +239,16 @@ class Teacher:
 
     def _explore(self, job: TeachJob, req: TeachRequest, params: ExplorationParams,
                  base: BusBase) -> TopologicalMap:
-        """Paper §3.1 over the bus: drive the path by odometry, 12 models at every stop."""
-        world = generate_world(job.world_seed)
-        path = np.array(req.path_m, np.float64) if req.path_m else exploration_path(world)
+        """Paper §3.1 over the bus: drive the request's path by the compass-held belief, 12
+        models at every stop."""
+        path = np.array(req.path_m, np.float64)
         stops = resample_polyline(path, params.n_nodes)
         explorer = _BusExplorer(base, BaseLimits(control_period_s=self.period_s), job.cancel)
         # the heading held by the compass (DESIGN §9), as the offline build teaches
         belief = CompassDeadReckoning(explorer, explorer.odometry)
-        truth = BusTruth(self.session, job.robot_id, timeout_s=self.timeout_s)
         head = BusSensor(self.session, job.robot_id, timeout_s=self.timeout_s)
         pans = pan_angles_rad(params.views_per_node)
-        believed, true, models = [], [], []
+        believed, models = [], []
         t0 = time.monotonic()
         for k, stop in enumerate(stops):
             here = belief.odometry
@@ -246,18 +259,16 @@ class Teacher:
                 drive_to(belief, stop, math.atan2(*(stops[1] - stops[0])[::-1]),
                          params.arrive_tol_m)
             believed.append(belief.settle())
-            true.append(truth.pose())
             models.append(tuple(self._model(job, head, float(p)) for p in pans))
             done = k + 1
             with self._lock:
                 job.nodes_done, job.updated_at = done, time.time()
                 job.eta_s = (time.monotonic() - t0) / done * (len(stops) - done)
-        tmap = assemble_map(world, believed, true, models, profile_name=self.profile,
-                            edge_radius_m=params.edge_radius_m, seed=job.world_seed)
-        tmap.meta["world_digest"] = world_digest(job.world_seed)
-        tmap.meta["taught_by"] = job.robot_id
-        tmap.meta["teach"] = asdict(params)
-        return tmap
+        nodes = tuple(Node(k, believed[k], None, models[k]) for k in range(len(believed)))
+        edges = map_edges(nodes, params.edge_radius_m, seen_clear)
+        meta = {"world_seed": job.world_seed, "profile": self.profile,
+                "taught_by": job.robot_id, "teach": asdict(params)}
+        return TopologicalMap(nodes, edges, meta)
 
     def _model(self, job: TeachJob, head: BusSensor, pan_rad: float) -> StereoModel:
         if job.cancel.is_set():

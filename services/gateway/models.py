@@ -216,8 +216,8 @@ TeachPath = Annotated[list[PathPoint], Field(min_length=2, max_length=TEACH_PATH
 
 
 class TeachCreate(BaseModel):
-    """Teach map `name` with robot `robot_id`: it drives the predefined path (the world's
-    exploration path, or `path`) and learns the 12 stereo models at each of `n_nodes` nodes."""
+    """Teach map `name` with robot `robot_id`: it drives the predefined `path` and learns the 12
+    stereo models at each of `n_nodes` nodes."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -229,9 +229,9 @@ class TeachCreate(BaseModel):
     n_nodes: Annotated[int, Field(strict=True, ge=2, le=1000),
                        BeforeValidator(_integral_float_to_int)] | SkipJsonSchema[None] = Field(
         None, description="nodes along the path (default 72)")
-    path: TeachPath | SkipJsonSchema[None] = Field(
-        None, description="the predefined path as [x, y] points in metres (default: the world's "
-                    "exploration path)")
+    path: TeachPath = Field(
+        description="the predefined path as [x, y] points in metres, for the robot to drive "
+                    "(`stereonav map path` prints a simulated world's exploration path)")
 
     @model_validator(mode="before")
     @classmethod

@@ -69,8 +69,7 @@ class Planner:
     def _node_info(node: Node, neighbours: list[int]) -> NodeInfo:
         return NodeInfo(
             node_id=node.id, x_m=node.pose.x_m, y_m=node.pose.y_m,
-            theta_rad=node.pose.theta_rad, true_x_m=node.true_pose.x_m,
-            true_y_m=node.true_pose.y_m, true_theta_rad=node.true_pose.theta_rad,
+            theta_rad=node.pose.theta_rad,
             view_pans_rad=tuple(m.pan_rad for m in node.models),
             neighbours=tuple(sorted(neighbours)),
         )
@@ -109,8 +108,7 @@ class Planner:
         m = node.models[view]
         return StereoModel(
             robot_id=MAP_ROBOT_ID, stamp_s=0.0, pan_rad=m.pan_rad,
-            capture_x_m=node.true_pose.x_m, capture_y_m=node.true_pose.y_m,
-            capture_theta_rad=node.true_pose.theta_rad, segments_cam_m=m.segments_cam_m,
+            segments_cam_m=m.segments_cam_m,
             node_id=node_id, view=view,
         )
 

@@ -99,7 +99,6 @@ class Sensor:
                               self.profile, self.rng)
             model = StereoModel(
                 robot_id=self.robot_id, stamp_s=truth.stamp_s, pan_rad=req.pan_rad,
-                capture_x_m=pose.x_m, capture_y_m=pose.y_m, capture_theta_rad=pose.theta_rad,
                 segments_cam_m=m.segments_cam_m,
             )
         return CaptureReply(scene=scene, model=model)

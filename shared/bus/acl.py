@@ -96,8 +96,8 @@ ROLES: dict[str, Grants] = {
     "base": Grants(
         publishes=(every(keys.robot_odom), every(keys.robot_compass), every(keys.sim_truth),
                    _own_metrics("base")),
-        serves=(every(keys.robot_cmd), every(keys.sim_truth)),
-        asks=(keys.PLANNER_NODE_ALL,),  # its start node's pose
+        serves=(every(keys.robot_cmd), every(keys.sim_truth), keys.SIM_CAPTURE_TRUTH),
+        asks=(keys.PLANNER_NODE_ALL,),  # its start node
         tokens=_own_token("base"),
     ),
     "sensor": Grants(
@@ -120,7 +120,7 @@ ROLES: dict[str, Grants] = {
         subscribes=(keys.ROBOT_ODOM_ALL,),
         serves=_GOALS,
         asks=(*_PLANNER_ALL, *_PLANNER_STORE, every(keys.robot_capture), every(keys.robot_cmd),
-              every(keys.sim_truth), every(keys.recognition_job)),
+              every(keys.sim_truth), keys.SIM_CAPTURE_TRUTH, every(keys.recognition_job)),
         tokens=_own_token("controller"),
         watches=(keys.RECOGNITION_ALIVE_ALL,),
     ),

@@ -76,6 +76,12 @@ def sim_truth(robot_id: str) -> str:
     return f"{ROOT}/sim/{validate_id(robot_id, 'robot id')}/truth"
 
 
+SIM_CAPTURE_TRUTH = f"{ROOT}/sim/capture_truth"
+"""Queryable (base, when it has the map's truth sidecar): CaptureTruths, the true capture pose
+of every node. Simulation and evaluation only (the controller's residuals); a robot's own
+map never holds them."""
+
+
 # --- recognition worker pool ----------------------------------------------------------------
 
 

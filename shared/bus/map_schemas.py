@@ -39,7 +39,8 @@ class TeachRequest(Message, tag="teach_request"):
     n_nodes: Annotated[int, Range(2, 1000)] | None = None
     """Nodes along the path (None: the paper's 72)."""
     path_m: Annotated[tuple[tuple[float, ...], ...], MaxLen(TEACH_PATH_MAX)] = ()
-    """The predefined path as (x, y) points [m] (empty: the world's exploration path)."""
+    """The predefined path as (x, y) points [m] the robot drives (required by a teach job;
+    empty is refused with bad_request)."""
 
     def _check(self) -> None:
         if self.path_m and (len(self.path_m) < 2 or any(len(p) != 2 for p in self.path_m)):

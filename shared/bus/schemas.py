@@ -92,15 +92,12 @@ class Scene(Message, tag="scene"):
 
 
 class StereoModel(Message, tag="stereo_model"):
-    """A 3D stereo edge model in the capture camera frame (OpenCV axes), with its pose."""
+    """A 3D stereo edge model in the capture camera frame (OpenCV axes). Where it was captured
+    is the map's believed node pose (NodeInfo); no true pose travels on the bus (DESIGN §9)."""
 
     robot_id: Id
     stamp_s: float
     pan_rad: float
-    capture_x_m: float
-    """True robot pose at capture (simulation knows it; the planner keeps its believed pose)."""
-    capture_y_m: float
-    capture_theta_rad: float
     segments_cam_m: Segments3D
     node_id: NodeId | None = None
     """Set once the model is stored in the map."""
@@ -157,6 +154,23 @@ class TruthPose(Message, tag="truth_pose"):
     y_m: float
     theta_rad: float
     stamp_s: float
+
+
+class CaptureTruths(Message, tag="capture_truths"):
+    """The simulator's true capture pose of every node of the map it simulates (node k at
+    index k), for evaluation only (Table 1's residuals): served on the simulator's key
+    (``keys.SIM_CAPTURE_TRUTH``), only while a simulator runs with the map's truth."""
+
+    x_m: Annotated[tuple[float, ...], MaxLen(100_000)]
+    y_m: Annotated[tuple[float, ...], MaxLen(100_000)]
+    theta_rad: Annotated[tuple[float, ...], MaxLen(100_000)]
+    map_fingerprint: Annotated[str, MaxLen(64)] = ""
+    """The map these are the truth of (``shared.method.topomap.map_fingerprint``): a
+    controller driving another map (one taught since) must not take them for its own."""
+
+    def _check(self) -> None:
+        if not len(self.x_m) == len(self.y_m) == len(self.theta_rad):
+            raise FieldError("capture_truths: x_m, y_m and theta_rad differ in length")
 
 
 # --- recognition ----------------------------------------------------------------------------
@@ -441,16 +455,13 @@ class MapSummary(Message, tag="map_summary"):
 
 
 class NodeInfo(Message, tag="node_info"):
-    """One map node: the believed pose the robot stored at exploration, and the true capture
-    pose (``true_*``: simulation and evaluation only, never for control)."""
+    """One map node: the believed pose the robot stored at exploration (what the robot knows;
+    the true capture pose is the simulator's, :class:`CaptureTruths`)."""
 
     node_id: NodeId
     x_m: float
     y_m: float
     theta_rad: float
-    true_x_m: float
-    true_y_m: float
-    true_theta_rad: float
     view_pans_rad: tuple[float, ...] = ()
     """Head pan of each stored model, relative to the node heading (view k at index k)."""
     neighbours: tuple[NodeId, ...] = ()

@@ -27,6 +27,7 @@ from shared.method.astar import NoPathError, astar, edge_key
 from shared.method.geometry import Pose2D
 from shared.method.topomap import TopologicalMap
 from shared.method.traffic import ReservationTable, Resource, TrafficGraph
+from shared.sim.capture_truth import true_pose_of
 from shared.sim.collision import FOOTPRINT_RADIUS_M, CollisionLog
 
 
@@ -61,7 +62,7 @@ def run_fleet(tmap: TopologicalMap, config: FleetConfig) -> dict:
     rng = np.random.default_rng(config.seed)
     adj = tmap.adjacency()
     positions = tmap.positions_m()
-    true_xy = {n.id: np.array([n.true_pose.x_m, n.true_pose.y_m]) for n in tmap.nodes}
+    true_xy = {n.id: np.array([true_pose_of(n).x_m, true_pose_of(n).y_m]) for n in tmap.nodes}
     graph = TrafficGraph(positions, [(a, b) for a, bs in adj.items() for b in bs],
                          FOOTPRINT_RADIUS_M)
     table = ReservationTable(graph, lease_s=math.inf) if config.traffic else None

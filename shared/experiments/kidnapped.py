@@ -40,6 +40,7 @@ from shared.method.relocalisation.relocalise import (
 )
 from shared.method.relocalisation.shortlist import ModelIndex
 from shared.method.topomap import TopologicalMap
+from shared.sim.capture_truth import true_pose_of
 from shared.sim.perturbation import DetectorNoise, PerturbationProfile
 from shared.sim.robot import SimulatedRobot
 from shared.sim.world import World
@@ -66,9 +67,9 @@ def draw_starts(world: World, tmap: TopologicalMap, n: int, seed: int,
             break
         node = tmap.nodes[int(rng.integers(len(tmap.nodes)))]
         r, a = radius_m * math.sqrt(rng.uniform()), rng.uniform(0.0, math.tau)
-        xy = np.array([node.true_pose.x_m + r * math.cos(a), node.true_pose.y_m + r * math.sin(a)])
-        if world.is_free(xy, START_CLEARANCE_M) and world.line_of_sight(
-                xy, (node.true_pose.x_m, node.true_pose.y_m)):
+        t = true_pose_of(node)
+        xy = np.array([t.x_m + r * math.cos(a), t.y_m + r * math.sin(a)])
+        if world.is_free(xy, START_CLEARANCE_M) and world.line_of_sight(xy, (t.x_m, t.y_m)):
             out.append((node.id, Pose2D(float(xy[0]), float(xy[1]),
                                         float(rng.uniform(-math.pi, math.pi)))))
     if len(out) < n:
@@ -78,7 +79,7 @@ def draw_starts(world: World, tmap: TopologicalMap, n: int, seed: int,
 
 def true_nearest(tmap: TopologicalMap, pose: Pose2D) -> tuple[int, float]:
     """The node whose true capture position is nearest `pose`, and its distance [m]."""
-    xy = np.array([[n.true_pose.x_m, n.true_pose.y_m] for n in tmap.nodes])
+    xy = np.array([[true_pose_of(n).x_m, true_pose_of(n).y_m] for n in tmap.nodes])
     d = np.hypot(xy[:, 0] - pose.x_m, xy[:, 1] - pose.y_m)
     k = int(np.argmin(d))
     return tmap.nodes[k].id, float(d[k])
@@ -87,7 +88,7 @@ def true_nearest(tmap: TopologicalMap, pose: Pose2D) -> tuple[int, float]:
 def on_node(tmap: TopologicalMap, node_id: int, pose: Pose2D) -> bool:
     """Whether `pose` is on node `node_id` as the trials judge it: that node is the true
     nearest, or as near as the nearest but for `SAME_PLACE_M` (two nodes at one place)."""
-    named = tmap.node(node_id).true_pose
+    named = true_pose_of(tmap.node(node_id))
     return math.hypot(named.x_m - pose.x_m, named.y_m - pose.y_m) <= (
         true_nearest(tmap, pose)[1] + SAME_PLACE_M)
 
@@ -95,7 +96,7 @@ def on_node(tmap: TopologicalMap, node_id: int, pose: Pose2D) -> bool:
 def judge(tmap: TopologicalMap, node_id: int, end: Pose2D) -> str:
     """A trial that named `node_id` and ended at `end` (truth): "correct" when it is on that
     node (:func:`on_node`) within `ON_NODE_M` of its capture pose, else "wrong"."""
-    named = tmap.node(node_id).true_pose
+    named = true_pose_of(tmap.node(node_id))
     near = math.hypot(named.x_m - end.x_m, named.y_m - end.y_m) <= ON_NODE_M
     return "correct" if near and on_node(tmap, node_id, end) else "wrong"
 
@@ -196,7 +197,7 @@ def run_trial(world: World, tmap: TopologicalMap, index: ModelIndex,
     start_nearest = true_nearest(tmap, start)[0] == loc.node
     end = robot.truth()
     end_node, end_m = true_nearest(tmap, end)
-    named = tmap.node(loc.node).true_pose
+    named = true_pose_of(tmap.node(loc.node))
     if approach_node:
         outcome = judge(tmap, loc.node, end)
     else:

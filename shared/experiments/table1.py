@@ -26,6 +26,7 @@ from shared.method.navigation import (
 from shared.method.ports import Base, Sensor
 from shared.method.topomap import TopologicalMap
 from shared.sim.base import BaseParams
+from shared.sim.capture_truth import residual_probe, true_pose_of
 from shared.sim.crowd import Crowd
 from shared.sim.perturbation import PerturbationProfile
 from shared.sim.robot import SimulatedRobot
@@ -110,7 +111,7 @@ def run_experiment(
     people walking through the scenes (profile `crowded`). `observe` (a recorder) may wrap
     the robot's sensor and base ports and the mission's events; it returns the (sensor,
     base, events) the mission then runs on."""
-    start = tmap.node(start_node).true_pose
+    start = true_pose_of(tmap.node(start_node))
     robot = SimulatedRobot(world, start, profile, np.random.default_rng([seed, 5, start_node,
                                                                          target_node]),
                            base_params=base_params, crowd=crowd)
@@ -123,7 +124,8 @@ def run_experiment(
     error = None
     try:
         approaches = run_mission(tmap, start_node, target_node, sensor, base, local,
-                                 params=params, truth=robot.truth, events=events)
+                                 params=params, truth=residual_probe(tmap, robot.truth),
+                                 events=events)
         reached = True
     except NavigationError as e:
         approaches, reached = e.approaches, False

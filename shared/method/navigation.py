@@ -45,8 +45,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shared.method.geometry import Pose2D, relative_pose
-from shared.method.ports import Base, GroundTruth, Sensor
+from shared.method.ports import Base, Residuals, Sensor
 from shared.method.topomap import Node, TopologicalMap
 
 logger = logging.getLogger(__name__)
@@ -171,14 +170,6 @@ class MissionEvents:
     #: (False: the hop counts as a node not reached, so recovery tries the edge again and then
     #: re-plans around it)
     may_hop: Callable[[int, int], bool] | None = None
-
-
-def residual(true_pose: Pose2D, node: Node, view: int) -> tuple[float, float, float]:
-    """Table 1's residual: the true pose against the node's true capture pose, the heading
-    being the reference model's true view direction. Returns (dx_m, dy_m, dtheta_rad)."""
-    ref = Pose2D(node.true_pose.x_m, node.true_pose.y_m, node.view_direction_rad(view, true=True))
-    rel = relative_pose(ref, true_pose)
-    return rel.x_m, rel.y_m, rel.theta_rad
 
 
 def hop_reference_view(here: Node, there: Node, params: NavigationParams) -> int:
@@ -325,7 +316,7 @@ def run_mission(
     local: LocalNavigator,
     *,
     params: NavigationParams | None = None,
-    truth: GroundTruth | None = None,
+    truth: Residuals | None = None,
     events: MissionEvents | None = None,
     start_view: int | None = None,
     path: list[int] | None = None,
@@ -381,7 +372,7 @@ def run_mission(
             offset = math.remainder(base.compass_rad() - b.view_direction_rad(view), math.tau)
         approach = NodeApproach(there, view, steps)
         if truth is not None:
-            dx, dy, dth = residual(truth(), b, view)
+            dx, dy, dth = truth(there, view)
             approach = NodeApproach(there, view, steps, dx, dy, dth)
         approaches.append(approach)
         if events.on_node_reached:

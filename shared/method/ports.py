@@ -15,8 +15,8 @@ method from importing the simulator, the experiments or the services.
 - :class:`BaseLimits`: a base's saturation and control period (a simulated base adds noise).
 - :class:`EdgeCheck`: whether two taught nodes may be joined (a clear line between them).
 - :class:`LineNoise`: the 2D detector noise a noise-matched database averages over.
-- :class:`GroundTruth`: the true pose, for residuals only (simulation and evaluation); the
-  method never steers by it.
+- :class:`Residuals`: Table 1's residual at an approached node, for evaluation only: the
+  simulator knows the truth, the method never steers by it (nor holds it).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from shared.method.geometry import Pose2D
+from shared.method.topomap import Node
 
 
 class Sensor(Protocol):
@@ -77,8 +78,8 @@ class DrivenBase(Protocol):
 
 
 class EdgeCheck(Protocol):
-    def __call__(self, a_xy_m: np.ndarray, b_xy_m: np.ndarray) -> bool:
-        """Whether an edge may join nodes at `a_xy_m` and `b_xy_m` (2,) m: a clear line."""
+    def __call__(self, a: Node, b: Node) -> bool:
+        """Whether an edge may join taught nodes `a` and `b`: a clear line between them."""
         ...
 
 
@@ -99,8 +100,9 @@ class LineNoise(Protocol):
         ...
 
 
-class GroundTruth(Protocol):
-    def __call__(self) -> Pose2D:
-        """The robot's true pose now (residuals only)."""
+class Residuals(Protocol):
+    def __call__(self, node_id: int, view: int) -> tuple[float, float, float]:
+        """The robot's true pose now against node `node_id`'s true capture pose, heading
+        along model `view`'s true view direction: (dx_m, dy_m, dtheta_rad)."""
         ...
 

@@ -6,8 +6,9 @@ The robot follows a predefined path that covers most of the free space, stopping
 compass holds (`heading_reference`, DESIGN §9: `shared.method.compass_dead_reckoning`), so
 the node poses it stores are its *beliefs*; at each stop the head pans through `views_per_node` directions and
 a 3D stereo edge model is stored per direction. Edges join consecutive path nodes and nodes
-within `edge_radius_m` that the map builder's :class:`~shared.method.ports.EdgeCheck` clears
-(in a simulated world: a line of sight between their true capture positions).
+within `edge_radius_m` that the map builder's :class:`~shared.method.ports.EdgeCheck` clears:
+on a robot, :func:`seen_clear` (no edge its stereo models saw stands between the two nodes);
+the simulator's offline build, a line of sight between their true capture positions.
 
 Exploring a simulated world (`shared.sim.exploration`) and the controller's teach jobs over
 the bus (`services.controller.teach`) both build on these pieces.
@@ -72,13 +73,42 @@ def drive_to(base: DrivenBase, target_xy_m: np.ndarray, heading_rad: float,
 
 def map_edges(nodes: tuple[Node, ...], radius_m: float,
               clear: EdgeCheck) -> tuple[tuple[int, int], ...]:
-    """Consecutive path nodes, plus nodes believed closer than `radius_m` whose true capture
-    positions `clear` joins."""
+    """Consecutive path nodes (the robot drove between them), plus nodes believed closer than
+    `radius_m` that `clear` joins."""
     edges = {(k, k + 1) for k in range(len(nodes) - 1)}
     xy = np.array([[n.pose.x_m, n.pose.y_m] for n in nodes])
-    true_xy = np.array([[n.true_pose.x_m, n.true_pose.y_m] for n in nodes])
     for i in range(len(nodes)):
         for j in range(i + 2, len(nodes)):
-            if np.hypot(*(xy[i] - xy[j])) < radius_m and clear(true_xy[i], true_xy[j]):
+            if np.hypot(*(xy[i] - xy[j])) < radius_m and clear(nodes[i], nodes[j]):
                 edges.add((i, j))
     return tuple(sorted(edges))
+
+
+def seen_clear(a: Node, b: Node, *, half_width_m: float = 0.3, step_m: float = 0.05) -> bool:
+    """Whether nothing the robot saw stands between believed nodes `a` and `b`: in each
+    node's model best aligned with the other, no stored 3D edge point lies within
+    `half_width_m` of the straight line between them (the robot's half width) short of the
+    other node. What a robot can judge from its own stereo models: an edge it never saw
+    (a bare wall's middle) is not evidence, but a wall's junctions with the floor and its
+    corners are, and so is any furniture's outline."""
+    return _clear_from(a, b, half_width_m, step_m) and _clear_from(b, a, half_width_m, step_m)
+
+
+def _clear_from(a: Node, b: Node, half_width_m: float, step_m: float) -> bool:
+    dx, dy = b.pose.x_m - a.pose.x_m, b.pose.y_m - a.pose.y_m
+    dist = math.hypot(dx, dy)
+    view = a.best_aligned_view(math.atan2(dy, dx))
+    segs = a.models[view].segments_cam_m.astype(np.float64)
+    if len(segs) == 0:
+        return False  # nothing seen that way: no evidence the line is clear
+    # points along every stored segment, every `step_m` (camera frame: x right, z forward)
+    n = np.maximum(1, np.ceil(np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1) / step_m))
+    t = [np.linspace(0.0, 1.0, int(k) + 1) for k in n]
+    pts = np.concatenate([s[0] + np.outer(tt, s[1] - s[0]) for s, tt in zip(segs, t,
+                                                                              strict=True)])
+    # the bearing of b from the optical axis (CCW in the world is -x in the camera)
+    bearing = math.remainder(math.atan2(dy, dx) - a.view_direction_rad(view), math.tau)
+    along = pts[:, 2] * math.cos(bearing) - pts[:, 0] * math.sin(bearing)
+    across = pts[:, 2] * math.sin(bearing) + pts[:, 0] * math.cos(bearing)
+    blocking = (along > 0.0) & (along < dist - half_width_m) & (np.abs(across) < half_width_m)
+    return not bool(blocking.any())

@@ -2,8 +2,10 @@
 
 A map is a graph of nodes at distinct places. Each node holds 12 3D stereo edge models, one
 per head pan direction, as segments in the capture camera frame (m). Node poses are what the
-robot believed during exploration (odometry); the true capture poses are kept beside them for
-evaluation only.
+robot believed during exploration: what the robot knows. The true capture poses belong to the
+simulator (DESIGN §9): the map file never holds them; the simulator keeps them in a sidecar
+(`shared.sim.capture_truth`) and attaches them to the nodes it loads, for evaluation only. The
+method never reads them.
 
 File format (`.snmap`): a zip archive written by `numpy.savez_compressed` holding a JSON
 header (`header`, with `format` and `version`) and plain arrays; loading never unpickles.
@@ -27,7 +29,10 @@ import numpy as np
 from shared.method.geometry import Pose2D
 
 FORMAT_NAME = "stereonav-topological-map"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions this code reads: version 1 files also held the true capture poses (ignored here;
+#: the simulator reads them as a sidecar would hold them, `shared.sim.capture_truth`)
+READABLE_VERSIONS = (1, 2)
 
 
 class MapFormatError(ValueError):
@@ -50,13 +55,14 @@ class StereoModel:
 class Node:
     id: int
     pose: Pose2D  # believed (odometry) pose at capture
-    true_pose: Pose2D  # ground truth, for evaluation only
+    #: the true capture pose: None in a map as a robot carries it; the simulator attaches it
+    #: from its sidecar for evaluation (`shared.sim.capture_truth`), the method never reads it
+    true_pose: Pose2D | None
     models: tuple[StereoModel, ...]
 
-    def view_direction_rad(self, view: int, *, true: bool = False) -> float:
-        """World heading of the optical axis of model `view`."""
-        base = self.true_pose if true else self.pose
-        return base.theta_rad + self.models[view].pan_rad
+    def view_direction_rad(self, view: int) -> float:
+        """World heading (the map's frame) of the optical axis of model `view`."""
+        return self.pose.theta_rad + self.models[view].pan_rad
 
     def usable_view(self, view: int, min_segments: int = 0, min_depth_m: float = 0.0) -> bool:
         """Whether model `view` holds enough, deep enough structure to servo on."""
@@ -159,7 +165,6 @@ def map_to_bytes(tmap: TopologicalMap) -> bytes:
         "header": np.frombuffer(json.dumps(header).encode(), dtype=np.uint8),
         "node_ids": np.array([n.id for n in tmap.nodes], dtype=np.int64),
         "node_pose": np.array([n.pose.as_array() for n in tmap.nodes]).reshape(-1, 3),
-        "node_true_pose": np.array([n.true_pose.as_array() for n in tmap.nodes]).reshape(-1, 3),
         "model_pan_rad": np.array([m.pan_rad for m in models], dtype=np.float64),
         "model_counts": counts,
         "model_segments": (np.concatenate([m.segments_cam_m for m in models]).astype(np.float32)
@@ -196,7 +201,7 @@ def map_from_bytes(raw: bytes, path: str = "the map") -> TopologicalMap:
         raise MapFormatError(f"{path} has no readable map header ({e})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise MapFormatError(f"{path} is not a stereonav map file")
-    if header.get("version") != FORMAT_VERSION:
+    if header.get("version") not in READABLE_VERSIONS:
         raise MapFormatError(
             f"{path} is map format version {header.get('version')}, this stereonav reads "
             f"version {FORMAT_VERSION}: rebuild it with `stereonav map build`"
@@ -208,11 +213,11 @@ def map_from_bytes(raw: bytes, path: str = "the map") -> TopologicalMap:
 
 
 def _from_arrays(a: dict[str, np.ndarray], header: dict) -> TopologicalMap:
-    ids, pose, true_pose = a["node_ids"], a["node_pose"], a["node_true_pose"]
+    ids, pose = a["node_ids"], a["node_pose"]
     counts, segs, pans = a["model_counts"], a["model_segments"], a["model_pan_rad"]
     per_node = int(header["models_per_node"])
     n_nodes = len(ids)
-    if pose.shape != (n_nodes, 3) or true_pose.shape != (n_nodes, 3):
+    if pose.shape != (n_nodes, 3):
         raise ValueError("node pose arrays do not match the node count")
     if len(counts) != n_nodes * per_node or len(pans) != len(counts):
         raise ValueError("model tables do not match nodes × models_per_node")
@@ -233,8 +238,7 @@ def _from_arrays(a: dict[str, np.ndarray], header: dict) -> TopologicalMap:
             StereoModel(segs[starts[k]:starts[k + 1]], float(pans[k]))
             for k in range(i * per_node, (i + 1) * per_node)
         )
-        nodes.append(Node(int(ids[i]), Pose2D.from_array(pose[i]),
-                          Pose2D.from_array(true_pose[i]), models))
+        nodes.append(Node(int(ids[i]), Pose2D.from_array(pose[i]), None, models))
     return TopologicalMap(
         tuple(nodes), tuple((int(x), int(y)) for x, y in edges), dict(header.get("meta", {}))
     )

@@ -29,6 +29,7 @@ from shared.method.ports import DrivenBase
 from shared.method.teaching import ExplorationParams, drive_to, map_edges, resample_polyline
 from shared.method.topomap import Node, StereoModel, TopologicalMap
 from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.capture_truth import true_pose_of
 from shared.sim.perturbation import PerturbationProfile, true_rig
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.stereo_head import capture_model
@@ -107,11 +108,13 @@ def teach_meta(base_params: BaseParams, params: ExplorationParams) -> dict:
 def assemble_map(world: World, believed: Sequence[Pose2D], truth: Sequence[Pose2D],
                  models: Sequence[tuple[StereoModel, ...]], *, profile_name: str,
                  edge_radius_m: float, seed: int) -> TopologicalMap:
-    """The map of an exploration: node k believed at `believed[k]` (odometry), truly at
-    `truth[k]`, with `models[k]`; edges and provenance as :func:`explore` gives them. Shared
-    by the offline build and the map taught through the running system."""
+    """The map of the simulator's exploration: node k believed at `believed[k]` (the robot's
+    belief), truly at `truth[k]` (kept on the nodes for the truth sidecar), with `models[k]`;
+    edges and provenance as :func:`explore` gives them."""
     nodes = tuple(Node(k, believed[k], truth[k], tuple(models[k])) for k in range(len(believed)))
-    edges = map_edges(nodes, edge_radius_m, world.line_of_sight)
+    # the simulator knows where the nodes truly are: a line of sight between them
+    edges = map_edges(nodes, edge_radius_m, lambda a, b: world.line_of_sight(
+        (true_pose_of(a).x_m, true_pose_of(a).y_m), (true_pose_of(b).x_m, true_pose_of(b).y_m)))
     meta = {
         "world_seed": int(world.seed),
         "profile": profile_name,

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.method.topomap import FORMAT_VERSION, MapFormatError, TopologicalMap, load_map, save_map
+from shared.sim.capture_truth import attach_truth, load_truth, save_truth
 from shared.sim.exploration import ExplorationParams, exploration_path, explore
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.profiles import sim_profile
@@ -131,19 +132,28 @@ def load_or_build(world_seed: int = 0, profile: str = "paper", *, map_path: str 
                   base_noise: str = "biased", params: ExplorationParams | None = None,
                   progress: Callable[[int, int], None] | None = None) -> TopologicalMap:
     """The map at `map_path`, or the cached default map taught under `base_noise` with
-    `params` (built and cached on first use)."""
+    `params` (built and cached on first use), with the true capture poses of its truth
+    sidecar on its nodes where it has one (the simulator's; `shared.sim.capture_truth`)."""
     profile = sim_profile(profile).map_profile
     if map_path:
         tmap = load_map(map_path)
         check_world(tmap, world_seed)
-        return tmap
+        return attach_truth(tmap, load_truth(map_path))
     path = cached_map_path(world_seed, profile, base_noise, params)
     if path.exists():
         try:
-            return load_map(path)
+            return attach_truth(load_map(path), load_truth(path))
         except Exception:  # a corrupt cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
     tmap = build_map(world_seed, profile, base_noise=base_noise, params=params,
                      progress=progress)
-    save_map(tmap, path)
+    save_built(tmap, path)
     return tmap
+
+
+def save_built(tmap: TopologicalMap, path: str | Path) -> None:
+    """A map the simulator built: the map file (what the robot knows) and its truth sidecar
+    (where the nodes truly were), the sidecar first so that a map file is never seen
+    without it."""
+    save_truth(tmap, path)
+    save_map(tmap, path)

@@ -27,6 +27,7 @@ from shared.bus.schemas import (
     CancelRequest,
     CaptureReply,
     CaptureRequest,
+    CaptureTruths,
     Compass,
     ErrorReply,
     FloorPlan,
@@ -71,9 +72,6 @@ MODEL = StereoModel(
     robot_id="robot-1",
     stamp_s=3.0,
     pan_rad=1.047,
-    capture_x_m=4.5,
-    capture_y_m=-2.25,
-    capture_theta_rad=0.3,
     segments_cam_m=_SEGMENTS,
     node_id=17,
     view=2,
@@ -91,6 +89,8 @@ EXAMPLES = {
     "odometry": Odometry(x_m=1.0, y_m=2.0, theta_rad=-3.1, stamp_s=7.2, cmd_seq=71),
     "compass": Compass(theta_rad=1.5, stamp_s=7.2),
     "truth_pose": TruthPose(x_m=1.01, y_m=1.98, theta_rad=-3.09, stamp_s=7.2),
+    "capture_truths": CaptureTruths(x_m=(1.02, 0.0), y_m=(1.97, 0.01), theta_rad=(0.105, 0.0),
+                                    map_fingerprint="0123456789abcdef"),
     "recognition_job": RecognitionJob(
         job_id="step12-a0",
         scene_lines_px=_LINES,
@@ -166,8 +166,7 @@ EXAMPLES.update(
     }
 )
 NODE_INFO = NodeInfo(
-    node_id=3, x_m=1.0, y_m=2.0, theta_rad=0.1, true_x_m=1.02, true_y_m=1.97,
-    true_theta_rad=0.105, view_pans_rad=(0.0, 0.5236), neighbours=(2, 4),
+    node_id=3, x_m=1.0, y_m=2.0, theta_rad=0.1, view_pans_rad=(0.0, 0.5236), neighbours=(2, 4),
 )
 EXAMPLES.update(
     {
@@ -179,8 +178,7 @@ EXAMPLES.update(
         "node_info": NODE_INFO,
         "map_nodes": MapNodes(
             nodes=(NODE_INFO, NodeInfo(
-                node_id=4, x_m=0.0, y_m=0.0, theta_rad=0.0, true_x_m=0.0, true_y_m=0.0,
-                true_theta_rad=0.0,
+                node_id=4, x_m=0.0, y_m=0.0, theta_rad=0.0,
             )),
             edges=((3, 4),),
         ),

@@ -42,9 +42,9 @@ def test_the_run_is_reproducible_and_accounts_for_every_goal(grid) -> None:
 
 def test_the_command_writes_both_runs(grid, tmp_path, capsys) -> None:
     from services.cli.main import main
-    from shared.method.topomap import save_map
+    from shared.sim.mapbuild import save_built
 
-    save_map(grid, tmp_path / "grid.snmap")
+    save_built(grid, tmp_path / "grid.snmap")
     out = tmp_path / "fleet.json"
     assert main(["fleet-eval", "--map", str(tmp_path / "grid.snmap"), "--robots", "4",
                  "--goals", "16", "--compare", "--json", str(out)]) == 0

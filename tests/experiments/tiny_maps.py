@@ -32,11 +32,10 @@ def tiny_map(world_seed: int):
 
 def write_tiny_cache(cache: Path, worlds: tuple[int, ...] = TINY_WORLDS) -> Path:
     """The tiny maps of `worlds` in the map cache `cache`."""
-    from shared.method.topomap import save_map
-    from shared.sim.mapbuild import cached_map_path
+    from shared.sim.mapbuild import cached_map_path, save_built
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("STEREONAV_CACHE_DIR", str(cache))
         for ws in worlds:
-            save_map(tiny_map(ws), cached_map_path(ws, "paper"))
+            save_built(tiny_map(ws), cached_map_path(ws, "paper"))
     return cache

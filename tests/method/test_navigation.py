@@ -19,11 +19,16 @@ from shared.method.navigation import (
     MissionEvents,
     NavigationParams,
     NodeNotReached,
-    residual,
     run_mission,
 )
 from shared.method.topomap import Node, StereoModel, TopologicalMap
 from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.capture_truth import residual, residual_probe, true_view_pose
+
+
+def truth_of(tmap, robot):
+    """The residual port over the simulator's truth of `tmap` and the robot's true pose."""
+    return residual_probe(tmap, lambda: robot.base.true_pose)
 
 
 def line_map(n=5, spacing_m=1.2):
@@ -62,7 +67,7 @@ class TruthServo:
     def begin(self, node, view):
         self.begun.append((node.id, view))
         t = node.true_pose
-        self.ref = Pose2D(t.x_m, t.y_m, node.view_direction_rad(view, true=True))
+        self.ref = Pose2D(t.x_m, t.y_m, true_view_pose(node, view).theta_rad)
 
     def step(self, scene):
         rel = relative_pose(self.robot.base.true_pose, self.ref)
@@ -77,7 +82,7 @@ def test_mission_follows_the_a_star_path_and_reports_residuals():
     servo = TruthServo(robot)
     plans, reached = [], []
     events = MissionEvents(on_plan=plans.append, on_node_reached=reached.append)
-    out = run_mission(tmap, 0, 4, robot, robot, servo, truth=lambda: robot.base.true_pose,
+    out = run_mission(tmap, 0, 4, robot, robot, servo, truth=truth_of(tmap, robot),
                       events=events)
     assert plans == [[0, 1, 2, 3, 4]]
     assert [a.node for a in out] == [1, 2, 3, 4] and reached == out
@@ -123,14 +128,14 @@ def test_unknown_and_unreachable_targets():
 
 
 def test_residual_is_expressed_along_the_reference_heading():
-    node = line_map().node(1)  # true pose (1.22, -0.01), heading 0.003 rad
+    tmap = line_map()  # node 1's true pose (1.22, -0.01), heading 0.003 rad
     view = 3  # pan 90°: the reference heading points north
     ref_heading = 0.003 + math.pi / 2
     # 5 cm ahead along the reference heading, 2 cm to its left, turned 0.01 rad
     ahead, left = np.array([math.cos(ref_heading), math.sin(ref_heading)]), None
     left = np.array([-ahead[1], ahead[0]])
     p = np.array([1.22, -0.01]) + 0.05 * ahead + 0.02 * left
-    dx, dy, dth = residual(Pose2D(p[0], p[1], ref_heading + 0.01), node, view)
+    dx, dy, dth = residual(tmap, Pose2D(p[0], p[1], ref_heading + 0.01), 1, view)
     assert dx == pytest.approx(0.05) and dy == pytest.approx(0.02) and dth == pytest.approx(0.01)
 
 
@@ -174,7 +179,7 @@ def test_turn_and_hop_are_taken_in_the_frame_of_the_map(drift_deg: float) -> Non
     class Recorder(TruthServo):
         def begin(self, node, view):
             starts.append(relative_pose(Pose2D(node.true_pose.x_m, node.true_pose.y_m,
-                                               node.view_direction_rad(view, true=True)),
+                                               true_view_pose(node, view).theta_rad),
                                         self.robot.base.true_pose))
             super().begin(node, view)
 
@@ -195,7 +200,7 @@ def test_without_map_frame_turns_the_robot_turns_by_raw_compass() -> None:
 
     class Recorder(TruthServo):
         def begin(self, node, view):
-            true_heading = node.view_direction_rad(view, true=True)
+            true_heading = true_view_pose(node, view).theta_rad
             errors.append(math.degrees(math.remainder(
                 self.robot.base.true_pose.theta_rad - true_heading, math.tau)))
             super().begin(node, view)
@@ -249,7 +254,7 @@ def test_a_node_declared_reached_far_short_of_the_standoff_is_doubted_once():
     tmap = line_map(3)
     robot = Robot(tmap.node(0).true_pose)
     servo = StuckServo(robot, stuck_m=0.28)  # "reached" right after the hop, 0.3 m short
-    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose)
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=truth_of(tmap, robot))
     # each node approached twice: the doubted declaration, then the one that stands
     assert servo.begun == [(1, 0), (1, 0), (2, 0), (2, 0)]
     for a in out:  # the rest of the standoff driven open loop, the truth servo finishing
@@ -257,7 +262,7 @@ def test_a_node_declared_reached_far_short_of_the_standoff_is_doubted_once():
     # without the doubt the mission ends each node where the reading stopped it
     robot = Robot(tmap.node(0).true_pose)
     servo = StuckServo(robot, stuck_m=0.28)
-    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose,
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=truth_of(tmap, robot),
                       params=NavigationParams(doubt_short_m=None))
     assert servo.begun == [(1, 0), (2, 0)]
     assert out[0].dx_m == pytest.approx(-0.3, abs=0.02)
@@ -273,7 +278,7 @@ def test_a_truly_short_hop_costs_steps_not_the_mission():
                           ((0, 1),))
     robot = Robot(tmap.node(0).true_pose)
     servo = TruthServo(robot)
-    out = run_mission(tmap, 0, 1, robot, robot, servo, truth=lambda: robot.base.true_pose)
+    out = run_mission(tmap, 0, 1, robot, robot, servo, truth=truth_of(tmap, robot))
     assert servo.begun == [(1, 0), (1, 0)]
     assert abs(out[0].dx_m) < 0.01 and abs(out[0].dy_m) < 0.01
 
@@ -323,7 +328,7 @@ def test_a_view_that_is_never_reached_is_given_up_for_the_next_best_one():
     robot = Robot(tmap.node(0).true_pose)
     servo = WeakViewServo(robot, weak={(1, 0)})
     params = NavigationParams(turn_tolerance_rad=math.radians(0.1))
-    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=lambda: robot.base.true_pose,
+    out = run_mission(tmap, 0, 2, robot, robot, servo, truth=truth_of(tmap, robot),
                       params=params)
     assert [b for b in servo.begun if b[0] == 1][:2] == [(1, 0), (1, 1)]
     assert out[0].node == 1 and out[0].view == 1

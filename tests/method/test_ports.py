@@ -10,8 +10,8 @@ import pytest
 
 from shared.method.geometry import Pose2D
 from shared.method.ports import BaseLimits
-from shared.method.teaching import drive_to, map_edges
-from shared.method.topomap import Node
+from shared.method.teaching import drive_to, map_edges, seen_clear
+from shared.method.topomap import Node, StereoModel
 from shared.sim.base import BaseParams, Twist, integrate_twist
 from shared.sim.perturbation import profile
 from shared.sim.robot import SimulatedRobot
@@ -64,7 +64,7 @@ def test_map_edges_join_near_nodes_only_where_the_edge_check_clears_them() -> No
     assert map_edges(nodes, 1.6, lambda a, b: True) == (
         (0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (3, 4))
     seen: list[tuple[float, float]] = []
-    map_edges(nodes, 1.6, lambda a, b: seen.append((float(a[0]), float(b[0]))) or True)
+    map_edges(nodes, 1.6, lambda a, b: seen.append((a.pose.x_m, b.pose.x_m)) or True)
     assert (0.0, 1.5) in seen and all(abs(b - a) < 1.6 for a, b in seen)
 
 
@@ -82,3 +82,28 @@ def test_the_simulated_robot_is_a_stereo_head(world0) -> None:
     assert model.ndim == 3 and model.shape[1:] == (2, 3) and len(model) > 50
     np.testing.assert_array_equal(model, oracle)
     assert robot.truth() == pose  # capturing does not move the robot
+
+
+def _seeing_node(k: int, x_m: float, forward_cam_m: list[tuple[float, float]]) -> Node:
+    """A node facing +x whose 12 views each saw a vertical edge at each (x, z) of
+    `forward_cam_m` in its own camera frame (x right, z forward, y down)."""
+    segs = np.array([[[x, -0.5, z], [x, 0.5, z]] for x, z in forward_cam_m], np.float32)
+    return Node(k, Pose2D(x_m, 0.0, 0.0), None,
+                tuple(StereoModel(segs.reshape(-1, 2, 3), v * math.pi / 6) for v in range(12)))
+
+
+def test_seen_clear_joins_nodes_only_where_no_edge_the_robot_saw_stands_between() -> None:
+    far = [(0.0, 4.0)]  # a wall 4 m ahead of every view: beyond the other node
+    a, b = _seeing_node(0, 0.0, far), _seeing_node(1, 1.2, far)
+    assert seen_clear(a, b) and seen_clear(b, a)
+    # a post 0.6 m ahead of a, on the line to b: not clear, whichever node asks
+    post = _seeing_node(0, 0.0, [(0.05, 0.6), *far])
+    assert not seen_clear(post, b) and not seen_clear(b, post)
+    # the same post 0.5 m to the side of the line (more than the robot's half width): clear
+    aside = _seeing_node(0, 0.0, [(0.5, 0.6), *far])
+    assert seen_clear(aside, b)
+    # a node that saw nothing that way has no evidence of a clear line
+    blind = Node(0, Pose2D(0.0, 0.0, 0.0), None,
+                 tuple(StereoModel(np.zeros((0, 2, 3), np.float32), v * math.pi / 6)
+                       for v in range(12)))
+    assert not seen_clear(blind, b)

@@ -18,6 +18,7 @@ from shared.method.recognition import build_model_database, run_job
 from shared.method.recognition import job as job_module
 from shared.method.recognition.params import RecognitionParams
 from shared.method.recognition.position_hough import PositionVotes, accumulate, hough_position
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.perturbation import profile, true_rig
 from shared.sim.stereo_head import capture_scene
 from tests.support.position_hough_reference import accumulator_reference, hough_position_reference
@@ -48,7 +49,7 @@ def recorded(world0) -> list[tuple[PositionVotes, tuple[int, int], np.ndarray, f
             node = tmap.nodes[node_id]
             view = node.best_aligned_view(node.pose.theta_rad, min_segments=60, min_depth_m=2.0)
             db = build_model_database(node.models[view].segments_cam_m, 0.0)
-            h = node.view_direction_rad(view, true=True)
+            h = true_view_pose(node, view).theta_rad
             for back, left, turn in OFFSETS:
                 p = node.true_pose
                 pose = Pose2D(p.x_m - back * math.cos(h) - left * math.sin(h),

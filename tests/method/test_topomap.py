@@ -42,7 +42,7 @@ def small_map(n_nodes=5, views=12, seed=3):
 def assert_maps_equal(a: TopologicalMap, b: TopologicalMap):
     assert a.edges == b.edges and a.meta == b.meta and len(a.nodes) == len(b.nodes)
     for na, nb in zip(a.nodes, b.nodes, strict=True):
-        assert na.id == nb.id and na.pose == nb.pose and na.true_pose == nb.true_pose
+        assert na.id == nb.id and na.pose == nb.pose
         for ma, mb in zip(na.models, nb.models, strict=True):
             assert ma.pan_rad == mb.pan_rad
             assert ma.segments_cam_m.dtype == mb.segments_cam_m.dtype
@@ -54,6 +54,10 @@ def test_round_trip_is_identical(tmp_path):
     save_map(tmap, tmp_path / "m.snmap")
     back = load_map(tmp_path / "m.snmap")
     assert_maps_equal(tmap, back)
+    # the file holds what the robot knows: no true pose (the simulator's sidecar has them)
+    assert all(n.true_pose is None for n in back.nodes)
+    with np.load(tmp_path / "m.snmap") as z:
+        assert not any("true" in k for k in z.files)
     save_map(back, tmp_path / "m2.snmap")
     assert_maps_equal(back, load_map(tmp_path / "m2.snmap"))
 

@@ -24,9 +24,9 @@ from shared.bus.schemas import GoalRequest, GoalStatus
 from shared.method.geometry import Pose2D
 from shared.method.navigation import NavigationParams
 from shared.method.teaching import ExplorationParams
-from shared.method.topomap import save_map
 from shared.sim.crowd import box, bumps_into, place, with_obstacles
 from shared.sim.exploration import explore
+from shared.sim.mapbuild import save_built
 from shared.sim.perturbation import profile
 from tests.support.scripted_system import ROBOT, StatusLog, real_services
 from tests.support.service_harness import (
@@ -54,7 +54,7 @@ def test_an_obstacle_across_an_edge_the_goal_goes_around_it(world0, tmp_path) ->
     assert {(0, 1), (1, 2), (2, 3), (1, 6), (2, 5)} <= set(tmap.edges)
     assert not {(0, 2), (1, 5), (2, 6)} & set(tmap.edges)
     map_path = tmp_path / "ladder.snmap"
-    save_map(tmap, map_path)
+    save_built(tmap, map_path)
     a, b = tmap.node(1).true_pose, tmap.node(2).true_pose
     obstacle = Pose2D((a.x_m + b.x_m) / 2, (a.y_m + b.y_m) / 2, 0.0)  # across the edge 1-2
     scene = with_obstacles(world0, place(box(*BOX_M), [obstacle]))

@@ -33,6 +33,7 @@ from shared.bus.pool import serve_worker
 from shared.bus.schemas import (
     CaptureReply,
     CaptureRequest,
+    CaptureTruths,
     GoalRequest,
     GoalStatus,
     Odometry,
@@ -44,7 +45,9 @@ from shared.bus.schemas import (
 from shared.bus.session import Router, open_session, start_router
 from shared.method.geometry import Pose2D, compose
 from shared.method.navigation import NavigationParams
-from shared.method.topomap import Node, StereoModel, TopologicalMap, save_map
+from shared.method.topomap import Node, StereoModel, TopologicalMap, map_fingerprint
+from shared.sim.capture_truth import true_view_pose
+from shared.sim.mapbuild import save_built
 from tests.support.service_harness import WAIT_S, ServiceThread, running, settings_for, wait_ready
 
 ROBOT = "robot-1"
@@ -128,6 +131,7 @@ class ScriptedRobot:
         self.server = QueryServer(session)
         self.server.add(keys.robot_cmd(ROBOT), VelocityCommand, self.on_cmd)
         self.server.add(keys.sim_truth(ROBOT), None, self.on_truth)
+        self.server.add(keys.SIM_CAPTURE_TRUTH, None, self.on_capture_truth)
         if sensor:
             self.server.add(keys.robot_capture(ROBOT), CaptureRequest, self.on_capture)
         self.thread = threading.Thread(target=self.server.serve, args=(self.stop,), daemon=True)
@@ -149,10 +153,15 @@ class ScriptedRobot:
     def on_truth(self, _: None, key: str) -> TruthPose:
         node_id, view = self.script.last_job or (0, 0)
         node = self.map.node(node_id)
-        ref = Pose2D(node.true_pose.x_m, node.true_pose.y_m,
-                     node.view_direction_rad(view, true=True))
+        ref = true_view_pose(node, view)
         p = compose(ref, OFFSET)
         return TruthPose(x_m=p.x_m, y_m=p.y_m, theta_rad=p.theta_rad, stamp_s=0.0)
+
+    def on_capture_truth(self, _: None, key: str) -> CaptureTruths:
+        poses = [n.true_pose for n in self.map.nodes]
+        return CaptureTruths(x_m=tuple(p.x_m for p in poses), y_m=tuple(p.y_m for p in poses),
+                             theta_rad=tuple(p.theta_rad for p in poses),
+                             map_fingerprint=map_fingerprint(self.map))
 
     def on_capture(self, req: CaptureRequest, key: str) -> CaptureReply:
         lines = np.tile(np.array([[10.0, 20.0, 300.0, 40.0]], np.float32), (30, 1))
@@ -242,7 +251,7 @@ class System:
             open_session(self.router.client_settings()))
         self.script = Script()
         self.map_path = tmp_path / "synthetic.snmap"
-        save_map(tmap, self.map_path)
+        save_built(tmap, self.map_path)
         self.planner_settings = settings_for(self.router, "planner",
                                              map_path=str(self.map_path))
         if planner:

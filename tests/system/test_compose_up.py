@@ -30,7 +30,7 @@ import httpx
 import pytest
 
 from shared.bus.session import free_tcp_port
-from shared.method.topomap import save_map
+from shared.sim.mapbuild import save_built
 from tests.support.service_harness import corridor_stretch
 from tests.support.wait import wait_goal_final, wait_until
 
@@ -56,7 +56,7 @@ def engine() -> None:
 def deployment(engine, world0, tmp_path_factory):
     """The stack up with 2 workers; yields (env, gateway URL, token); down -v afterwards."""
     tmp = tmp_path_factory.mktemp("compose")
-    save_map(corridor_stretch(world0, N_NODES, 2.4), tmp / "corridor.snmap")
+    save_built(corridor_stretch(world0, N_NODES, 2.4), tmp / "corridor.snmap")
     (tmp / "corridor.snmap").chmod(0o644)  # the services run as an unprivileged user
     override = tmp / "compose.test.yml"
     override.write_text(json.dumps({  # YAML is a superset of JSON

@@ -17,7 +17,7 @@ import pytest
 
 from shared.bus import keys
 from shared.bus.schemas import GoalGetRequest, GoalRequest, GoalStatus
-from shared.method.topomap import save_map
+from shared.sim.mapbuild import save_built
 from tests.support.scripted_system import ROBOT, StatusLog, real_services
 from tests.support.service_harness import PYTHON, REPO, child_env, corridor_stretch
 from tests.support.wait import wait_until
@@ -31,7 +31,7 @@ def short_corridor(tmp_path_factory, world0) -> Path:
     """Nodes 0-1-2, 0.8 m apart, mid-corridor (depth ahead both ways), edges 0-1 and 1-2
     only: a goal from one end to the other has a node on the way to kill the controller at."""
     path = tmp_path_factory.mktemp("map") / "short-corridor.snmap"
-    save_map(corridor_stretch(world0, 3, 1.6, edge_radius_m=1.0), path)
+    save_built(corridor_stretch(world0, 3, 1.6, edge_radius_m=1.0), path)
     return path
 
 

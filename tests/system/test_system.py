@@ -21,7 +21,7 @@ import zenoh
 from services.cli.launcher import LocalSystem, SystemConfig
 from shared.bus import keys
 from shared.bus.session import free_tcp_port
-from shared.method.topomap import save_map
+from shared.sim.mapbuild import save_built
 from tests.support.service_harness import corridor_stretch
 from tests.support.wait import wait_goal_final, wait_until
 
@@ -32,7 +32,7 @@ N_NODES = 4
 @pytest.fixture(scope="module")
 def corridor_map(tmp_path_factory, world0):
     path = tmp_path_factory.mktemp("map") / "corridor.snmap"
-    save_map(corridor_stretch(world0, N_NODES, 2.4), path)
+    save_built(corridor_stretch(world0, N_NODES, 2.4), path)
     return path
 
 

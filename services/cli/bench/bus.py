@@ -32,8 +32,9 @@ from shared.method.camera import StereoRig
 from shared.method.geometry import Pose2D
 from shared.method.recognition import RecognitionResult, best_scoring, build_model_database, run_job
 from shared.method.teaching import ExplorationParams
-from shared.method.topomap import save_map
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.exploration import explore
+from shared.sim.mapbuild import save_built
 from shared.sim.perturbation import profile, true_rig
 from shared.sim.stereo_head import capture_scene
 from shared.sim.world import generate_world
@@ -47,10 +48,11 @@ def corridor_map(path: Path) -> tuple[Path, np.ndarray, tuple[float, float]]:
     start = np.array([c.x_min_m + 4.0, c.centre_m[1]])
     tmap = explore(world, np.array([start, start + np.array([2.4, 0.0])]),
                    params=ExplorationParams(n_nodes=4))
-    save_map(tmap, path)
+    save_built(tmap, path)
     node = tmap.node(1)
-    h = node.view_direction_rad(0, true=True)
-    pose = Pose2D(node.true_pose.x_m - 0.3 * math.cos(h), node.true_pose.y_m - 0.3 * math.sin(h), h)
+    ref = true_view_pose(node, 0)
+    h = ref.theta_rad
+    pose = Pose2D(ref.x_m - 0.3 * math.cos(h), ref.y_m - 0.3 * math.sin(h), h)
     prof = profile("paper")
     scene = capture_scene(world, true_rig(StereoRig(), prof), pose, prof, np.random.default_rng(0))
     # the temporal coherence's range once the approach is trusted: round the scene's scale

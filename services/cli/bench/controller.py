@@ -61,8 +61,8 @@ from shared.method.navigation import (
     run_mission,
 )
 from shared.method.teaching import ExplorationParams
-from shared.method.topomap import save_map
 from shared.sim.exploration import exploration_path, explore
+from shared.sim.mapbuild import save_built
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.robot import SimulatedRobot
 from shared.sim.world import generate_world
@@ -281,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
                    params=ExplorationParams(n_nodes=4, views_per_node=12))
     with tempfile.TemporaryDirectory() as tmp:
         map_path = Path(tmp) / "corridor.snmap"
-        save_map(tmap, map_path)
+        save_built(tmap, map_path)
         local = in_process(tmap, world, args.steps, args.warmup)
         bus = over_the_bus(map_path, args.steps, args.warmup, args.workers)
         linked = (over_the_bus(map_path, args.steps, args.warmup, args.workers, two_routers=True)

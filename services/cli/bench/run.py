@@ -18,6 +18,7 @@ from shared.method.coherence import CoherenceParams
 from shared.method.geometry import Pose2D
 from shared.method.local_navigation import LocalNavigator, NavigatorParams
 from shared.method.recognition import prepare_scene, run_job
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.perturbation import DetectorNoise
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.robot import SimulatedRobot
@@ -47,9 +48,9 @@ def navigation_figures(world_seed: int, steps: int) -> dict[str, float]:
     world = generate_world(world_seed)
     node = tmap.node(10)
     view = 0
-    heading = node.view_direction_rad(view, true=True)
-    pose = Pose2D(node.true_pose.x_m - 0.3 * np.cos(heading),
-                  node.true_pose.y_m - 0.3 * np.sin(heading), heading)
+    ref = true_view_pose(node, view)
+    heading = ref.theta_rad
+    pose = Pose2D(ref.x_m - 0.3 * np.cos(heading), ref.y_m - 0.3 * np.sin(heading), heading)
     robot = SimulatedRobot(world, pose, prof, np.random.default_rng(0))
     navs = []
     for enabled in (True, False):

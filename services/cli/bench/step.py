@@ -18,6 +18,7 @@ import numpy as np
 
 from shared.method.geometry import Pose2D
 from shared.method.local_navigation import LocalNavigator
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.mapbuild import load_or_build
 from shared.sim.perturbation import DetectorNoise, profile
 from shared.sim.robot import SimulatedRobot
@@ -27,8 +28,9 @@ from shared.sim.world import generate_world
 def main(steps: int) -> dict:
     tmap, prof, world = load_or_build(0, "paper"), profile("paper"), generate_world(0)
     node = tmap.node(10)
-    h = node.view_direction_rad(0, true=True)
-    pose = Pose2D(node.true_pose.x_m - 0.3 * np.cos(h), node.true_pose.y_m - 0.3 * np.sin(h), h)
+    ref = true_view_pose(node, 0)
+    h = ref.theta_rad
+    pose = Pose2D(ref.x_m - 0.3 * np.cos(h), ref.y_m - 0.3 * np.sin(h), h)
     robot = SimulatedRobot(world, pose, prof, np.random.default_rng(0))
     nav = LocalNavigator(rng=np.random.default_rng(1), line_noise=DetectorNoise(prof))
     nav.begin(node, 0)

@@ -29,6 +29,7 @@ from services.common import (
 from shared.bus import keys
 from shared.bus.codec import decode, encode
 from shared.bus.schemas import (
+    CaptureTruths,
     Compass,
     ErrorCode,
     ErrorReply,
@@ -39,7 +40,10 @@ from shared.bus.schemas import (
 )
 from shared.bus.session import Router
 from shared.method.geometry import Pose2D
+from shared.method.topomap import map_fingerprint
 from shared.sim.base import BaseParams, HolonomicBase
+from shared.sim.mapbuild import save_built
+from tests.method.test_topomap import small_map
 from tests.support.service_harness import (
     GARBAGE,
     WAIT_S,
@@ -153,10 +157,14 @@ def test_realtime_stops_without_commands(router: Router, session: zenoh.Session)
     assert math.hypot(truth.x_m - START.x_m, truth.y_m - START.y_m) == pytest.approx(0.1, rel=0.1)
 
 
-def test_start_pose_is_the_true_pose_of_the_start_node(router: Router, session: zenoh.Session
-                                                       ) -> None:
-    node = NodeInfo(node_id=4, x_m=3.0, y_m=1.0, theta_rad=0.2, true_x_m=3.05, true_y_m=0.98,
-                    true_theta_rad=0.21)
+def test_start_pose_is_the_true_pose_of_the_start_node(router: Router, session: zenoh.Session,
+                                                       tmp_path: Path) -> None:
+    """The planner's node holds the believed pose only; the true capture pose is the
+    simulator's (the map's truth sidecar), which the base also serves for the residuals.
+    Without a sidecar the robot starts on the believed pose and no truth is served."""
+    node = NodeInfo(node_id=4, x_m=3.0, y_m=1.0, theta_rad=0.2)
+    tmap = small_map(n_nodes=6)  # node 4 truly at (4.81, 0.38, 0.201)
+    save_built(tmap, tmp_path / "m.snmap")
     server = QueryServer(session)
 
     def on_node(_: None, key: str) -> NodeInfo:
@@ -168,12 +176,29 @@ def test_start_pose_is_the_true_pose_of_the_start_node(router: Router, session: 
     t = threading.Thread(target=server.serve, args=(stop,), daemon=True)
     try:
         # the base waits for the planner: start it first, the fake planner after
-        svc = ServiceThread(base_service.run, settings_for(router, "base", start_node=4))
+        svc = ServiceThread(base_service.run, settings_for(
+            router, "base", start_node=4, map_path=str(tmp_path / "m.snmap")))
         server.add(keys.PLANNER_NODE_ALL, None, on_node)
         t.start()
         wait_ready(session, svc)
         truth = request(session, keys.sim_truth("robot-1"), None, TruthPose)
-        assert (truth.x_m, truth.y_m, truth.theta_rad) == (3.05, 0.98, 0.21)
+        true4 = tmap.node(4).true_pose
+        assert (truth.x_m, truth.y_m, truth.theta_rad) == (true4.x_m, true4.y_m,
+                                                           true4.theta_rad)
+        captures = request(session, keys.SIM_CAPTURE_TRUTH, None, CaptureTruths)
+        assert captures.x_m == tuple(n.true_pose.x_m for n in tmap.nodes)
+        assert captures.map_fingerprint == map_fingerprint(tmap)
+        svc.stop()
+        # a map without its truth: the believed pose, and no capture truth to serve
+        (tmp_path / "m.snmap.truth.json").unlink()
+        svc = ServiceThread(base_service.run, settings_for(
+            router, "base", start_node=4, map_path=str(tmp_path / "m.snmap")))
+        wait_ready(session, svc)
+        truth = request(session, keys.sim_truth("robot-1"), None, TruthPose)
+        assert (truth.x_m, truth.y_m, truth.theta_rad) == (3.0, 1.0, 0.2)
+        with pytest.raises(ServiceError) as err:
+            request(session, keys.SIM_CAPTURE_TRUTH, None, CaptureTruths)
+        assert err.value.code == ErrorCode.NOT_FOUND
         svc.stop()
         # a start node the map lacks stops the service at start
         bad = ServiceThread(base_service.run, settings_for(router, "base", start_node=9))

@@ -10,6 +10,7 @@ import pytest
 from services.cli.main import main
 from shared.method.geometry import Pose2D
 from shared.method.topomap import Node, StereoModel, TopologicalMap, save_map
+from shared.sim.mapbuild import save_built
 
 
 def small_map(offset_m: float) -> TopologicalMap:
@@ -23,7 +24,7 @@ def small_map(offset_m: float) -> TopologicalMap:
 
 def test_map_check_writes_the_two_figures(tmp_path, capsys):
     path, out = tmp_path / "m.snmap", tmp_path / "check.json"
-    save_map(small_map(0.08), path)
+    save_built(small_map(0.08), path)  # the map and the simulator's truth beside it
     assert main(["map", "check", "--map", str(path), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     # four directed edges, two of them (1 -> 2, 2 -> 1) 8 cm off
@@ -33,6 +34,13 @@ def test_map_check_writes_the_two_figures(tmp_path, capsys):
     assert doc["node_error_m"]["median"] == pytest.approx(0.0)
     assert doc["command"].startswith("stereonav map check")
     assert "hop error" in capsys.readouterr().out
+
+
+def test_map_check_of_a_map_without_its_truth_says_so(tmp_path, capsys):
+    path = tmp_path / "robot.snmap"
+    save_map(small_map(0.08), path)  # a map as a robot carries it: no truth beside it
+    assert main(["map", "check", "--map", str(path)]) == 2
+    assert "no truth sidecar" in capsys.readouterr().err
 
 
 def test_map_check_of_a_corrupt_file_is_a_clear_error(tmp_path, capsys):

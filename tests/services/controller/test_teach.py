@@ -25,8 +25,9 @@ from services import controller
 from services.controller import ControllerParams
 from services.gateway.zenoh_backend import ZenohBackend
 from shared.method.teaching import ExplorationParams
-from shared.method.topomap import TopologicalMap, load_map, save_map
-from shared.sim.exploration import explore
+from shared.method.topomap import TopologicalMap, load_map
+from shared.sim.exploration import exploration_path, explore
+from shared.sim.mapbuild import save_built
 from shared.sim.perturbation import profile
 from tests.services.gateway.test_gateway import client_of
 from tests.support.scripted_system import ROBOT, real_services
@@ -92,13 +93,14 @@ def assert_same_map_within_noise(taught: TopologicalMap, built: TopologicalMap,
     assert len(taught.nodes) == len(built.nodes)
     assert taught.edges == built.edges
     for a, b in zip(taught.nodes, built.nodes, strict=True):
-        for pa, pb in ((a.pose, b.pose), (a.true_pose, b.true_pose)):
-            assert np.hypot(pa.x_m - pb.x_m, pa.y_m - pb.y_m) < tol_m, (a.id, pa, pb)
+        assert a.true_pose is None  # the map a robot taught holds its belief only
+        pa, pb = a.pose, b.pose
+        assert np.hypot(pa.x_m - pb.x_m, pa.y_m - pb.y_m) < tol_m, (a.id, pa, pb)
         assert [m.pan_rad for m in a.models] == pytest.approx([m.pan_rad for m in b.models])
         na = np.array([m.n_segments for m in a.models])
         nb = np.array([m.n_segments for m in b.models])
         assert np.all(np.abs(na - nb) <= 0.25 * nb + 5), (a.id, na, nb)
-    for key in ("world_seed", "profile", "world_segments", "world_digest"):
+    for key in ("world_seed", "profile"):
         assert taught.meta.get(key) == built.meta.get(key), key
 
 
@@ -110,7 +112,7 @@ def world0_maps(world0, tmp_path_factory) -> tuple[Path, TopologicalMap]:
                     params=ExplorationParams(n_nodes=3, views_per_node=12))
     start.meta["world_digest"] = _digest()
     file = tmp_path_factory.mktemp("maps") / "start.snmap"
-    save_map(start, file)
+    save_built(start, file)
     built = explore(world0, path, profile=profile("none"),
                     params=ExplorationParams(n_nodes=4, views_per_node=12))
     built.meta["world_digest"] = _digest()
@@ -145,8 +147,8 @@ def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world
     # the robot teaches: no goal for it meanwhile, nor a second job
     assert http.post(f"{API}/goals", json={"robot_id": ROBOT, "target_node": 1}
                      ).status_code == 409
-    assert http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "other"}
-                     ).status_code == 409
+    assert http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "other",
+                                                "path": path}).status_code == 409
     seen: list[dict] = []
     done = system.wait(f"{API}/maps/teach/{job['job_id']}", ("succeeded", "failed",
                                                               "canceled"), seen=seen)
@@ -198,9 +200,13 @@ def test_teach_then_activate_then_navigate_over_rest(system: TaughtSystem, world
 
 
 @pytest.mark.slow  # see above
-def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem) -> None:
+def test_a_teach_job_is_canceled_and_stores_nothing(system: TaughtSystem, world0) -> None:
     http = system.http
-    job = http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "never"}).json()
+    path = [list(map(float, p)) for p in corridor_path(world0)]
+    assert http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "never"}
+                     ).status_code == 422  # a robot is told its path
+    job = http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "never",
+                                               "path": path}).json()
     r = http.post(f"{API}/maps/teach/{job['job_id']}/cancel")
     assert r.status_code == 200 and r.json()["state"] == "canceled"
     assert http.post(f"{API}/maps/teach/{job['job_id']}/cancel").status_code == 409
@@ -224,11 +230,13 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
     belief, so the believed poses agree closely; the true ones differ by the two runs' own
     base noise (bounded by the compass: decimetres), and the models with them."""
     start = tmp_path / "default.snmap"
-    save_map(map0, start)
+    save_built(map0, start)
     params = ControllerParams(sensor_timeout_s=30.0, job_timeout_s=60.0)
     with ExitStack() as stack:
         s = TaughtSystem(stack, start, tmp_path / "state", world0, "paper", params)
-        r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught"})
+        path = [list(map(float, p)) for p in exploration_path(world0)]
+        r = s.http.post(f"{API}/maps/teach", json={"robot_id": ROBOT, "name": "taught",
+                                                   "path": path})
         assert r.status_code == 202, r.text
         done = s.wait(f"{API}/maps/teach/{r.json()['job_id']}",
                       ("succeeded", "failed", "canceled"), timeout_s=5400.0)
@@ -237,13 +245,11 @@ def test_the_default_map_taught_through_the_system_equals_stereonav_map_build(
         assert len(taught.nodes) == len(map0.nodes) == 72
         believed = [np.hypot(a.pose.x_m - b.pose.x_m, a.pose.y_m - b.pose.y_m)
                     for a, b in zip(taught.nodes, map0.nodes, strict=True)]
-        true = [np.hypot(a.true_pose.x_m - b.true_pose.x_m, a.true_pose.y_m - b.true_pose.y_m)
-                for a, b in zip(taught.nodes, map0.nodes, strict=True)]
-        print(f"believed poses apart: max {max(believed):.3f} m; true poses apart: median "
-              f"{np.median(true):.2f} m, max {max(true):.2f} m")
+        print(f"believed poses apart: max {max(believed):.3f} m")
         assert max(believed) < 0.05
-        # the two runs' own noise (seeds differ): the truth is compared loosely
-        assert np.median(true) < 0.5 and max(true) < 1.5
+        assert all(n.true_pose is None for n in taught.nodes)  # what the robot knows
+        # edges from what the robot saw (its models) against the simulator's line of sight
+        # (on the offline maps of worlds 0 and 1: 175 of 181 and 183 of 187, none it refuses)
         edges_a, edges_b = set(taught.edges), set(map0.edges)
         assert len(edges_a ^ edges_b) <= 0.05 * len(edges_b), edges_a ^ edges_b
         na = np.array([m.n_segments for n in taught.nodes for m in n.models], np.float64)

@@ -38,7 +38,8 @@ OPEN_PATHS = {"/health", "/ready", "/docs", "/docs/oauth2-redirect", "/redoc", "
 PATH_SAMPLES = {"robot_id": "r1", "goal_id": "goal0", "job_id": "job0", "name": "map0"}
 #: a valid body for each route that takes one
 BODY_SAMPLES = {("POST", f"{API_V1}/goals"): {"robot_id": "r1", "target_node": 2},
-                ("POST", f"{API_V1}/maps/teach"): {"robot_id": "r2", "name": "new-map"}}
+                ("POST", f"{API_V1}/maps/teach"): {"robot_id": "r2", "name": "new-map",
+                                                 "path": [[0.0, 0.0], [1.0, 0.0]]}}
 
 
 def _world_with_a_goal() -> World:

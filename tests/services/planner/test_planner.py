@@ -28,7 +28,8 @@ from shared.bus.schemas import (
     StereoModel,
 )
 from shared.bus.session import Router, open_session
-from shared.method.topomap import TopologicalMap, save_map
+from shared.method.topomap import TopologicalMap
+from shared.sim.mapbuild import save_built
 from tests.support.service_harness import (
     GARBAGE,
     WAIT_S,
@@ -52,7 +53,7 @@ def tmap() -> TopologicalMap:
 @pytest.fixture(scope="module")
 def map_file(tmap: TopologicalMap, tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("maps") / "small.snmap"
-    save_map(tmap, path)
+    save_built(tmap, path)
     return path
 
 
@@ -75,9 +76,6 @@ def test_summary_and_nodes(session: zenoh.Session, tmap: TopologicalMap) -> None
     for info, node in zip(listing.nodes, tmap.nodes, strict=True):
         assert (info.x_m, info.y_m, info.theta_rad) == (node.pose.x_m, node.pose.y_m,
                                                         node.pose.theta_rad)
-        assert (info.true_x_m, info.true_y_m, info.true_theta_rad) == (
-            node.true_pose.x_m, node.true_pose.y_m, node.true_pose.theta_rad
-        )
         assert info.view_pans_rad == tuple(m.pan_rad for m in node.models)
     assert listing.nodes[3].neighbours == (2, 4)
     assert listing.nodes[7].neighbours == ()
@@ -92,7 +90,6 @@ def test_models(session: zenoh.Session, tmap: TopologicalMap) -> None:
         assert (m.node_id, m.view, m.pan_rad) == (node_id, view, src.pan_rad)
         assert m.segments_cam_m.dtype == np.float32
         np.testing.assert_array_equal(m.segments_cam_m, src.segments_cam_m)
-        assert m.capture_x_m == tmap.nodes[node_id].true_pose.x_m
 
 
 def test_plans(session: zenoh.Session) -> None:

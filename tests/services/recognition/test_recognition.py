@@ -37,7 +37,8 @@ from shared.method.recognition import (
     run_job,
     run_jobs,
 )
-from shared.method.topomap import TopologicalMap, save_map
+from shared.method.topomap import TopologicalMap
+from shared.sim.mapbuild import save_built
 from shared.sim.perturbation import profile, true_rig
 from shared.sim.stereo_head import capture_scene
 from tests.support.result_compare import assert_same_result
@@ -55,7 +56,7 @@ def tmap() -> TopologicalMap:
 @pytest.fixture(scope="module")
 def session(router: Router, tmap: TopologicalMap, tmp_path_factory) -> Iterator[zenoh.Session]:
     path: Path = tmp_path_factory.mktemp("maps") / "small.snmap"
-    save_map(tmap, path)
+    save_built(tmap, path)
     settings = settings_for(router, "planner", map_path=str(path))
     with open_session(router.client_settings()) as s, running(s, planner_service.run, settings):
         yield s
@@ -153,7 +154,7 @@ def test_a_model_asked_while_the_planner_is_away_waits_for_it(tmap: TopologicalM
                                                               tmp_path: Path) -> None:
     """A planner restart delays a job's model instead of failing the job (until the window)."""
     path = tmp_path / "small.snmap"
-    save_map(tmap, path)
+    save_built(tmap, path)
     with start_router() as r, open_session(r.client_settings()) as s:
         handler = RecognitionHandler(s)
         handler.retry_window_s = 0.0  # no window: the first miss fails

@@ -199,8 +199,7 @@ def test_another_types_cdr_is_refused_as_a_goal_pose(msgtype: str) -> None:
 
 
 def _nodes(*xy: tuple[float, float]) -> MapNodes:
-    return MapNodes(nodes=tuple(NodeInfo(node_id=k, x_m=x, y_m=y, theta_rad=0.0, true_x_m=x,
-                                         true_y_m=y, true_theta_rad=0.0)
+    return MapNodes(nodes=tuple(NodeInfo(node_id=k, x_m=x, y_m=y, theta_rad=0.0)
                                 for k, (x, y) in enumerate(xy)))
 
 

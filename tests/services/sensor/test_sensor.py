@@ -96,8 +96,6 @@ def test_capture_with_model_and_a_wrong_robot(router: Router, session: zenoh.Ses
     expected = capture_model(world0, rig, StereoRig(), pose, 0.0, p, rng)
     m = reply.model
     assert m is not None and m.segments_cam_m.dtype == np.float32
-    assert (m.capture_x_m, m.capture_y_m, m.capture_theta_rad) == (pose.x_m, pose.y_m,
-                                                                   pose.theta_rad)
     np.testing.assert_allclose(m.segments_cam_m, expected.segments_cam_m, atol=1e-5)
     assert np.all(m.segments_cam_m[..., 2] > 0.3)  # in front of the camera
 
