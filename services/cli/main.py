@@ -132,6 +132,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     seeds = (parse_world_seeds(args.world_seeds) if args.world_seeds is not None
              else [args.world_seed])
+    if args.range_study:
+        from services.cli import range_study
+
+        return range_study.main(args, seeds)
     config = EvalConfig(tuple(seeds), args.experiments, args.profile, seed=args.seed,
                         jobs=args.jobs, paper_mode=args.paper_mode, base_noise=args.base_noise,
                         mcap_dir=args.mcap, mcap_ros2=_ros2_schemas(args, args.mcap, "--mcap"),
@@ -600,6 +604,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mcap", type=Path, default=None, metavar="DIR",
                    help="record each experiment into an MCAP file in DIR")
     _add_ros2_schemas_arg(e, "--mcap")
+    e.add_argument("--range-study", action="store_true",
+                   help="instead of experiments: the recognition's trust and scale reading "
+                        "0-1.5 m behind sampled node views (docs/evaluation.md)")
+    e.add_argument("--views-per-world", type=int, default=20,
+                   help="--range-study: the (node, view) pairs sampled in each world")
     e.set_defaults(func=cmd_eval)
     tune.add_parser(sub, SIM_PROFILE_NAMES, NOISE_MODELS)
 
