@@ -14,7 +14,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from shared.method.astar import NoPathError
-from shared.method.local_navigation import NavigatorParams
+from shared.method.coherence import CoherenceParams
+from shared.method.local_navigation import NavigatorParams, Thresholds
 from shared.method.navigation import (
     LocalNavigator,
     MissionEvents,
@@ -187,14 +188,29 @@ def parse_world_seeds(text: str) -> list[int]:
 
 def paper_mode() -> tuple[NavigationParams, NavigatorParams]:
     """The paper's own scheme: every addition of the README switched off. Pure visual
-    servoing from node to node (no dead-reckoned approach), turns to the map's headings by
-    raw compass, no forward search after untrusted views, the best-aligned model whatever
-    its content and no other view of a node tried, the paper's proportional heading loop
-    (no integral of the drift)."""
+    servoing from node to node (no dead-reckoned approach, so no doubt of a short
+    declaration), turns to the map's headings by raw compass, no forward search after
+    untrusted views, the best-aligned model whatever its content and no other view of a node
+    tried, the paper's proportional heading loop (no integral of the drift). The local
+    navigator acts on every estimate (no trust gate), searches the whole scaled model
+    database at every step (no coherence), runs the lateral loop beside the heading loop (no
+    heading gate), takes each step's scores and constraints as they come (no smoothing) and
+    declares the node reached on the first step that has all three within their thresholds
+    at the finest level (no curvature check, no streak).
+
+    What stays on, and why (docs/evaluation.md, "Paper mode"): a step whose recognition
+    located nothing (no position or scale votes) holds, there being no estimate to act on;
+    the gains are scheduled by the model's depth, the paper giving none for this robot's
+    scenes; the commands saturate at the base's limits; and a node not reached within 600
+    control steps ends the experiment."""
     nav = NavigationParams(approach_standoff_m=None, map_frame_turns=False,
                            min_model_segments=0, min_model_depth_m=0.0,
                            view_patience_steps=None)
-    return nav, NavigatorParams(search_distance_m=0.0, rate_theta_i=0.0)
+    return nav, NavigatorParams(
+        search_distance_m=0.0, rate_theta_i=0.0, trust_gate=False,
+        coherence=CoherenceParams(enabled=False), heading_gate_px=math.inf,
+        score_smoothing=1.0, estimate_smoothing=1.0, reached_after=1,
+        thresholds=Thresholds(min_curvature_per_deg2=0.0))
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:

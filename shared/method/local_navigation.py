@@ -157,6 +157,9 @@ class NavigatorParams:
     a_min_deg: float = 1.0
     #: at a level finer than a_max, go back up (×2) after this many steps without b0 on top
     regrow_after: int = 3
+    #: act only on a trusted estimate (the recognition's trust, `RecognitionResult.trusted`);
+    #: False: on every estimate, as the paper does (a step that located nothing still holds)
+    trust_gate: bool = True
     #: U_Y waits (and the level stays) while |x_m − x_s| exceeds this [px]
     heading_gate_px: float = 15.0
     #: weight of the newest scores in the per-level moving average of (b−, b0, b+): the top
@@ -290,12 +293,15 @@ def combine(
                          scores=level.scores)
     best = max(results, key=lambda r: r.score)
     confidence = float(best.confidence)
-    if oop.fine:  # a flat top at the finest level says little about the lateral error
-        flat = params.thresholds.min_curvature_per_deg2
+    flat = params.thresholds.min_curvature_per_deg2
+    if oop.fine and flat > 0.0:  # a flat top at the finest level says little laterally
         confidence *= float(np.clip(oop.curvature_per_deg2 / (2.0 * flat), 0.0, 1.0))
     est = Estimates(oop, float(best.scale), float(best.dx_px), float(best.angle_deg),
                     bool(best.trusted), confidence)
-    if not best.trusted or not math.isfinite(est.dx_px):
+    # without the trust gate every estimate is acted on; one with no position or scale at all
+    # (no votes) gives nothing to act on, and holds
+    acted = best.trusted or not params.trust_gate
+    if not acted or not (math.isfinite(est.dx_px) and math.isfinite(est.scale)):
         sig, held = _search(state, params, gains)
         return sig, est, held
     # step: the heading loop always runs; the lateral loop waits for the heading (gate)
@@ -375,7 +381,7 @@ def advance_reached(
     fine, trusted steps (a coarse or untrusted step restarts), and must be within the
     thresholds `reached_after` steps in a row."""
     oop = estimates.out_of_plane
-    if not (estimates.trusted and oop.fine
+    if not ((estimates.trusted or not params.trust_gate) and oop.fine
             and oop.curvature_per_deg2 >= params.thresholds.min_curvature_per_deg2):
         return False, replace(state, smoothed=None, reached_streak=0)
     new = np.array([estimates.scale_error, oop.angle_deg, estimates.dx_px])

@@ -125,6 +125,24 @@ def test_untrusted_best_result_stops_and_keeps_the_state() -> None:
     assert s2.a_deg == 1.5 and s2.steps == 1
 
 
+def test_without_the_trust_gate_an_untrusted_estimate_is_acted_on_as_the_paper_does() -> None:
+    """Paper mode (issue #23 item 5): every estimate drives the loops; only a step that
+    located nothing (no position) holds, having nothing to act on."""
+    far = {**fake(0.9).as_dict(), "trusted": False, "scale": 0.9,
+           "position_px": np.array([300.0, 240.0])}
+    bad = [R.RecognitionResult(**far) for _ in range(3)]
+    ungated = dataclasses.replace(PARAMS, trust_gate=False)
+    sig, est, s2 = LN.combine(bad, LN.NavigatorState(a_deg=1.5), ungated)
+    assert not est.trusted and sig.u_x_mps > 0.0 and sig.u_theta_radps != 0.0  # forward, turn
+    assert s2.last_scale_error == pytest.approx(1 / 0.9 - 1)
+    sig, _, _ = LN.combine(bad, LN.NavigatorState(a_deg=1.5), PARAMS)
+    assert sig == LN.ControlSignals.zero()  # the gate holds the same estimate
+    lost = [R.RecognitionResult(**{**far, "position_px": np.array([math.nan, math.nan])})
+            for _ in range(3)]
+    sig, _, _ = LN.combine(lost, LN.NavigatorState(a_deg=1.5), ungated)
+    assert sig == LN.ControlSignals.zero()
+
+
 def test_untrusted_steps_in_a_row_creep_forward_within_the_search_distance() -> None:
     p = LN.NavigatorParams(search_after=2, search_speed_mps=0.1, search_distance_m=0.025)
     bad = [R.RecognitionResult(**{**fake(0.9).as_dict(), "trusted": False}) for _ in range(3)]
