@@ -82,10 +82,9 @@ class Received:
 
 
 def frame_capture(frame: StereoFrame, book: CalibrationBook, want_model: bool,
-                  params: FrontEndParams, pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-                  ) -> tuple[CaptureReply, StereoView]:
-    """The capture a frame gives: its scene and, if asked, its model (with ``pose``, the
-    true capture pose where a simulation knows it), and the view the console shows.
+                  params: FrontEndParams) -> tuple[CaptureReply, StereoView]:
+    """The capture a frame gives: its scene and, if asked, its model, and the view the
+    console shows.
 
     Raises CalibrationError (unknown id) or ValueError (images not of the rig's size)."""
     rig = book.rig(frame.calibration_id)
@@ -96,7 +95,6 @@ def frame_capture(frame: StereoFrame, book: CalibrationBook, want_model: bool,
         model = edges.model(frame.pan_rad)
         stereo_model = StereoModel(
             robot_id=frame.robot_id, stamp_s=frame.stamp_s, pan_rad=frame.pan_rad,
-            capture_x_m=pose[0], capture_y_m=pose[1], capture_theta_rad=pose[2],
             segments_cam_m=np.asarray(model.segments_cam_m, np.float32))
     else:  # the scene needs the left image's segments only: no disparity
         lines = scene_lines(left, params)
@@ -169,16 +167,13 @@ class FrontEnd:
         if req.robot_id != self.robot_id:
             raise ServiceError(ErrorCode.NOT_FOUND,
                                f"this front end belongs to {self.robot_id}, not {req.robot_id}")
-        pose = (0.0, 0.0, 0.0)
         if self.fe.source == "simulated":
-            rendered = request(self.session, keys.robot_stereo_render(self.robot_id), req,
-                               RenderedFrame, timeout_s=RENDER_TIMEOUT_S)
-            frame = rendered.frame
-            pose = (rendered.capture_x_m, rendered.capture_y_m, rendered.capture_theta_rad)
+            frame = request(self.session, keys.robot_stereo_render(self.robot_id), req,
+                            RenderedFrame, timeout_s=RENDER_TIMEOUT_S).frame
         else:
             frame = self.latest_frame(req.pan_rad)
         try:
-            reply, view = frame_capture(frame, self.book, req.want_model, self.fe.params, pose)
+            reply, view = frame_capture(frame, self.book, req.want_model, self.fe.params)
         except CalibrationError as e:
             self._drop("calibration", "%s", e)
             raise ServiceError(ErrorCode.UNAVAILABLE, str(e)) from None

@@ -112,7 +112,6 @@ class Sensor:
                               self.profile, self.rng)
             model = StereoModel(
                 robot_id=self.robot_id, stamp_s=truth.stamp_s, pan_rad=req.pan_rad,
-                capture_x_m=pose.x_m, capture_y_m=pose.y_m, capture_theta_rad=pose.theta_rad,
                 segments_cam_m=m.segments_cam_m,
             )
         return CaptureReply(scene=scene, model=model)
@@ -127,8 +126,7 @@ class Sensor:
         frame = StereoFrame(robot_id=self.robot_id, seq=self.frames, stamp_s=truth.stamp_s,
                             right_stamp_s=truth.stamp_s, calibration_id=SIM_CALIBRATION_ID,
                             left=left, right=right, pan_rad=req.pan_rad)
-        return RenderedFrame(frame=frame, capture_x_m=pose.x_m, capture_y_m=pose.y_m,
-                             capture_theta_rad=pose.theta_rad)
+        return RenderedFrame(frame=frame)
 
     def calibration(self, _req: None, _key: str) -> CameraCalibration:
         """The rig the front end triangulates rendered frames with: the nominal one."""

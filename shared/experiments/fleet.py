@@ -28,6 +28,7 @@ from shared.method.geometry import Pose2D
 from shared.method.parking import make_way, park_route, parking_nodes
 from shared.method.topomap import TopologicalMap
 from shared.method.traffic import ReservationTable, Resource, TrafficGraph
+from shared.sim.capture_truth import true_pose_of
 from shared.sim.collision import FOOTPRINT_RADIUS_M, CollisionLog
 
 
@@ -71,7 +72,8 @@ class _Fleet:
         self.config = config
         self.adj = tmap.adjacency()
         self.positions = tmap.positions_m()
-        self.true_xy = {n.id: np.array([n.true_pose.x_m, n.true_pose.y_m]) for n in tmap.nodes}
+        self.true_xy = {n.id: np.array([true_pose_of(n).x_m, true_pose_of(n).y_m])
+                        for n in tmap.nodes}
         self.graph = TrafficGraph(self.positions,
                                   [(a, b) for a, bs in self.adj.items() for b in bs],
                                   FOOTPRINT_RADIUS_M)

@@ -28,6 +28,7 @@ from shared.bus.schemas import (
     CancelRequest,
     CaptureReply,
     CaptureRequest,
+    CaptureTruths,
     Compass,
     ErrorReply,
     FloorPlan,
@@ -74,9 +75,6 @@ MODEL = StereoModel(
     robot_id="robot-1",
     stamp_s=3.0,
     pan_rad=1.047,
-    capture_x_m=4.5,
-    capture_y_m=-2.25,
-    capture_theta_rad=0.3,
     segments_cam_m=_SEGMENTS,
     node_id=17,
     view=2,
@@ -94,6 +92,8 @@ EXAMPLES = {
     "odometry": Odometry(x_m=1.0, y_m=2.0, theta_rad=-3.1, stamp_s=7.2, cmd_seq=71),
     "compass": Compass(theta_rad=1.5, stamp_s=7.2),
     "truth_pose": TruthPose(x_m=1.01, y_m=1.98, theta_rad=-3.09, stamp_s=7.2),
+    "capture_truths": CaptureTruths(x_m=(1.02, 0.0), y_m=(1.97, 0.01), theta_rad=(0.105, 0.0),
+                                    map_fingerprint="0123456789abcdef"),
     "recognition_job": RecognitionJob(
         job_id="step12-a0",
         scene_lines_px=_LINES,
@@ -169,8 +169,7 @@ EXAMPLES.update(
     }
 )
 NODE_INFO = NodeInfo(
-    node_id=3, x_m=1.0, y_m=2.0, theta_rad=0.1, true_x_m=1.02, true_y_m=1.97,
-    true_theta_rad=0.105, view_pans_rad=(0.0, 0.5236), neighbours=(2, 4),
+    node_id=3, x_m=1.0, y_m=2.0, theta_rad=0.1, view_pans_rad=(0.0, 0.5236), neighbours=(2, 4),
 )
 EXAMPLES.update(
     {
@@ -182,8 +181,7 @@ EXAMPLES.update(
         "node_info": NODE_INFO,
         "map_nodes": MapNodes(
             nodes=(NODE_INFO, NodeInfo(
-                node_id=4, x_m=0.0, y_m=0.0, theta_rad=0.0, true_x_m=0.0, true_y_m=0.0,
-                true_theta_rad=0.0,
+                node_id=4, x_m=0.0, y_m=0.0, theta_rad=0.0,
             )),
             edges=((3, 4),),
         ),
@@ -241,8 +239,7 @@ EXAMPLES["stereo_frame"] = StereoFrame(  # issue #24: its own failure cases in t
 EXAMPLES["camera_calibration"] = CameraCalibration(
     calibration_id="calib-1", focal_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12,
     doffs_px=0.0, width_px=640, height_px=480)
-EXAMPLES["rendered_frame"] = RenderedFrame(frame=EXAMPLES["stereo_frame"], capture_x_m=1.0,
-                                           capture_y_m=2.0, capture_theta_rad=0.5)
+EXAMPLES["rendered_frame"] = RenderedFrame(frame=EXAMPLES["stereo_frame"])
 EXAMPLES["stereo_view"] = StereoView(
     robot_id="robot-1", seq=7, stamp_s=12.5, left=_rng.integers(0, 256, (48, 64), np.uint8),
     lines_px=np.array([[1, 2, 30, 40], [5, 5, 5, 30]], np.float32),

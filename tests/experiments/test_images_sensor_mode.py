@@ -10,10 +10,9 @@ import pytest
 
 from shared.experiments.table1 import run_experiment
 from shared.method.local_navigation import LocalNavigator
-from shared.method.topomap import save_map
 from shared.sim.crowd import Crowd
 from shared.sim.exploration import ExplorationParams, exploration_path, explore
-from shared.sim.mapbuild import cached_map_path, world_digest
+from shared.sim.mapbuild import cached_map_path, save_built, world_digest
 from shared.sim.perturbation import DetectorNoise
 from shared.sim.perturbation import profile as perturbation_profile
 from shared.sim.robot import SimulatedRobot
@@ -95,7 +94,7 @@ def test_eval_runs_from_images_on_the_cached_images_map(images_map, tmp_path, mo
     from services.cli.main import main
 
     monkeypatch.setenv("STEREONAV_CACHE_DIR", str(tmp_path))
-    save_map(images_map, cached_map_path(0, "paper", sensor="images"))
+    save_built(images_map, cached_map_path(0, "paper", sensor="images"))
     out = tmp_path / "eval.json"
     rc = main(["eval", "--world-seed", "0", "--experiments", "1", "--min-path-nodes", "2",
                "--jobs", "1", "--sensor", "images", "--json", str(out)])

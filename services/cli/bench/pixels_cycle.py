@@ -27,6 +27,7 @@ from shared.method.geometry import Pose2D
 from shared.method.local_navigation import LocalNavigator
 from shared.method.stereo import scene_lines
 from shared.method.topomap import TopologicalMap
+from shared.sim.capture_truth import true_view_pose
 from shared.sim.image_head import FRONT_END
 from shared.sim.mapbuild import load_or_build
 from shared.sim.perturbation import DetectorNoise, profile
@@ -42,8 +43,9 @@ def approach(sensor: str, steps: int, tmap: TopologicalMap | None = None,
     tmap = tmap or load_or_build(0, "paper", sensor=sensor)
     prof, world = profile("paper"), generate_world(int(tmap.meta.get("world_seed", 0)))
     node = tmap.node(node_id)
-    h = node.view_direction_rad(0, true=True)
-    pose = Pose2D(node.true_pose.x_m - 0.3 * np.cos(h), node.true_pose.y_m - 0.3 * np.sin(h), h)
+    view = true_view_pose(node, 0)  # 0.3 m behind the node, along its first view
+    h = view.theta_rad
+    pose = Pose2D(view.x_m - 0.3 * np.cos(h), view.y_m - 0.3 * np.sin(h), h)
     robot = SimulatedRobot(world, pose, prof, np.random.default_rng(0))
     nav = LocalNavigator(rng=np.random.default_rng(1), line_noise=DetectorNoise(prof))
     nav.begin(node, 0)

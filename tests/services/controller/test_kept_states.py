@@ -19,6 +19,10 @@ from shared.bus.schemas import LocalisationList
 from tests.support.scripted_system import FAST, ROBOT, System
 
 
+#: the path the kept job's robot is told to drive (a teach job's path is the request's)
+KEPT_PATH_M = ((1.0, 1.0), (2.0, 1.0), (3.0, 1.0))
+
+
 def test_relocalisation_states_and_teach_jobs_survive_a_controller_restart(
         tmp_path: Path) -> None:
     s = System(tmp_path, params=FAST, state_dir=tmp_path / "state")
@@ -30,7 +34,8 @@ def test_relocalisation_states_and_teach_jobs_survive_a_controller_restart(
         states.set("robot-9", LOCALIZING)  # cut short by the restart: never kept
         # a teach job, running (the scripted robot drives it) as the controller stops
         job = s.ask(keys.CONTROLLER_TEACH_START, TeachRequest(robot_id=ROBOT, name="kept",
-                                                              n_nodes=3), TeachStatus)
+                                                              n_nodes=3, path_m=KEPT_PATH_M),
+                     TeachStatus)
         s.ctl.stop()
         s.start_controller(FAST)
 

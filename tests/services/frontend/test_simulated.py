@@ -69,7 +69,6 @@ def test_an_images_capture_is_the_front_end_on_the_rendered_pair(
     assert len(scene.lines_px) > 30  # an indoor view has edges
     np.testing.assert_allclose(scene.lines_px, edges.lines_px, atol=1e-3)
     assert reply.model is not None and reply.model.pan_rad == 0.5236
-    assert (reply.model.capture_x_m, reply.model.capture_y_m) == (truth.x_m, truth.y_m)
     np.testing.assert_allclose(reply.model.segments_cam_m,
                                edges.segments_cam_m[edges.lifted], atol=1e-5)
     assert len(reply.model.segments_cam_m) > 10

@@ -135,8 +135,8 @@ def test_the_matched_model_is_drawn_where_the_step_on_this_scene_put_it() -> Non
                       lifted=np.array([False]))
     model = np.array([[[-0.3, 0.1, 2.0], [0.3, 0.1, 2.0]],
                       [[-0.3, -0.2, 2.0], [-0.3, 0.1, 2.0]]], np.float32)
-    stored = StereoModel(robot_id="robot-1", stamp_s=0.0, pan_rad=0.0, capture_x_m=0.0,
-                         capture_y_m=0.0, capture_theta_rad=0.0, segments_cam_m=model,
+    stored = StereoModel(robot_id="robot-1", stamp_s=0.0, pan_rad=0.0,
+                         segments_cam_m=model,
                          node_id=2, view=1)
     step = step_report(robot_id="robot-1", scene_lines_px=view.lines_px, node_id=2, view=1,
                        angle_deg=0.0, scale=1.1, position_x_px=330.0, position_y_px=250.0,
