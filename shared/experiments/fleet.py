@@ -30,6 +30,10 @@ from shared.method.topomap import TopologicalMap
 from shared.method.traffic import ReservationTable, Resource, TrafficGraph
 from shared.sim.collision import FOOTPRINT_RADIUS_M, CollisionLog
 
+#: a robot waiting on the same node for the same target has the same robots moved the same
+#: ways at most this often (then they are in a livelock, and it waits out its bound)
+SAME_MOVES_MAX = 3
+
 
 @dataclass(frozen=True)
 class FleetConfig:
@@ -38,6 +42,8 @@ class FleetConfig:
     traffic: bool = True
     #: with traffic control: robots at rest park and yield (`shared.method.parking`)
     parking: bool = True
+    #: with parking: a robot whose blockers it walls in steps aside first (`make_way`)
+    back_off: bool = True
     speed_mps: float = 0.5
     dt_s: float = 0.1
     wait_bound_s: float = 60.0
@@ -61,6 +67,11 @@ class _Robot:
     parked: bool = False  # idle and parked (or found nowhere better to be)
     way_made: bool = False  # others moved aside for it, or it re-planned, in this wait
     rerouted_for: int | None = None  # the target it re-planned round idle robots for
+    #: the targets it stepped aside for, with the blockers it stepped aside for
+    backed_off_for: set[tuple[int, frozenset[str]]] = field(default_factory=set)
+    #: how often each move was made for it in its waits, with its target and node: one made
+    #: again and again is a livelock (two robots pushing each other along a corridor)
+    ways_made: dict[tuple, int] = field(default_factory=dict)
 
 
 class _Fleet:
@@ -98,6 +109,7 @@ class _Fleet:
         self.conflicts: set[tuple[str, str]] = set()
         self.node_conflicts = self.deadlocks = self.unresolved = 0
         self.succeeded = self.failed = self.yields = self.parks = self.reroutes = 0
+        self.back_offs = 0
         self.waits: list[float] = []
         self.seen_cycles: set[tuple[str, ...]] = set()
         self.t = 0.0
@@ -200,7 +212,7 @@ class _Fleet:
 
     def _yield(self) -> None:
         """A robot refused its base: the robots at rest in its way move aside, or it re-plans
-        round them, once a wait (`shared.method.parking.make_way`)."""
+        round them, or it steps aside for them, once a wait (`shared.method.parking.make_way`)."""
         assert self.table is not None
         by_id = {r.rid: r for r in self.robots}
         for w in sorted(self.table.waiting_for):
@@ -212,7 +224,18 @@ class _Fleet:
             idle = {r.rid for r in self.robots if r.target is None and len(r.path) <= 1}
             if by_id[w].rerouted_for == by_id[w].target:
                 idle = set()  # it re-planned round the idle once for this goal: no more
-            moves = make_way(self.table, w, self._routes(), at_rest, idle)
+            # stepping aside itself, once a goal and blockers (they then yield)
+            blockers = self.table.waiting_for.get(w, frozenset())
+            may_back_off = (self.config.back_off and by_id[w].target is not None
+                            and (by_id[w].target, blockers) not in by_id[w].backed_off_for)
+            moves = make_way(self.table, w, self._routes(), at_rest, idle,
+                             may_back_off=may_back_off)
+            seen = (by_id[w].target, by_id[w].node,
+                    tuple((rid, tuple(way)) for rid, way in moves))
+            if moves and by_id[w].ways_made.get(seen, 0) >= SAME_MOVES_MAX:
+                by_id[w].way_made = True  # not again: it waits out its bound, then re-plans
+                continue
+            by_id[w].ways_made[seen] = by_id[w].ways_made.get(seen, 0) + 1
             by_id[w].way_made = bool(moves)
             for rid, way in moves:
                 b = by_id[rid]
@@ -220,9 +243,13 @@ class _Fleet:
                     self._end_wait(b)
                     b.parked = True
                     self.yields += 1
-                else:
+                elif way[-1] == b.target:
                     self.reroutes += 1
                     b.rerouted_for = b.target
+                else:  # it steps aside, and re-plans to its target from there
+                    self.back_offs += 1
+                    assert b.target is not None
+                    b.backed_off_for.add((b.target, blockers))
                 self.table.waiting_for.pop(b.rid, None)
                 b.path = way
 
@@ -267,6 +294,7 @@ def run_fleet(tmap: TopologicalMap, config: FleetConfig) -> dict:
         "collisions": len(fleet.collisions.collisions), "node_conflicts": fleet.node_conflicts,
         "deadlocks": fleet.deadlocks, "unresolved_deadlocks": unresolved,
         "parks": fleet.parks, "yields": fleet.yields, "reroutes": fleet.reroutes,
+        "back_offs": fleet.back_offs,
         "wait_s": {"mean": float(np.mean(waits)) if waits else 0.0,
                    "p95": float(np.percentile(waits, 95)) if waits else 0.0,
                    "count": len(waits)},

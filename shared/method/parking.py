@@ -52,15 +52,17 @@ def floor_of(graph: TrafficGraph, routes: Iterable[Sequence[int]]) -> set[Resour
 
 
 def free_route(table: ReservationTable, robot: str, ends: Collection[int],
-               avoid: set[Resource]) -> list[int] | None:
+               avoid: set[Resource], through: Collection[str] = ()) -> list[int] | None:
     """The shortest route [m] from the node `robot` stands on to a node of `ends` whose floor is
     off `avoid`, through nodes and edges no other robot's holdings conflict with (the table
-    would grant it now); `[here]` when `here` is such a node; None when there is none."""
+    would grant it now) — the holdings of the robots `through` aside (they are to move out of
+    the way first); `[here]` when `here` is such a node; None when there is none."""
     hold = table.holds.get(robot)
     if hold is None:
         return None
     graph, here = table.graph, hold.route[0]
-    taken = floor_of(graph, [h.route for o, h in table.holds.items() if o != robot])
+    taken = floor_of(graph, [h.route for o, h in table.holds.items()
+                             if o != robot and o not in through])
 
     def good_end(n: int) -> bool:
         return n in ends and not graph.conflicts(Resource.node(n)) & avoid
@@ -131,16 +133,66 @@ def yield_route(table: ReservationTable, waiting: str, routes: Mapping[str, Sequ
     return out
 
 
+def back_off(table: ReservationTable, waiting: str, routes: Mapping[str, Sequence[int]],
+             at_rest: Collection[str]) -> list[tuple[str, list[int]]]:
+    """`waiting` (refused its base) steps aside so that its blockers can move out of its way,
+    when one of them is walled in by it (a target in a pocket whose only way out is the waiting
+    robot's node) and all are at rest: `waiting`'s way, free now, to the nearest node off the
+    floor of the blockers' ways out — off the routes of the robots driving too, where one is
+    within reach — then every blocker's way out to the nearest node off the floor of
+    `waiting`'s route, through what `waiting` holds (granted once it has left). Both or
+    neither; [] when not needed or not possible. `waiting`, aside, re-plans to its target and
+    waits for the blockers, which drive by then."""
+    blockers = sorted(table.waiting_for.get(waiting, ()))
+    if not blockers or any(b not in at_rest or b not in table.holds for b in blockers):
+        return []
+    graph = table.graph
+    mine = floor_of(graph, [routes.get(waiting, table.holds[waiting].route)])
+    ends = [n for n in graph.waiting if graph.adj.get(n)]
+    outs: list[tuple[str, list[int]]] = []
+    walled_in = False
+    for b in blockers:
+        off = mine | floor_of(graph, [w for _, w in outs])
+        out = free_route(table, b, ends, off)
+        if out is None:  # its only ways out lead through what the waiting robot holds
+            walled_in = True
+            out = free_route(table, b, ends, off, through={waiting})
+        if out is None or len(out) < 2:
+            return []
+        outs.append((b, out))
+    if not walled_in:
+        return []
+    clear = floor_of(graph, [w for _, w in outs])
+    driving = floor_of(graph, [r for o, r in routes.items()
+                               if o not in blockers and o != waiting and o not in at_rest])
+    way = (free_route(table, waiting, ends, clear | driving)
+           or free_route(table, waiting, ends, clear))
+    return [(waiting, way), *outs] if way is not None and len(way) > 1 else []
+
+
 def make_way(table: ReservationTable, waiting: str, routes: Mapping[str, Sequence[int]],
-             at_rest: Collection[str], idle: Collection[str] = ()) -> list[tuple[str, list[int]]]:
+             at_rest: Collection[str], idle: Collection[str] = (), *,
+             may_back_off: bool = True) -> list[tuple[str, list[int]]]:
     """What lets `waiting` (refused its base) on: its blockers at rest moving aside
     (`yield_route`), or, when they cannot and all of them are `idle` (they will not move on
-    their own), its own way round what they hold to its target (`routes[waiting][-1]`); [] when
-    neither is possible (it waits on: a target in a pocket whose only way out the waiting
-    robot blocks itself is one such case)."""
+    their own), its own way round what they hold to its target (`routes[waiting][-1]`), or,
+    when there is none and they are walled in by `waiting` itself, its stepping aside first
+    (`back_off`, with its blockers' ways out; `may_back_off=False` leaves that out): a move of
+    `waiting` itself is told from a way round by its end, which is not the target. [] when
+    none is possible (it waits on)."""
     moves = yield_route(table, waiting, routes, at_rest)
     if moves:
         return moves
+    around = _round_the_idle(table, waiting, routes, idle)
+    if around:
+        return around
+    return back_off(table, waiting, routes, at_rest) if may_back_off else []
+
+
+def _round_the_idle(table: ReservationTable, waiting: str, routes: Mapping[str, Sequence[int]],
+                    idle: Collection[str]) -> list[tuple[str, list[int]]]:
+    """`waiting`'s way round what its blockers hold, when all of them are `idle`; [] when
+    there is none."""
     route = routes.get(waiting)
     blockers = table.waiting_for.get(waiting, frozenset())
     if route is None or len(route) < 2 or not blockers or not blockers <= set(idle):

@@ -73,6 +73,18 @@ def test_a_robot_done_in_the_corridor_parks_in_the_bay_so_the_other_gets_through
     assert (parked["collisions"], parked["node_conflicts"]) == (0, 0)
 
 
+def test_a_robot_walling_in_the_one_on_its_target_steps_aside_and_gets_there() -> None:
+    corridor = synthetic_map(CORRIDOR_XY, CORRIDOR_EDGES)
+    # robot-1 rests in bay 5, whose only way out is node 2, where robot-2 starts for bay 5
+    assigned = ((5, ()), (2, (5,)))
+    backed = run_fleet(corridor, FleetConfig(robots=2, goals=1, assigned=assigned))
+    walled = run_fleet(corridor, FleetConfig(robots=2, goals=1, assigned=assigned,
+                                             back_off=False))
+    assert walled["succeeded"] == 0 and walled["failed"] == 1
+    assert backed["succeeded"] == 1 and backed["back_offs"] == 1 and backed["yields"] == 1
+    assert (backed["collisions"], backed["node_conflicts"]) == (0, 0)
+
+
 def test_parking_keeps_the_grid_fleet_safe_and_live(grid) -> None:
     on = run_fleet(grid, FleetConfig(robots=6, goals=30, seed=1))
     assert on["succeeded"] == 30 and on["unresolved_deadlocks"] == 0

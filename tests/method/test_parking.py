@@ -4,6 +4,7 @@ need, by ways the reservation table grants at once."""
 from __future__ import annotations
 
 from shared.method.parking import (
+    back_off,
     floor_of,
     make_way,
     park_route,
@@ -111,6 +112,45 @@ def test_a_robot_walled_in_by_an_idle_one_re_plans_round_it() -> None:
     t.release("d")
     del routes["d"]
     assert make_way(t, "a", routes, at_rest={"c", "e"}, idle={"c", "e"}) == [("c", [1, 2, 3])]
+
+
+def test_a_robot_whose_target_pocket_it_walls_off_steps_aside_first() -> None:
+    # a wants bay 5, where b stands idle: b's only way out is node 2, a's node
+    t = corridor()
+    t.place("a", 2, 0.0)
+    t.place("b", 5, 0.0)
+    routes = {"a": [2, 5], "b": [5]}
+    assert not t.request("a", [2, 5], 0.0).granted
+    assert t.waiting_for["a"] == {"b"}
+    # b cannot yield (walled in by a), and there is no way round it to the bay
+    assert yield_route(t, "a", routes, at_rest={"a", "b"}) == []
+    assert make_way(t, "a", routes, at_rest={"a", "b"}, idle={"b"}, may_back_off=False) == []
+    # a steps aside off b's way out (5-2-1, to the nearest node off a's route), to node 3,
+    # and b is given its way out, which it gets once a has left
+    moves = make_way(t, "a", routes, at_rest={"a", "b"}, idle={"b"})
+    assert moves == [("a", [2, 3]), ("b", [5, 2, 1])]
+    assert t.request("a", [2, 3], 0.0).granted  # granted at once
+    assert not t.request("b", [5, 2, 1], 0.0).granted
+    t.passed("a", 3, 1.0)
+    assert t.request("b", [5, 2, 1], 1.0).granted
+    # a, aside, re-plans to its target and waits for b, which drives
+    assert not t.request("a", [3, 2, 5], 1.0).granted
+    assert back_off(t, "a", {"a": [3, 2, 5], "b": [5, 2, 1]}, at_rest={"a"}) == []
+    t.passed("b", 2, 2.0)
+    assert t.request("b", [2, 1], 2.0).granted
+    t.passed("b", 1, 3.0)
+    assert t.request("a", [3, 2, 5], 3.0).granted  # on to the bay
+
+
+def test_a_robot_does_not_step_aside_when_the_blocker_is_walled_in_by_others() -> None:
+    # b in bay 5, a on 2 wanting it, c idle on 1 and d idle on 3: b's ways out (by 2) end on
+    # nodes c and d hold or beyond them, so a stepping aside frees nothing
+    t = corridor()
+    for robot, node in (("a", 2), ("b", 5), ("c", 1), ("d", 3)):
+        t.place(robot, node, 0.0)
+    routes = {"a": [2, 5], "b": [5], "c": [1], "d": [3]}
+    assert not t.request("a", [2, 5], 0.0).granted
+    assert back_off(t, "a", routes, at_rest={"a", "b", "c", "d"}) == []
 
 
 def test_floor_of_a_route_holds_what_shares_its_floor() -> None:
