@@ -282,7 +282,9 @@ class FleetTraffic:
         if robot in self._rerouted:
             idle = set()
         routes = {r: self._routes.get(r, list(h.route)) for r, h in self.table.holds.items()}
-        moves = make_way(self.table, robot, routes, idle, idle)
+        # not stepping aside itself (`may_back_off`): its mission would have to drive off its
+        # route and come back, which a waiting mission thread cannot yet
+        moves = make_way(self.table, robot, routes, idle, idle, may_back_off=False)
         for other, way in moves:
             if other == robot:
                 self._rerouted.add(robot)
