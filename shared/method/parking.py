@@ -134,10 +134,11 @@ def yield_route(table: ReservationTable, waiting: str, routes: Mapping[str, Sequ
 
 
 def back_off(table: ReservationTable, waiting: str, routes: Mapping[str, Sequence[int]],
-             at_rest: Collection[str]) -> list[tuple[str, list[int]]]:
+             at_rest: Collection[str], idle: Collection[str]) -> list[tuple[str, list[int]]]:
     """`waiting` (refused its base) steps aside so that its blockers can move out of its way,
-    when one of them is walled in by it (a target in a pocket whose only way out is the waiting
-    robot's node) and all are at rest: `waiting`'s way, free now, to the nearest node off the
+    when one of them, `idle`, is walled in by it (a target in a pocket whose only way out is
+    the waiting robot's node) and all are at rest (one walled in that waits itself has work of
+    its own: it re-plans or yields, and backing off for it only adds moves): `waiting`'s way, free now, to the nearest node off the
     floor of the blockers' ways out — off the routes of the robots driving too, where one is
     within reach — then every blocker's way out to the nearest node off the floor of
     `waiting`'s route, through what `waiting` holds (granted once it has left). Both or
@@ -155,6 +156,8 @@ def back_off(table: ReservationTable, waiting: str, routes: Mapping[str, Sequenc
         off = mine | floor_of(graph, [w for _, w in outs])
         out = free_route(table, b, ends, off)
         if out is None:  # its only ways out lead through what the waiting robot holds
+            if b not in idle:
+                return []  # one waiting itself is on its way out: it re-plans or yields
             walled_in = True
             out = free_route(table, b, ends, off, through={waiting})
         if out is None or len(out) < 2:
@@ -186,7 +189,7 @@ def make_way(table: ReservationTable, waiting: str, routes: Mapping[str, Sequenc
     around = _round_the_idle(table, waiting, routes, idle)
     if around:
         return around
-    return back_off(table, waiting, routes, at_rest) if may_back_off else []
+    return back_off(table, waiting, routes, at_rest, idle) if may_back_off else []
 
 
 def _round_the_idle(table: ReservationTable, waiting: str, routes: Mapping[str, Sequence[int]],

@@ -135,7 +135,7 @@ def test_a_robot_whose_target_pocket_it_walls_off_steps_aside_first() -> None:
     assert t.request("b", [5, 2, 1], 1.0).granted
     # a, aside, re-plans to its target and waits for b, which drives
     assert not t.request("a", [3, 2, 5], 1.0).granted
-    assert back_off(t, "a", {"a": [3, 2, 5], "b": [5, 2, 1]}, at_rest={"a"}) == []
+    assert back_off(t, "a", {"a": [3, 2, 5], "b": [5, 2, 1]}, at_rest={"a"}, idle=()) == []
     t.passed("b", 2, 2.0)
     assert t.request("b", [2, 1], 2.0).granted
     t.passed("b", 1, 3.0)
@@ -150,7 +150,20 @@ def test_a_robot_does_not_step_aside_when_the_blocker_is_walled_in_by_others() -
         t.place(robot, node, 0.0)
     routes = {"a": [2, 5], "b": [5], "c": [1], "d": [3]}
     assert not t.request("a", [2, 5], 0.0).granted
-    assert back_off(t, "a", routes, at_rest={"a", "b", "c", "d"}) == []
+    assert back_off(t, "a", routes, at_rest={"a", "b", "c", "d"}, idle={"b", "c", "d"}) == []
+
+
+def test_a_robot_does_not_step_aside_for_a_blocker_with_work_of_its_own() -> None:
+    # as above, but b in the bay waits itself (for a): it re-plans or yields, a stays
+    t = corridor()
+    t.place("a", 2, 0.0)
+    t.place("b", 5, 0.0)
+    routes = {"a": [2, 5], "b": [5, 2, 3]}
+    assert not t.request("a", [2, 5], 0.0).granted
+    assert back_off(t, "a", routes, at_rest={"a", "b"}, idle=()) == []
+    # the same robots with b idle: a steps aside
+    assert back_off(t, "a", routes, at_rest={"a", "b"}, idle={"b"}) == [
+        ("a", [2, 3]), ("b", [5, 2, 1])]
 
 
 def test_floor_of_a_route_holds_what_shares_its_floor() -> None:
