@@ -138,12 +138,12 @@ def back_off(table: ReservationTable, waiting: str, routes: Mapping[str, Sequenc
     """`waiting` (refused its base) steps aside so that its blockers can move out of its way,
     when one of them, `idle`, is walled in by it (a target in a pocket whose only way out is
     the waiting robot's node) and all are at rest (one walled in that waits itself has work of
-    its own: it re-plans or yields, and backing off for it only adds moves): `waiting`'s way, free now, to the nearest node off the
-    floor of the blockers' ways out — off the routes of the robots driving too, where one is
-    within reach — then every blocker's way out to the nearest node off the floor of
-    `waiting`'s route, through what `waiting` holds (granted once it has left). Both or
-    neither; [] when not needed or not possible. `waiting`, aside, re-plans to its target and
-    waits for the blockers, which drive by then."""
+    its own: it re-plans or yields, and backing off for it only adds moves): `waiting`'s way,
+    free now, to the nearest node off the floor of the blockers' ways out — off the routes of
+    the robots driving too, where one is within reach — then every blocker's way out to the
+    nearest node off the floor of `waiting`'s route, through what `waiting` holds (granted once
+    it has left). Both or neither; [] when not needed or not possible. `waiting`, aside,
+    re-plans to its target and waits for the blockers, which drive by then."""
     blockers = sorted(table.waiting_for.get(waiting, ()))
     if not blockers or any(b not in at_rest or b not in table.holds for b in blockers):
         return []
