@@ -38,6 +38,8 @@ from shared.method.stereo.frontend import check_pair
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
+#: time the last frames get to leave the link's queue before the session closes (s)
+DRAIN_S = 1.0
 
 
 def list_images(folder: Path) -> list[Path]:
@@ -126,6 +128,9 @@ def publish(recording: Recording, settings: BusSettings, robot_id: str, fps: flo
             publisher.put(encode(frame))
             sent += 1
             next_s += period_s
+        # put() returns once a frame is queued, not sent: closing the session at once can drop
+        # the last frame's fragments still in the link's queue, so give them time to leave
+        time.sleep(DRAIN_S)
         publisher.undeclare()
         calib_server.undeclare()
     return sent

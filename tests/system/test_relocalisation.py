@@ -16,6 +16,7 @@ import httpx
 import pytest
 
 from shared.method.topomap import load_map
+from shared.sim.capture_truth import attach_truth, load_truth, true_pose_of
 from tests.support.wait import wait_goal_final, wait_until
 from tests.system.test_system import (
     N_NODES,
@@ -32,7 +33,9 @@ START_NODE = 1
 
 @pytest.fixture(scope="module")
 def system(corridor_map, tmp_path_factory):
-    node = load_map(corridor_map).node(START_NODE).true_pose
+    # where the node truly is: the simulator's sidecar, not the map (DESIGN §9)
+    node = true_pose_of(attach_truth(load_map(corridor_map), load_truth(corridor_map))
+                        .node(START_NODE))
     # 0.25 m off node 1 and turned by 100 degrees: neither the odometry nor the pose says
     # which node the robot is on
     start = f"{node.x_m + 0.2},{node.y_m - 0.15},{node.theta_rad + math.radians(100)}"

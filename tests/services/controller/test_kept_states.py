@@ -18,7 +18,6 @@ from shared.bus.map_schemas import TeachGetRequest, TeachRequest, TeachStatus
 from shared.bus.schemas import LocalisationList
 from tests.support.scripted_system import FAST, ROBOT, System
 
-
 #: the path the kept job's robot is told to drive (a teach job's path is the request's)
 KEPT_PATH_M = ((1.0, 1.0), (2.0, 1.0), (3.0, 1.0))
 
